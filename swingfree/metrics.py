@@ -1,0 +1,90 @@
+"""Small pure metrics of a simulated motion, each building on the time series.
+
+Every function takes plain arrays (time-major) so planners, tests and the
+comparison use the same definitions; ``summarize`` assembles them into the
+JSON summary written by the command line.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def min_with_time(ts, values) -> tuple[float, float]:
+    """Minimum of ``values`` (N,) and the time [s] at which it occurs."""
+    i = int(np.argmin(values))
+    return float(values[i]), float(ts[i])
+
+
+def after(ts, t0: float) -> np.ndarray:
+    """Boolean mask of the samples at or after ``t0``."""
+    return np.asarray(ts) >= t0 - 1e-12
+
+
+def residual_swing(ts, swing, t_motion: float) -> float:
+    """Largest |sling angle from the vertical| [rad] once the prescribed motion has ended."""
+    mask = after(ts, t_motion)
+    return float(np.max(np.abs(swing[mask]))) if np.any(mask) else 0.0
+
+
+def max_swing(swing) -> float:
+    """Largest |sling angle from the vertical| [rad] over the whole run."""
+    return float(np.max(np.abs(swing)))
+
+
+def rms(values) -> float:
+    """Root mean square of samples (uniform grid assumed)."""
+    return float(np.sqrt(np.mean(np.square(values))))
+
+
+def liftoff_intervals(events, t_end: float) -> list[dict]:
+    """Intervals during which a support is off the ground (dy > 0), from the contact events.
+
+    Returns a list of ``{"support", "start", "end"}`` [s]; an interval still
+    open at the end of the run ends at ``t_end``.
+    """
+    open_at: dict[str, float] = {}
+    intervals = []
+    for ev in sorted(events, key=lambda e: e.t):
+        if ev.kind == "liftoff" and ev.support not in open_at:
+            open_at[ev.support] = ev.t
+        elif ev.kind == "touchdown" and ev.support in open_at:
+            intervals.append({"support": ev.support, "start": open_at.pop(ev.support), "end": ev.t})
+    for support, start in open_at.items():
+        intervals.append({"support": support, "start": start, "end": float(t_end)})
+    return sorted(intervals, key=lambda iv: iv["start"])
+
+
+def peak_abs(values) -> np.ndarray:
+    """Per column, the largest absolute value of a (N, k) array."""
+    return np.max(np.abs(np.asarray(values)), axis=0)
+
+
+def summarize(result) -> dict:
+    """JSON-ready summary of a ``SimulationResult`` (SI units, angles in degrees)."""
+    ts = result.ts
+    us_min, t_us = min_with_time(ts, result.us_dyn)
+    motion = ts <= result.t_motion + 1e-12
+    y_h_at_min = float(result.h_cmd[int(np.argmin(result.us_dyn)), 1])
+    torques = peak_abs(result.tau)
+    intervals = liftoff_intervals(result.events, float(ts[-1]))
+    return {
+        "min_us_dyn": us_min,
+        "t_min_us_dyn": t_us,
+        "y_H_at_min_us_dyn": y_h_at_min,
+        "min_us_static": float(np.min(result.us_static[motion])),
+        "residual_swing_deg": math.degrees(residual_swing(ts, result.swing, result.t_motion)),
+        "max_swing_deg": math.degrees(max_swing(result.swing)),
+        "rms_swing_deg": math.degrees(rms(result.swing)),
+        "max_dy_A": float(np.max(result.dy[:, 0])),
+        "max_dy_B": float(np.max(result.dy[:, 1])),
+        "min_N_A": float(np.min(result.normal_forces[:, 0])),
+        "liftoff_intervals": intervals,
+        "liftoff_time": float(sum(iv["end"] - iv["start"] for iv in intervals)),
+        "peak_torques": {f"tau{j + 2}": float(v) for j, v in enumerate(torques)},
+        "peak_joint_speeds": {f"theta{j + 2}_d": float(v) for j, v in enumerate(peak_abs(result.qd[:, 1:4]))},
+        "duration": float(result.t_motion),
+        "t_end": float(ts[-1]),
+    }

@@ -1,0 +1,138 @@
+"""Figures (the only module that imports matplotlib). Angles in degrees, SI otherwise.
+
+Each function takes simulation results and a path, draws one figure and
+writes it atomically (PNG).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from . import kinematics as kin  # noqa: E402
+from .report import write_atomic  # noqa: E402
+
+_CHAIN = ("A", "C1", "B", "C1", "E", "F", "G", "H", "G", "P", "R")
+_CENTRES = (("C2", "boom C2"), ("C3", "stick C3"), ("C4", "bucket C4"), ("R", "payload R"))
+
+
+def _save(fig, path: str | Path) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    plt.close(fig)
+    return write_atomic(path, buf.getvalue())
+
+
+def stability_vs_height(results: dict, path, title: str = "") -> Path:
+    """u_s^st and u_s^dyn against y_H during the motion (the paper's Fig. 5). ``results``: label -> result."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    first = True
+    for label, r in results.items():
+        m = r.ts <= r.t_motion
+        if first:
+            ax.plot(r.h_cmd[m, 1], r.us_static[m], "k--", lw=1.5, label="static $u_s^{st}$")
+            first = False
+        ax.plot(r.h_cmd[m, 1], r.us_dyn[m], lw=1.2, label=f"dynamic $u_s^{{dyn}}$ {label}")
+    ax.axhline(1.15, color="tab:red", lw=0.8, ls=":", label="$u_s$ = 1.15")
+    ax.set_xlabel("commanded $y_H$ [m]")
+    ax.set_ylabel("stability coefficient $u_s$")
+    ax.invert_xaxis()
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def deformation_and_stability(results: dict, path, title: str = "") -> Path:
+    """dy_A(t) and u_s^dyn(t) (the paper's Figs. 6 and 7)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True)
+    for label, r in results.items():
+        a1.plot(r.ts, r.dy[:, 0] * 1e3, lw=1.1, label=label)
+        a2.plot(r.ts, r.us_dyn, lw=1.1, label=label)
+    for r in results.values():
+        a1.axvline(r.t_motion, color="0.6", lw=0.8, ls=":")
+        a2.axvline(r.t_motion, color="0.6", lw=0.8, ls=":")
+        break
+    a1.axhline(0.0, color="k", lw=0.6)
+    a2.axhline(1.0, color="tab:red", lw=0.8, ls=":")
+    a1.set_ylabel(r"$\Delta y_A$ [mm]")
+    a2.set_ylabel("$u_s^{dyn}$")
+    a2.set_xlabel("t [s]")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    a1.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def frame_strip(model, result, path, n_frames: int = 7, title: str = "") -> Path:
+    """Frames of the motion with the trajectories of the mass centres and the overall CG (the paper's Fig. 4)."""
+    p = model.params
+    pts = kin.points(p, result.q.T)
+    masses = np.array([p.m1, p.m2, p.m3, p.m4, p.m5])
+    cx = sum(m * pts[kin.BODY_CENTRES[b]][0] for m, b in zip(masses, kin.BODIES)) / masses.sum()
+    cy = sum(m * pts[kin.BODY_CENTRES[b]][1] for m, b in zip(masses, kin.BODIES)) / masses.sum()
+    fig, ax = plt.subplots(figsize=(7.0, 6.0))
+    ks = np.linspace(0, int(np.searchsorted(result.ts, result.t_motion)), n_frames).astype(int)
+    for j, k in enumerate(ks):
+        shade = str(0.75 - 0.65 * j / max(n_frames - 1, 1))
+        ax.plot([pts[n][0][k] for n in _CHAIN], [pts[n][1][k] for n in _CHAIN], "-o", color=shade, ms=2.5, lw=1.4)
+    for name, label in _CENTRES:
+        ax.plot(pts[name][0], pts[name][1], lw=1.0, label=label)
+    ax.plot(cx, cy, "k-", lw=1.6, label="system CG")
+    ax.plot([p.xA, p.xB], [p.yA, p.yB], "kv", ms=8)
+    ax.axhline(p.yA, color="0.4", lw=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def overlay(results: dict, path, title: str = "") -> Path:
+    """Comparison of motions: u_s^dyn, swing, dy_A and torques against time. ``results``: label -> result."""
+    fig, axes = plt.subplots(2, 2, figsize=(10.5, 6.8), sharex=True)
+    a_us, a_sw, a_dy, a_tau = axes.ravel()
+    for label, r in results.items():
+        line, = a_us.plot(r.ts, r.us_dyn, lw=1.1, label=label)
+        a_sw.plot(r.ts, np.degrees(r.swing), lw=1.1, color=line.get_color())
+        a_dy.plot(r.ts, r.dy[:, 0] * 1e3, lw=1.1, color=line.get_color())
+        a_tau.plot(r.ts, r.tau[:, 0] / 1e3, lw=1.1, color=line.get_color())
+    a_us.axhline(1.0, color="tab:red", lw=0.8, ls=":")
+    a_us.set_ylabel("$u_s^{dyn}$")
+    a_sw.set_ylabel("swing from vertical [deg]")
+    a_dy.set_ylabel(r"$\Delta y_A$ [mm]")
+    a_tau.set_ylabel(r"boom torque $\tau_2$ [kN m]")
+    for a in (a_dy, a_tau):
+        a.set_xlabel("t [s]")
+    for a in axes.ravel():
+        a.grid(alpha=0.3)
+    a_us.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def joints(results: dict, path, title: str = "") -> Path:
+    """Actuated joint angles and rates against time. ``results``: label -> result."""
+    fig, axes = plt.subplots(2, 3, figsize=(11, 5.5), sharex=True)
+    for label, r in results.items():
+        for j in range(3):
+            line, = axes[0, j].plot(r.ts, np.degrees(r.q[:, j + 1]), lw=1.1, label=label)
+            axes[1, j].plot(r.ts, np.degrees(r.qd[:, j + 1]), lw=1.1, color=line.get_color())
+    for j in range(3):
+        axes[0, j].set_ylabel(fr"$\theta_{j + 2}$ [deg]")
+        axes[1, j].set_ylabel(fr"$\dot\theta_{j + 2}$ [deg/s]")
+        axes[1, j].set_xlabel("t [s]")
+    for a in axes.ravel():
+        a.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)

@@ -1,0 +1,211 @@
+"""Problem (scenario) files: what is wanted, validated at the boundary.
+
+A problem is a TOML file in ``problems/``; degrees appear only here and are
+converted to radians on loading. Every key is checked: an unknown key, a
+value of the wrong type or out of range raises ``ProblemError`` naming the
+file, the field and what is allowed.
+
+Layout (all sections but [motion] optional)::
+
+    name = "paper_fig5a"
+    description = "..."
+    [payload]     mass [kg], sling_length [m]
+    [supports]    stiffness [N/m], damping [Ns/m], unilateral (bool)
+    [motion]      x_H, y_H_start, y_H_end [m], phi_deg, duration [s]
+    [initial]     swing_deg, swing_rate_deg_s (from the vertical, counter-clockwise +)
+    [simulation]  t_end [s], rtol, atol, output_rate [Hz], method
+    [parameters]  any other ExcavatorParams field, SI (e.g. m1 = 18000.0)
+    [plan]        options of the optimal-control planner (see swingfree.ocp)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ParameterError, ProblemError, SwingfreeError
+from .model import Excavator
+from .params import ExcavatorParams
+from .simulate import SimulationSettings
+from .trajectories import Quintic, TaskSpaceTrajectory
+
+_NUM = (int, float)
+#: an empty hook (payload mass 0) is modelled as 1 g, which keeps M(q) regular;
+#: the sling's own motion is mass-independent and its load on the machine negligible
+EMPTY_HOOK_MASS = 1e-3
+
+# section -> key -> (types, check, description)
+_SCHEMA: dict[str, dict[str, tuple]] = {
+    "payload": {
+        "mass": (_NUM, lambda v: v >= 0, "payload mass m5 [kg], >= 0"),
+        "sling_length": (_NUM, lambda v: v > 0, "sling length L6x [m], > 0"),
+    },
+    "supports": {
+        "stiffness": (_NUM, lambda v: v > 0, "support stiffness k [N/m], > 0"),
+        "damping": (_NUM, lambda v: v >= 0, "support damping b [Ns/m], >= 0"),
+        "unilateral": (bool, lambda v: True, "true: a support can lift off (default); false: bilateral springs"),
+    },
+    "motion": {
+        "x_H": (_NUM, math.isfinite, "abscissa of the vertical line of H [m]"),
+        "y_H_start": (_NUM, math.isfinite, "start height of H [m]"),
+        "y_H_end": (_NUM, math.isfinite, "end height of H [m]"),
+        "phi_deg": (_NUM, math.isfinite, "absolute bucket angle [deg]"),
+        "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0"),
+    },
+    "initial": {
+        "swing_deg": (_NUM, lambda v: -90 < v < 90, "initial sling angle from the vertical [deg], in (-90, 90)"),
+        "swing_rate_deg_s": (_NUM, math.isfinite, "initial sling angular rate [deg/s]"),
+    },
+    "simulation": {
+        "t_end": (_NUM, lambda v: 0 < v < 1e4, "simulated time [s], > 0 (default duration + 3)"),
+        "rtol": (_NUM, lambda v: 0 < v < 1e-2, "relative tolerance, in (0, 1e-2)"),
+        "atol": (_NUM, lambda v: 0 < v < 1e-2, "absolute tolerance, in (0, 1e-2)"),
+        "output_rate": (_NUM, lambda v: 1 <= v <= 1e4, "output samples per second [Hz], in [1, 1e4]"),
+        "method": (str, lambda v: v in ("DOP853", "RK45", "Radau", "BDF", "LSODA"), "solve_ivp method: DOP853, RK45, Radau, BDF or LSODA"),
+    },
+    "plan": {
+        "mode": (str, lambda v: v in ("paper", "line", "corridor", "free"), "path mode: paper, line, corridor or free"),
+        "dphi_deg": (_NUM, lambda v: 0 <= v <= 90, "bucket angle freedom +-dphi [deg], in [0, 90]"),
+        "corridor_width": (_NUM, lambda v: 0 <= v <= 5, "half width of the corridor around x_H [m], in [0, 5]"),
+        "u_min": (_NUM, lambda v: v > 0, "floor on the dynamic stability coefficient, > 0"),
+        "free_time": (bool, lambda v: True, "minimise the duration instead of fixing it"),
+        "t_f_min": (_NUM, lambda v: v > 0, "lower bound of a free duration [s]"),
+        "t_f_max": (_NUM, lambda v: v > 0, "upper bound of a free duration [s]"),
+        "residual_swing_deg": (_NUM, lambda v: v >= 0, "allowed residual swing with a free duration [deg]"),
+    },
+}
+_TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A validated scenario: the machine, the paper's quintic motion, the initial state and run length."""
+
+    name: str                      #: scenario name
+    description: str               #: free text
+    model: Excavator               #: machine with this scenario's payload and supports
+    x_h: float                     #: abscissa of the vertical line of H [m]
+    y_start: float                 #: start height of H [m]
+    y_end: float                   #: end height of H [m]
+    phi: float                     #: absolute bucket angle [rad]
+    t_f: float                     #: motion duration [s]
+    t_end: float                   #: simulated time [s]
+    initial_swing: float = 0.0     #: sling angle from the vertical at t = 0 [rad]
+    initial_swing_rate: float = 0.0  #: its rate [rad/s]
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    plan: dict = field(default_factory=dict)  #: raw [plan] options (SI, rad), read by the planners
+    source: str | None = None      #: file the problem came from
+
+    @property
+    def trajectory(self) -> TaskSpaceTrajectory:
+        """The paper's motion: H on x = x_H, y_H by the quintic (1), phi constant."""
+        return TaskSpaceTrajectory(self.model.ik_rates, self.x_h, Quintic(self.y_start, self.y_end, self.t_f), self.phi)
+
+
+def _check(where: str, key: str, value, spec) -> None:
+    types, ok, doc = spec
+    if isinstance(value, bool) and types is not bool:
+        raise ProblemError(f"{where}{key} = {value!r}: expected {doc}")
+    if not isinstance(value, types):
+        raise ProblemError(f"{where}{key} = {value!r}: wrong type, expected {doc}")
+    if not ok(value):
+        raise ProblemError(f"{where}{key} = {value!r} is out of range: expected {doc}")
+
+
+def problem_from_dict(data: dict, source: str | None = None) -> Problem:
+    """Validate a problem given as a dictionary (the parsed TOML) and build it."""
+    where0 = f"{source}: " if source else ""
+    for key in data:
+        if key not in _TOP and key not in _SCHEMA and key != "parameters":
+            raise ProblemError(
+                f"{where0}unknown key or section {key!r}; allowed: {sorted(_TOP) + sorted(_SCHEMA) + ['parameters']}"
+            )
+    for key, spec in _TOP.items():
+        if key in data:
+            _check(where0, key, data[key], spec)
+    sections = {}
+    for section, schema in _SCHEMA.items():
+        values = data.get(section, {})
+        if not isinstance(values, dict):
+            raise ProblemError(f"{where0}[{section}] must be a table")
+        for key, value in values.items():
+            if key not in schema:
+                raise ProblemError(f"{where0}unknown key [{section}] {key!r}; allowed: {sorted(schema)}")
+            _check(f"{where0}[{section}] ", key, value, schema[key])
+        sections[section] = values
+    motion = sections["motion"]
+    missing = [k for k in ("x_H", "y_H_start", "y_H_end", "phi_deg", "duration") if k not in motion]
+    if missing:
+        raise ProblemError(f"{where0}[motion] lacks {missing}; required: x_H, y_H_start, y_H_end, phi_deg, duration")
+
+    overrides = dict(data.get("parameters", {}))
+    for key, value in overrides.items():
+        if key not in ExcavatorParams.names():
+            raise ProblemError(f"{where0}unknown key [parameters] {key!r}; allowed: {list(ExcavatorParams.names())}")
+        if isinstance(value, bool) or not isinstance(value, _NUM):
+            raise ProblemError(f"{where0}[parameters] {key} = {value!r}: expected a number ({ExcavatorParams.doc(key)})")
+    payload, supports = sections["payload"], sections["supports"]
+    for src, dst in (("mass", "m5"), ("sling_length", "L6x")):
+        if src in payload:
+            overrides[dst] = float(payload[src])
+    for src, dst in (("stiffness", "k"), ("damping", "b")):
+        if src in supports:
+            overrides[dst] = float(supports[src])
+    if overrides.get("m5", 1.0) == 0.0:
+        overrides["m5"] = EMPTY_HOOK_MASS
+    try:
+        params = ExcavatorParams.paper(**{k: float(v) for k, v in overrides.items()})
+    except ParameterError as exc:
+        raise ProblemError(f"{where0}{exc}") from exc
+
+    sim = sections["simulation"]
+    t_f = float(motion["duration"])
+    t_end = float(sim.get("t_end", t_f + 3.0))
+    settings = SimulationSettings(
+        method=sim.get("method", "DOP853"),
+        rtol=float(sim.get("rtol", SimulationSettings.rtol)),
+        atol=float(sim.get("atol", SimulationSettings.atol)),
+        output_rate=float(sim.get("output_rate", SimulationSettings.output_rate)),
+        unilateral=bool(supports.get("unilateral", True)),
+    )
+    plan = dict(sections["plan"])
+    if "dphi_deg" in plan:
+        plan["dphi"] = math.radians(plan.pop("dphi_deg"))
+    if "residual_swing_deg" in plan:
+        plan["residual_swing"] = math.radians(plan.pop("residual_swing_deg"))
+    model = Excavator.from_params(params)
+    problem = Problem(
+        name=data.get("name", Path(source).stem if source else "problem"),
+        description=data.get("description", ""),
+        model=model,
+        x_h=float(motion["x_H"]), y_start=float(motion["y_H_start"]), y_end=float(motion["y_H_end"]),
+        phi=math.radians(motion["phi_deg"]), t_f=t_f, t_end=t_end,
+        initial_swing=math.radians(sections["initial"].get("swing_deg", 0.0)),
+        initial_swing_rate=math.radians(sections["initial"].get("swing_rate_deg_s", 0.0)),
+        simulation=settings, plan=plan, source=source,
+    )
+    # reachability of both ends and of the path between them: fail now, with the point named
+    ys = np.linspace(problem.y_start, problem.y_end, 41)
+    try:
+        model.inverse_kinematics(problem.x_h, ys, problem.phi)
+    except SwingfreeError as exc:
+        raise ProblemError(f"{where0}[motion] {exc}") from exc
+    return problem
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and validate a problem file (TOML)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ProblemError(f"cannot read problem file {path}: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(f"{path}: not valid TOML: {exc}") from exc
+    return problem_from_dict(data, source=str(path))

@@ -1,0 +1,183 @@
+"""Prescribed motions of the actuated joints theta2..theta4.
+
+A trajectory answers ``evaluate(ts) -> (qa, qad, qadd)``, each of shape
+(N, 3) [rad, rad/s, rad/s^2], and holds still after ``t_motion``. Those with
+a closed form also give ``symbolic(t)``, CasADi expressions the simulator
+fuses into one compiled right-hand side.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import scipy.interpolate
+
+from .errors import TrajectoryError
+
+PLAN_COLUMNS = (
+    "t", "theta2", "theta3", "theta4",
+    "theta2_d", "theta3_d", "theta4_d",
+    "theta2_dd", "theta3_dd", "theta4_dd",
+)
+
+
+@dataclass(frozen=True)
+class Quintic:
+    """Rest-to-rest fifth-order polynomial (1) from ``y_s`` to ``y_f`` in ``t_f`` seconds.
+
+    Zero velocity and acceleration at both ends; constant outside [0, t_f].
+    Works for lowering (y_f < y_s) and raising (y_f > y_s).
+    """
+
+    y_s: float  #: start value
+    y_f: float  #: end value
+    t_f: float  #: duration [s], > 0
+
+    def __post_init__(self):
+        if not (self.t_f > 0 and math.isfinite(self.t_f)):
+            raise TrajectoryError(f"quintic duration t_f must be > 0 s, got {self.t_f!r}")
+
+    def _tau(self, t, lib):
+        return lib.fmin(lib.fmax(t / self.t_f, 0.0), 1.0)
+
+    def values(self, t, lib=np):
+        """(y, y_d, y_dd) at times t (numpy arrays, or CasADi with ``lib=casadi``)."""
+        if lib is np:
+            tau = np.clip(np.asarray(t, dtype=float) / self.t_f, 0.0, 1.0)
+        else:
+            tau = self._tau(t, lib)
+        dy = self.y_f - self.y_s
+        y = self.y_s + dy * tau**3 * (6 * tau**2 - 15 * tau + 10)
+        yd = dy / self.t_f * 30 * tau**2 * (1 - tau) ** 2
+        ydd = dy / self.t_f**2 * 60 * tau * (1 - tau) * (1 - 2 * tau)
+        return y, yd, ydd
+
+
+class TaskSpaceTrajectory:
+    """H moves on a vertical line x_H = const with constant bucket angle phi, y_H(t) a ``Quintic``.
+
+    The joint angles and their rates come from the analytic IK and its task
+    Jacobian (``kinematics.ik_rates_function``) in the undeformed base frame.
+
+    Parameters
+    ----------
+    ik_rates : casadi.Function
+        ``model.ik_rates`` of the machine.
+    x_h : float
+        Abscissa of the vertical line [m].
+    profile : Quintic
+        y_H(t) [m].
+    phi : float
+        Absolute bucket angle [rad].
+    """
+
+    def __init__(self, ik_rates: ca.Function, x_h: float, profile: Quintic, phi: float):
+        self.x_h = float(x_h)
+        self.profile = profile
+        self.phi = float(phi)
+        self.t_motion = profile.t_f
+        self.breakpoints = (0.0, profile.t_f)
+        t = ca.SX.sym("t")
+        y, yd, ydd = profile.values(t, ca)
+        qa, qad, qadd = ik_rates(ca.vertcat(self.x_h, y, self.phi), ca.vertcat(0, yd, 0), ca.vertcat(0, ydd, 0))
+        self._sym = (t, qa, qad, qadd)
+        self._fn = ca.Function("trajectory", [t], [qa, qad, qadd])
+
+    def symbolic(self, t):
+        """(qa, qad, qadd) as CasADi expressions of a scalar symbol ``t``."""
+        return self._fn(t)
+
+    def evaluate(self, ts):
+        """Joint samples (qa, qad, qadd), each shape (N, 3), at times ``ts`` (N,) [s]."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        return tuple(np.asarray(v, dtype=float).T for v in self._fn(ts[None, :]))
+
+    def task(self, ts):
+        """Cutting-edge height (y_H, y_H_d, y_H_dd), each shape (N,), at times ``ts``."""
+        return self.profile.values(np.asarray(ts, dtype=float))
+
+
+class SampledTrajectory:
+    """Joint trajectory from samples of q, qd, qdd, interpolated by quintic Hermite pieces.
+
+    Consistent derivatives between samples (scipy ``BPoly.from_derivatives``);
+    the joints hold the last sample after ``ts[-1]``.
+
+    Parameters
+    ----------
+    ts : array, shape (N,)
+        Strictly increasing times [s], N >= 2.
+    qa, qad, qadd : arrays, shape (N, 3)
+        theta2..theta4 [rad] and their rates.
+    """
+
+    def __init__(self, ts, qa, qad, qadd):
+        ts = np.asarray(ts, dtype=float)
+        arrays = [np.asarray(a, dtype=float) for a in (qa, qad, qadd)]
+        if ts.ndim != 1 or ts.size < 2:
+            raise TrajectoryError(f"trajectory needs at least 2 samples, got {ts.size}")
+        if not np.all(np.diff(ts) > 0):
+            i = int(np.flatnonzero(np.diff(ts) <= 0)[0])
+            raise TrajectoryError(f"trajectory times must increase strictly; t[{i}]={ts[i]} >= t[{i + 1}]={ts[i + 1]}")
+        for name, a in zip(("q", "qd", "qdd"), arrays):
+            if a.shape != (ts.size, 3):
+                raise TrajectoryError(f"trajectory {name} must have shape ({ts.size}, 3), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise TrajectoryError(f"trajectory {name} contains NaN or infinite values")
+        if not np.all(np.isfinite(ts)):
+            raise TrajectoryError("trajectory times contain NaN or infinite values")
+        self.ts = ts
+        self.t_motion = float(ts[-1])
+        self.breakpoints = (float(ts[0]), float(ts[-1]))
+        y = np.stack(arrays, axis=1)  # (N, 3 derivatives, 3 joints)
+        self._poly = scipy.interpolate.BPoly.from_derivatives(ts, y, extrapolate=False)
+        self._dpoly = self._poly.derivative()
+        self._ddpoly = self._dpoly.derivative()
+        self._first = arrays[0][0]
+        self._last = arrays[0][-1]
+
+    def symbolic(self, t):
+        return None
+
+    def evaluate(self, ts):
+        """Joint samples (qa, qad, qadd), each shape (N, 3), at times ``ts`` (N,) [s]."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        tc = np.clip(ts, self.ts[0], self.ts[-1])
+        qa = self._poly(tc)
+        qad = self._dpoly(tc)
+        qadd = self._ddpoly(tc)
+        outside = (ts < self.ts[0]) | (ts > self.ts[-1])
+        qad[outside] = 0.0
+        qadd[outside] = 0.0
+        return qa, qad, qadd
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> "SampledTrajectory":
+        """Read a plan CSV with columns ``PLAN_COLUMNS`` (radians, SI)."""
+        path = Path(path)
+        try:
+            with path.open(newline="") as fh:
+                rows = list(csv.DictReader(fh))
+        except OSError as exc:
+            raise TrajectoryError(f"cannot read trajectory file {path}: {exc.strerror}") from exc
+        if not rows:
+            raise TrajectoryError(f"trajectory file {path} has no data rows")
+        missing = [c for c in PLAN_COLUMNS if c not in rows[0]]
+        if missing:
+            raise TrajectoryError(f"trajectory file {path} lacks column(s) {missing}; required: {list(PLAN_COLUMNS)}")
+        try:
+            data = np.array([[float(r[c]) for c in PLAN_COLUMNS] for r in rows])
+        except (TypeError, ValueError) as exc:
+            raise TrajectoryError(f"trajectory file {path}: non-numeric value ({exc})") from exc
+        return cls(data[:, 0], data[:, 1:4], data[:, 4:7], data[:, 7:10])
+
+
+def to_table(trajectory, ts) -> np.ndarray:
+    """Samples of ``trajectory`` at ``ts`` as a (N, 10) array in ``PLAN_COLUMNS`` order."""
+    qa, qad, qadd = trajectory.evaluate(ts)
+    return np.column_stack([np.asarray(ts, dtype=float), qa, qad, qadd])
