@@ -124,3 +124,24 @@ def mass_centre_accelerations(sym: SymbolicModel) -> dict:
 def angular_accelerations(sym: SymbolicModel) -> dict:
     """Body -> absolute angular acceleration (rotating bodies), in qd, qdd."""
     return {body: ca.jtimes(w, sym.qd, sym.qdd) for body, w in sym.omegas.items()}
+
+
+def inverse_dynamics(p, sym: SymbolicModel) -> ca.SX:
+    """M(q) qdd + V(q, qd) + G(q) by the d'Alembert (Kane) form, shape (n,), in q, qd, qdd.
+
+    Q_j = sum_i m_i (a_i + g e_y) . d r_i / d q_j + sum_i J_i alpha_i d omega_i / d qd_j,
+    identical to the Lagrangian left side (15) but an order of magnitude cheaper
+    to evaluate and differentiate, since it reuses the mass-centre accelerations.
+    """
+    acc = mass_centre_accelerations(sym)
+    alpha = angular_accelerations(sym)
+    masses = {"base": p.m1, "boom": p.m2, "stick": p.m3, "bucket": p.m4, "payload": p.m5}
+    inertias = {"base": p.J1, "boom": p.J2, "stick": p.J3, "bucket": p.J4}
+    gvec = ca.vertcat(0.0, p.g)
+    total = 0.0
+    for body, c in sym.centres.items():
+        jac = ca.jacobian(ca.vertcat(*c), sym.q)
+        total += jac.T @ (masses[body] * (acc[body] + gvec))
+    for body, w in sym.omegas.items():
+        total += ca.jacobian(w, sym.qd).T * (inertias[body] * alpha[body])
+    return total

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -41,6 +42,89 @@ def _out(dm, single: bool) -> np.ndarray:
     a = np.asarray(dm, dtype=float)
     return a[:, 0] if single else a.T
 
+#: parameters a scenario changes (payload mass, sling length, support stiffness and damping);
+#: ``Excavator.parametric`` takes them as a symbolic input so one NLP serves many scenarios
+SCENARIO_PARAMS = ("m5", "L6x", "k", "b")
+
+
+def _bind(fn: ca.Function, values) -> ca.Function:
+    """``fn`` with its last input (the scenario parameters) fixed to ``values``."""
+    args = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in() - 1)]
+    outs = fn.call(args + [ca.DM(values)])
+    return ca.Function(fn.name(), args, outs, fn.name_in()[:-1], fn.name_out())
+
+
+def build_functions(params: ExcavatorParams) -> dict[str, ca.Function]:
+    """Every model Function, each with the scenario parameters ``sp`` (SCENARIO_PARAMS) as last input."""
+    sp = ca.SX.sym("sp", len(SCENARIO_PARAMS))
+    p = SimpleNamespace(**{n: getattr(params, n) for n in params.names()})
+    for i, name in enumerate(SCENARIO_PARAMS):
+        setattr(p, name, sp[i])
+    sym = dyn.build_symbolic(p)
+    q, qd, qdd = sym.q, sym.qd, sym.qdd
+    h = sym.V + sym.G
+    f_raw = dyn.support_force_raw(p, sym)
+    gap = dyn.contact_gap(p, sym)
+    fn = {}
+
+    def add(name, inputs, outputs, names_in=None, names_out=None):
+        names_in = (names_in or [f"i{k}" for k in range(len(inputs))]) + ["sp"]
+        names_out = names_out or [f"o{k}" for k in range(len(outputs))]
+        fn[name] = ca.Function(name, inputs + [sp], outputs, names_in, names_out)
+        return fn[name]
+
+    add("mass_matrix", [q], [sym.M], ["q"])
+    add("bias", [q, qd], [h], ["q", "qd"])
+    add("support_forces", [q, qd], [f_raw, gap, sym.dy, sym.dyd], ["q", "qd"], ["f_raw", "gap", "dy", "dyd"])
+    add("support_jacobian", [q], [sym.Js], ["q"])
+    pk = 0.5 * p.k * ca.sumsqr(sym.dy)
+    add("energy", [q, qd], [sym.T + sym.PG + pk], ["q", "qd"])
+    moments = body_moments(p, sym)
+    m_res, m_ov = restoring_overturning(moments)
+    stab = add("stability", [q, qd, qdd], [m_res / m_ov, m_res, m_ov, moments], ["q", "qd", "qdd"],
+               ["us", "m_res", "m_ov", "moments"])
+    gen = add("generalized_forces", [q, qd, qdd], [sym.M @ qdd + h], ["q", "qd", "qdd"])
+    add("inverse_dynamics", [q, qd, qdd], [ca.cse(dyn.inverse_dynamics(p, sym))], ["q", "qd", "qdd"])
+
+    # Passive/actuated split (16)-(17) with support forces selected by a contact mode.
+    xp = ca.SX.sym("xp", 6)            # [theta1, theta5, s, theta1_d, theta5_d, s_d]
+    qa = ca.SX.sym("qa", 3)
+    qad = ca.SX.sym("qad", 3)
+    qadd = ca.SX.sym("qadd", 3)
+    mode = ca.SX.sym("mode", 2)        # 1 = support carries load, 0 = free
+    fq = ca.vertcat(xp[0], qa, xp[1], xp[2])
+    fqd = ca.vertcat(xp[3], qad, xp[4], xp[5])
+    M_ = fn["mass_matrix"](fq, sp)
+    f_raw_, gap_, dy_, dyd_ = fn["support_forces"](fq, fqd, sp)
+    f_sup = mode * f_raw_
+    gen_sup = -(fn["support_jacobian"](fq, sp).T @ f_sup)
+    rhs_I = gen_sup[_I] - fn["bias"](fq, fqd, sp)[_I] - M_[_I, _II] @ qadd
+    qdd_I = ca.solve(M_[_I, _I], rhs_I)
+    xp_dot = ca.vertcat(xp[3:6], qdd_I)
+    fqdd = ca.vertcat(qdd_I[0], qadd, qdd_I[1], qdd_I[2])
+    dydd = ca.Function("dydd", [q, qd, qdd, sp], [ca.jtimes(sym.dyd, q, qd) + ca.jtimes(sym.dyd, qd, qdd)])
+    force_rate = p.k * dyd_ + p.b * dydd(fq, fqd, fqdd, sp)
+    tau_ = gen(fq, fqd, fqdd, sp)[_II]
+    us_, mres_, mov_, mom_ = stab(fq, fqd, fqdd, sp)
+    names_in = ["xp", "qa", "qad", "qadd", "mode"]
+    args = [xp, qa, qad, qadd, mode]
+    add("passive_rhs", args, [xp_dot], names_in, ["xp_dot"])
+    add("passive_gaps", args, [gap_, dy_, dyd_, force_rate], names_in, ["gap", "dy", "dyd", "force_rate"])
+    add("passive_outputs", args, [qdd_I, tau_, us_, mres_, mov_, mom_, -f_sup, dy_, gap_], names_in,
+        ["qdd_passive", "tau", "us_dyn", "m_res", "m_ov", "moments", "normal_forces", "dy", "gap"])
+
+    # Static stability (paper's u_s^st): undeformed base, payload vertical, at rest.
+    q_st = ca.vertcat(0.0, qa, kin.theta5_vertical(p, ca.vertcat(0.0, qa)), 0.0)
+    zero = ca.DM.zeros(6)
+    add("static_stability", [qa], [stab(q_st, zero, zero, sp)[0]], ["qa"])
+
+    # Equilibrium: gradient of P = P_G + P_k in z = [theta1, theta5, s] for fixed qa.
+    z = ca.SX.sym("z", 3)
+    pot = ca.Function("potential", [q, sp], [sym.PG + pk])(ca.vertcat(z[0], qa, z[1], z[2]), sp)
+    grad = ca.gradient(pot, z)
+    add("equilibrium", [z, qa], [grad, ca.jacobian(grad, z)], ["z", "qa"])
+    return fn
+
 
 class Excavator:
     """Planar 6-DOF excavator with spring-damper supports and a swinging point-mass payload.
@@ -59,68 +143,15 @@ class Excavator:
 
     def __init__(self, params: ExcavatorParams):
         self.params = params
-        p = params
-        sym = dyn.build_symbolic(p)
-        self.symbolic = sym
-        q, qd, qdd = sym.q, sym.qd, sym.qdd
-        h = sym.V + sym.G
-        f_raw = dyn.support_force_raw(p, sym)
-        gap = dyn.contact_gap(p, sym)
-        self._mass = ca.Function("mass_matrix", [q], [sym.M])
-        self._bias = ca.Function("bias", [q, qd], [h])
-        self._support = ca.Function("support_forces", [q, qd], [f_raw, gap, sym.dy, sym.dyd])
-        self._js = ca.Function("support_jacobian", [q], [sym.Js])
-        pk = 0.5 * p.k * ca.sumsqr(sym.dy)
-        self._energy = ca.Function("energy", [q, qd], [sym.T + sym.PG + pk])
-        moments = body_moments(p, sym)
-        m_res, m_ov = restoring_overturning(moments)
-        self._stab = ca.Function("stability", [q, qd, qdd], [m_res / m_ov, m_res, m_ov, moments])
-        self._generalized = ca.Function("generalized_forces", [q, qd, qdd], [sym.M @ qdd + h])
-
-        # Passive/actuated split (16)-(17) with support forces selected by a contact mode.
-        xp = ca.SX.sym("xp", 6)            # [theta1, theta5, s, theta1_d, theta5_d, s_d]
-        qa = ca.SX.sym("qa", 3)
-        qad = ca.SX.sym("qad", 3)
-        qadd = ca.SX.sym("qadd", 3)
-        mode = ca.SX.sym("mode", 2)        # 1 = support carries load, 0 = free
-        fq = ca.vertcat(xp[0], qa, xp[1], xp[2])
-        fqd = ca.vertcat(xp[3], qad, xp[4], xp[5])
-        M_ = self._mass(fq)
-        f_raw_, gap_, dy_, dyd_ = self._support(fq, fqd)
-        f_sup = mode * f_raw_
-        gen_sup = -(self._js(fq).T @ f_sup)
-        rhs_I = gen_sup[_I] - self._bias(fq, fqd)[_I] - M_[_I, _II] @ qadd
-        qdd_I = ca.solve(M_[_I, _I], rhs_I)
-        xp_dot = ca.vertcat(xp[3:6], qdd_I)
-        fqdd = ca.vertcat(qdd_I[0], qadd, qdd_I[1], qdd_I[2])
-        dydd = ca.Function("dydd", [q, qd, qdd], [ca.jtimes(sym.dyd, q, qd) + ca.jtimes(sym.dyd, qd, qdd)])
-        force_rate = p.k * dyd_ + p.b * dydd(fq, fqd, fqdd)
-        tau_ = self._generalized(fq, fqd, fqdd)[_II]
-        us_, mres_, mov_, mom_ = self._stab(fq, fqd, fqdd)
-        names_in = ["xp", "qa", "qad", "qadd", "mode"]
-        args = [xp, qa, qad, qadd, mode]
-        self.passive_rhs = ca.Function("passive_rhs", args, [xp_dot], names_in, ["xp_dot"])
-        self.passive_gaps = ca.Function(
-            "passive_gaps", args, [gap_, dy_, dyd_, force_rate], names_in, ["gap", "dy", "dyd", "force_rate"]
-        )
-        self.passive_outputs = ca.Function(
-            "passive_outputs", args,
-            [qdd_I, tau_, us_, mres_, mov_, mom_, -f_sup, dy_, gap_],
-            names_in,
-            ["qdd_passive", "tau", "us_dyn", "m_res", "m_ov", "moments", "normal_forces", "dy", "gap"],
-        )
-
-        # Static stability (paper's u_s^st): undeformed base, payload vertical, at rest.
-        q_st = ca.vertcat(0.0, qa, kin.theta5_vertical(p, ca.vertcat(0.0, qa)), 0.0)
-        zero = ca.DM.zeros(6)
-        self._static = ca.Function("static_stability", [qa], [self._stab(q_st, zero, zero)[0]])
-
-        # Equilibrium: gradient of P = P_G + P_k in z = [theta1, theta5, s] for fixed qa.
-        z = ca.SX.sym("z", 3)
-        pot = ca.Function("potential", [q], [sym.PG + pk])(ca.vertcat(z[0], qa, z[1], z[2]))
-        grad = ca.gradient(pot, z)
-        self._eq = ca.Function("equilibrium_residual", [z, qa], [grad, ca.jacobian(grad, z)])
-        self.ik_rates = kin.ik_rates_function(p)
+        #: the same Functions with the scenario parameters SCENARIO_PARAMS as a last input ``sp``
+        self.parametric = build_functions(params)
+        self.scenario_values = np.array([getattr(params, n) for n in SCENARIO_PARAMS])
+        f = {name: _bind(fn, self.scenario_values) for name, fn in self.parametric.items()}
+        self._mass, self._bias, self._support = f["mass_matrix"], f["bias"], f["support_forces"]
+        self._js, self._energy, self._stab = f["support_jacobian"], f["energy"], f["stability"]
+        self._generalized, self._static, self._eq = f["generalized_forces"], f["static_stability"], f["equilibrium"]
+        self.passive_rhs, self.passive_gaps, self.passive_outputs = f["passive_rhs"], f["passive_gaps"], f["passive_outputs"]
+        self.ik_rates = kin.ik_rates_function(params)
 
     # ------------------------------------------------------------------ construction
     @classmethod

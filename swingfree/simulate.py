@@ -187,7 +187,7 @@ def _segment_events(dynamics: _Dynamics, mode):
 
 def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
              x0=None, initial_swing: float = 0.0, initial_swing_rate: float = 0.0,
-             settings: SimulationSettings | None = None) -> SimulationResult:
+             settings: SimulationSettings | None = None, t0: float = 0.0) -> SimulationResult:
     """Simulate the excavator for a prescribed motion of theta2..theta4.
 
     Call as ``simulate(problem)`` with a ``problem.Problem``, or as
@@ -198,7 +198,7 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
     model_or_problem : Excavator or Problem
     trajectory : object with ``evaluate(ts)`` (and optionally ``symbolic(t)``), ``t_motion``, ``breakpoints``
     t_end : float
-        Simulated time [s]; the simulation starts at t = 0.
+        End time [s] of the simulation, which starts at ``t0`` (default 0).
     x0 : array (6,), optional
         Passive state [theta1, theta5, s, rates]; default: equilibrium at the
         trajectory's start with the payload deflected by ``initial_swing`` [rad]
@@ -216,15 +216,15 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
                         initial_swing_rate=problem.initial_swing_rate, settings=settings or problem.simulation)
     model: Excavator = model_or_problem
     settings = settings or SimulationSettings()
-    if t_end is None or not t_end > 0:
-        raise SimulationError(f"t_end must be > 0 s, got {t_end!r}")
+    if t_end is None or not t_end > t0:
+        raise SimulationError(f"t_end must be > t0 = {t0} s, got {t_end!r}")
     dynamics = _Dynamics(model, trajectory)
     if x0 is None:
-        qa0 = trajectory.evaluate([0.0])[0][0]
+        qa0 = trajectory.evaluate([t0])[0][0]
         x0 = initial_state(model, qa0, initial_swing, initial_swing_rate)
     x = np.asarray(x0, dtype=float).copy()
-    t = 0.0
-    bounds = sorted({b for b in trajectory.breakpoints if 0.0 < b < t_end} | {float(t_end)})
+    t = float(t0)
+    bounds = sorted({b for b in trajectory.breakpoints if t0 < b < t_end} | {float(t_end)})
     mode = dynamics.decide_mode(t, x, np.ones(2)) if settings.unilateral else np.ones(2)
     pieces = []     # (t0, t1, dense solution, mode)
     events: list[ContactEvent] = []
@@ -263,12 +263,12 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
                         events.append(ContactEvent(t_new, name, "engage" if dy[i] < -1e-9 else "touchdown"))
         t = t_new
     events.sort(key=lambda e: e.t)
-    return _assemble(model, trajectory, pieces, float(t_end), settings, events, n_rhs)
+    return _assemble(model, trajectory, pieces, float(t0), float(t_end), settings, events, n_rhs)
 
 
-def _assemble(model, trajectory, pieces, t_end, settings, events, n_rhs) -> SimulationResult:
-    n = int(math.floor(t_end * settings.output_rate + 1e-9)) + 1
-    ts = np.linspace(0.0, (n - 1) / settings.output_rate, n)
+def _assemble(model, trajectory, pieces, t0, t_end, settings, events, n_rhs) -> SimulationResult:
+    n = int(math.floor((t_end - t0) * settings.output_rate + 1e-9)) + 1
+    ts = t0 + np.arange(n) / settings.output_rate
     if ts[-1] < t_end - 1e-12:
         ts = np.append(ts, t_end)
     xs = np.empty((ts.size, 6))

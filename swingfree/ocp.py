@@ -1,0 +1,713 @@
+"""Swing-free, tip-safe motion planning by direct collocation on the full 6-DOF model.
+
+Problem, transcription and solution are separate, as in rockit:
+
+- ``PlanRequest`` says what is wanted (start state, end pose, duration, path
+  mode, limits, stability floor); ``PlanRequest.from_problem`` reads a scenario.
+- ``DirectCollocation(N, degree, scheme)`` says how it is transcribed.
+- ``Planner(model, settings).plan(request) -> PlanResult``; the result samples
+  itself on any grid (``result.sample(ts)``) and is always re-simulated on the
+  unilateral model before it is called a success.
+
+Formulation. The actuated motion is written in task space: the pose
+p = [x_H, y_H, phi] of the cutting edge (undeformed base frame), with p, p_d,
+p_dd as states and the jerk as control, so the joint angles and rates follow
+exactly from the analytic IK (``kinematics.ik_rates_function``). The passive
+coordinates theta1, theta5, s obey the split (16) with bilateral supports; the
+constraints N_A, N_B >= 0 and dy_A, dy_B <= 0 at every collocation point keep
+that model valid. The objective is lexicographic in spirit:
+
+1. maximise z, the minimum of u_s^dyn (M_res - z M_ov >= 0 at every collocation
+   point, with a smooth max splitting each body's moment), capped at the
+   *stability ceiling* (u_s at rest in the end pose, which no motion can beat);
+2. minimise the swing: the mean of psi^2 + (psi_d / omega)^2, psi the sling
+   angle from the vertical, omega = sqrt(g / L);
+3. a small jerk term.
+
+The end requires the whole machine at rest in equilibrium (task rates zero,
+passive rates and accelerations zero), so no residual swing or rocking is left.
+The NLP is built once per model geometry and settings; the payload mass, sling
+length, k and b are NLP parameters, and the start state, end pose, duration,
+mode widths and floor enter through bounds, so re-planning never rebuilds.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from . import kinematics as kin
+from .errors import SwingfreeError
+from .metrics import summarize
+from .model import SCENARIO_PARAMS, Excavator
+from .simulate import SimulationSettings, initial_state, simulate
+from .stability import restoring_overturning
+
+NX = 15  #: state: p (3), p_d (3), p_dd (3), passive xp (6)
+NU = 3   #: control: task jerk
+#: scale of each state (decision variables are state / scale)
+_X_SCALE = np.array([1, 1, 1, 1, 1, 1, 1, 1, 1, 0.01, 0.1, 0.01, 0.05, 0.2, 0.05])
+#: scale of the passive accelerations (algebraic variables)
+_A_SCALE = np.array([0.2, 1.0, 0.2])
+
+
+class PathMode(str, enum.Enum):
+    """Freedom of the cutting edge H between the given start and end poses."""
+
+    PAPER = "paper"        #: H on the vertical line, phi constant: only the timing is free
+    LINE = "line"          #: H on the vertical line, phi within +-dphi
+    CORRIDOR = "corridor"  #: |x_H - x_line| <= width, phi within +-dphi
+    FREE = "free"          #: end poses and limits only
+
+
+class PlanStatus(str, enum.Enum):
+    """Outcome of a plan; anything but SUCCESS comes with a message and a suggestion."""
+
+    SUCCESS = "success"
+    INFEASIBLE = "infeasible"                   #: the NLP has no feasible point
+    ITERATION_LIMIT = "iteration_limit"         #: the solver stopped at max_iter
+    SOLVER_ERROR = "solver_error"               #: the solver failed otherwise
+    RESIM_MISMATCH = "resimulation_mismatch"    #: re-simulation disagrees with the prediction
+    RESIM_VIOLATION = "resimulation_violation"  #: re-simulation breaks a constraint (lift-off, floor)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Motion limits; defaults suit the paper's 25-t machine."""
+
+    task_speed: float = 2.0              #: |x_H_d|, |y_H_d| [m/s]
+    task_accel: float = 3.0              #: |x_H_dd|, |y_H_dd| [m/s^2]
+    task_jerk: float = 5.0               #: |x_H_ddd|, |y_H_ddd| [m/s^3]
+    phi_speed: float = 0.3               #: |phi_d| [rad/s]
+    phi_accel: float = 0.5               #: |phi_dd| [rad/s^2]
+    phi_jerk: float = 1.0                #: |phi_ddd| [rad/s^3]
+    joint_speed: float = 0.8             #: |theta2..4_d| [rad/s]
+    torque: tuple = (1.5e6, 6.0e5, 2.0e5)  #: |tau2|, |tau3|, |tau4| [N m]
+    reach_margin: float = 0.05           #: keep |EG| this far inside the boom+stick annulus [m]
+
+
+@dataclass(frozen=True)
+class DirectCollocation:
+    """How the continuous problem is transcribed."""
+
+    N: int = 60               #: number of intervals
+    degree: int = 3           #: collocation polynomial degree (>= 3 keeps the task states exactly cubic)
+    scheme: str = "radau"     #: "radau" or "legendre"
+
+    def __post_init__(self):
+        if self.N < 2 or self.degree < 3 or self.scheme not in ("radau", "legendre"):
+            raise SwingfreeError(f"DirectCollocation needs N >= 2, degree >= 3, scheme radau|legendre; got {self}")
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Algorithm options of the planner."""
+
+    transcription: DirectCollocation = field(default_factory=DirectCollocation)  #: grid and scheme
+    solver: str = "ipopt"             #: NLP solver plugin of CasADi
+    linear_solver: str = "mumps"      #: IPOPT's linear solver
+    max_iter: int = 400               #: solver iteration limit
+    tol: float = 1e-6                 #: solver tolerance
+    w_stability: float = 100.0        #: weight of -z
+    w_swing: float = 1.0              #: weight of the mean squared swing [1/rad^2]
+    w_jerk: float = 1e-2              #: weight of the mean squared normalised jerk
+    w_time: float = 1.0               #: weight of t_f [1/s] when the duration is free
+    smoothing: float = 100.0          #: smooth-max width of the body moments [N m]
+    resim_us_tol: float = 0.005       #: allowed |predicted - re-simulated| min u_s
+    resim_rest: float = 3.0           #: rest simulated after t_f [s]
+    limits: Limits = field(default_factory=Limits)  #: motion limits
+    print_level: int = 0              #: IPOPT print level
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What is wanted: from a start state to an end pose at rest."""
+
+    start_pose: tuple                 #: (x_H, y_H, phi) at t = 0 [m, m, rad]
+    end_pose: tuple                   #: (x_H, y_H, phi) at t_f
+    t_f: float                        #: duration [s] (initial guess when free_time)
+    mode: PathMode = PathMode.LINE    #: path freedom
+    dphi: float = math.radians(20.0)  #: bucket angle freedom in line/corridor/free [rad]
+    corridor_width: float = 0.5       #: half width of the corridor [m]
+    u_min: float | None = None        #: floor on u_s^dyn (None: no floor)
+    free_time: bool = False           #: minimise the duration
+    t_f_bounds: tuple = (1.0, 60.0)   #: bounds of a free duration [s]
+    initial_swing: float = 0.0        #: sling angle from the vertical at t = 0 [rad]
+    initial_swing_rate: float = 0.0   #: its rate [rad/s]
+    x0: tuple | None = None           #: measured start state (15,) [p, p_d, p_dd, xp]; overrides the above
+    name: str = "plan"                #: label
+
+    @classmethod
+    def from_problem(cls, problem, mode: str | None = None, free_time: bool | None = None, **changes) -> "PlanRequest":
+        """The request of a problem file: its quintic's start and end, duration and [plan] options."""
+        plan = problem.plan
+        req = cls(
+            start_pose=(problem.x_h, problem.y_start, problem.phi),
+            end_pose=(problem.x_h, problem.y_end, problem.phi),
+            t_f=problem.t_f,
+            mode=PathMode(mode or plan.get("mode", "line")),
+            dphi=plan.get("dphi", math.radians(20.0)),
+            corridor_width=plan.get("corridor_width", 0.5),
+            u_min=plan.get("u_min"),
+            free_time=plan.get("free_time", False) if free_time is None else free_time,
+            t_f_bounds=(plan.get("t_f_min", 1.0), plan.get("t_f_max", 60.0)),
+            initial_swing=problem.initial_swing,
+            initial_swing_rate=problem.initial_swing_rate,
+            name=problem.name,
+        )
+        return replace(req, **changes)
+
+
+@dataclass
+class PlanResult:
+    """A plan: status, the collocation solution and its re-simulation.
+
+    Arrays: ``xs`` shape (N + 1, 15) states at the interval starts, ``us``
+    shape (N, 3) task jerk per interval, ``t0`` the plan's time origin.
+    """
+
+    status: PlanStatus
+    message: str
+    suggestion: str
+    request: PlanRequest
+    t0: float
+    t_f: float
+    xs: np.ndarray
+    us: np.ndarray
+    z: float
+    ceiling: float
+    predicted: dict
+    solver: dict
+    resim: object = None
+    resim_summary: dict = field(default_factory=dict)
+    binding: str = ""
+    _ik_rates: object = None
+
+    @property
+    def success(self) -> bool:
+        return self.status is PlanStatus.SUCCESS
+
+    def task(self, ts):
+        """Task pose, rate and acceleration (p, p_d, p_dd), each (N, 3), at absolute times ``ts`` [s].
+
+        Exact: with piecewise-constant jerk the task states are piecewise cubic,
+        which the collocation polynomials (degree >= 3) represent exactly.
+        Before t0 and after t0 + t_f the pose holds its end value at rest.
+        """
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        n = self.us.shape[0]
+        h = self.t_f / n
+        tau = np.clip(ts - self.t0, 0.0, self.t_f)
+        k = np.minimum((tau / h).astype(int), n - 1)
+        s = (tau - k * h)[:, None]
+        x = self.xs[k]
+        u = self.us[k]
+        p0, v0, a0 = x[:, 0:3], x[:, 3:6], x[:, 6:9]
+        p = p0 + v0 * s + a0 * s**2 / 2 + u * s**3 / 6
+        v = v0 + a0 * s + u * s**2 / 2
+        a = a0 + u * s
+        outside = (ts < self.t0) | (ts > self.t0 + self.t_f)
+        v[outside] = 0.0
+        a[outside] = 0.0
+        return p, v, a
+
+    def sample(self, ts):
+        """Actuated joints (q, q_d, q_dd), each shape (N, 3) [rad, rad/s, rad/s^2], at absolute times ``ts``."""
+        p, v, a = self.task(ts)
+        out = self._ik_rates(p.T, v.T, a.T)
+        return tuple(np.asarray(o, dtype=float).T for o in out)
+
+    def trajectory(self) -> "PlanTrajectory":
+        """The plan as a trajectory the simulator accepts."""
+        return PlanTrajectory(self)
+
+    def summary(self) -> dict:
+        """JSON-ready summary: solver, objective, prediction and re-simulated metrics."""
+        return {
+            "status": self.status.value, "message": self.message, "suggestion": self.suggestion,
+            "binding": self.binding, "mode": self.request.mode.value, "free_time": self.request.free_time,
+            "t_f": self.t_f, "z": self.z, "ceiling": self.ceiling, "solver": self.solver,
+            "predicted": self.predicted, **self.resim_summary,
+        }
+
+
+class PlanTrajectory:
+    """A ``PlanResult`` seen as a trajectory: ``evaluate(ts)`` samples the plan."""
+
+    def __init__(self, plan: PlanResult):
+        self.plan = plan
+        self.t_motion = plan.t0 + plan.t_f
+        self.breakpoints = (plan.t0, self.t_motion)
+
+    def symbolic(self, t):
+        return None
+
+    def evaluate(self, ts):
+        return self.plan.sample(ts)
+
+
+def _collocation(degree: int, scheme: str):
+    """Points tau (d+1,), derivative matrix C (d+1, d+1), end weights D (d+1,), quadrature B (d+1,)."""
+    tau = np.append(0.0, ca.collocation_points(degree, scheme))
+    n = degree + 1
+    C, D, B = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+    for j in range(n):
+        basis = np.polynomial.Polynomial([1.0])
+        for r in range(n):
+            if r != j:
+                basis *= np.polynomial.Polynomial([-tau[r], 1.0]) / (tau[j] - tau[r])
+        D[j] = basis(1.0)
+        C[j] = basis.deriv()(tau)
+        B[j] = basis.integ()(1.0)
+    return tau, C, D, B
+
+
+class Planner:
+    """Builds the collocation NLP once for a model geometry and settings, then plans and re-plans.
+
+    Parameters
+    ----------
+    model : Excavator
+        The machine; its scenario parameters (payload mass, sling length, k, b)
+        are NLP parameters, so one planner serves every payload.
+    settings : PlannerSettings
+    """
+
+    def __init__(self, model: Excavator, settings: PlannerSettings | None = None):
+        self.model = model
+        self.settings = settings or PlannerSettings()
+        t = time.perf_counter()
+        self._build()
+        self.build_time = time.perf_counter() - t
+        self._last: PlanResult | None = None
+
+    # ------------------------------------------------------------------ NLP
+    def _point_function(self) -> ca.Function:
+        """Per collocation point, in implicit form: the passive accelerations ``a`` are algebraic
+        variables and the equations of motion (15) of theta1, theta5, s are residuals, written with
+        the cheap d'Alembert inverse dynamics. Returns the scaled state derivative, the residual,
+        path constraints and running costs."""
+        st, m = self.settings, self.model
+        fn = m.parametric
+        x = ca.SX.sym("x", NX)
+        a = ca.SX.sym("a", 3)       # [theta1_dd, theta5_dd, s_dd]
+        u = ca.SX.sym("u", NU)
+        sp = ca.SX.sym("sp", len(SCENARIO_PARAMS))
+        z = ca.SX.sym("z")
+        p, pd, pdd, xp = x[0:3], x[3:6], x[6:9], x[9:15]
+        qa, qad, qadd = m.ik_rates(p, pd, pdd)
+        q = ca.vertcat(xp[0], qa, xp[1], xp[2])
+        qd = ca.vertcat(xp[3], qad, xp[4], xp[5])
+        qdd = ca.vertcat(a[0], qadd, a[1], a[2])
+        q_id = fn["inverse_dynamics"](q, qd, qdd, sp)
+        f_raw, _, dy, _ = fn["support_forces"](q, qd, sp)
+        residual = (q_id + fn["support_jacobian"](q, sp).T @ f_raw)[list(kin.PASSIVE)] * 1e-4
+        f = ca.vertcat(pd, pdd, u, xp[3:6], a)
+        us_exact, _, _, moments = fn["stability"](q, qd, qdd, sp)
+        res, ov = restoring_overturning(moments, st.smoothing)
+        tau = q_id[1:4]
+        lim = st.limits
+        psi_raw = kin.sling_angle(m.params, q)
+        psi = ca.atan2(ca.sin(psi_raw), ca.cos(psi_raw))  # wrapped: theta5 is kept in (-pi, pi]
+        psi_d = qd[0] + qd[1] + qd[2] + qd[3] + qd[4]
+        omega2 = m.params.g / sp[1]
+        gx = p[0] - m.params.L4x * ca.cos(p[2]) - m.params.L1x
+        gy = p[1] - m.params.L4x * ca.sin(p[2]) - m.params.L1y
+        path = ca.vertcat(
+            (res - z * ov) * 1e-5,                 # >= 0: stability epigraph
+            f_raw * 1e-5,                          # <= 0: supports press (N >= 0)
+            dy * 1e2,                              # <= 0: supports compressed
+            qad / lim.joint_speed,                 # in [-1, 1]
+            tau / ca.DM(lim.torque),               # in [-1, 1]
+            gx**2 + gy**2,                         # reach annulus
+        )
+        jerk_scale = ca.DM([lim.task_jerk, lim.task_jerk, lim.phi_jerk])
+        cost_swing = psi**2 + psi_d**2 / omega2
+        cost_jerk = ca.sumsqr(u / jerk_scale)
+        outs = [f / _X_SCALE, residual, path, cost_swing, cost_jerk, us_exact, psi, tau]
+        cse = ca.cse(ca.vertcat(*[ca.vec(o) for o in outs]))
+        sizes = np.cumsum([0] + [int(o.numel()) for o in outs])
+        outs = [cse[int(sizes[i]):int(sizes[i + 1])] for i in range(len(outs))]
+        return ca.Function(
+            "point", [x, a, u, sp, z], outs,
+            ["x", "a", "u", "sp", "z"], ["f", "residual", "path", "cost_swing", "cost_jerk", "us", "psi", "tau"],
+        )
+
+    def _build(self):
+        st = self.settings
+        tr = st.transcription
+        n, d = tr.N, tr.degree
+        tau, C, D, B = _collocation(d, tr.scheme)
+        self._tau = tau
+        point = self._point_function()
+        self._point = point
+        npts = n * d
+        Xs = ca.MX.sym("Xs", NX, n + 1)      # scaled states at interval starts
+        Xc = ca.MX.sym("Xc", NX, npts)       # scaled states at collocation points
+        Ac = ca.MX.sym("Ac", 3, npts)        # scaled passive accelerations at collocation points
+        U = ca.MX.sym("U", NU, n)
+        z = ca.MX.sym("z")
+        T = ca.MX.sym("T")
+        sp = ca.MX.sym("sp", len(SCENARIO_PARAMS))
+        w = ca.vertcat(ca.vec(Xs), ca.vec(Xc), ca.vec(Ac), ca.vec(U), z, T)
+        self._layout = (NX * (n + 1), NX * npts, 3 * npts, NU * n)
+
+        Ur = ca.repmat(U, d, 1).reshape((NU, npts))  # control of each collocation point
+        scale = ca.DM(_X_SCALE)
+        ascale = ca.DM(_A_SCALE)
+        Xc_real = Xc * ca.repmat(scale, 1, npts)
+        Ac_real = Ac * ca.repmat(ascale, 1, npts)
+        pmap = point.map(npts, "serial")
+        F, RES, PATH, CS, CJ, _, _, _ = pmap(Xc_real, Ac_real, Ur, ca.repmat(sp, 1, npts), ca.repmat(z, 1, npts))
+        h = T / n
+        defects = []
+        for k in range(n):
+            Z = ca.horzcat(Xs[:, k], Xc[:, k * d:(k + 1) * d])
+            deriv = Z @ ca.DM(C[:, 1:])
+            defects.append(ca.vec(deriv - h * F[:, k * d:(k + 1) * d]))
+            defects.append(Z @ ca.DM(D) - Xs[:, k + 1])
+        defects.append(ca.vec(RES))
+        weights = ca.repmat(ca.DM(B[1:]), n, 1).T  # quadrature weight of each collocation point
+        mean_swing = ca.sum2(weights * CS) / n
+        mean_jerk = ca.sum2(weights * CJ) / n
+        # terminal: at rest with zero passive accelerations, i.e. in static equilibrium
+        x_end = Xs[:, n] * scale
+        res_end = point(x_end, ca.DM.zeros(3), ca.DM.zeros(NU), sp, z)[1]
+        ft = ca.MX.sym("free_time")  # 1: minimise T, 0: maximise z
+        obj = ((1 - ft) * (-st.w_stability * z) + ft * st.w_time * T
+               + st.w_swing * mean_swing + st.w_jerk * mean_jerk)
+        g = ca.vertcat(*defects, ca.vec(PATH), res_end)
+        self._ng = {"defects": sum(int(dd.numel()) for dd in defects), "path": int(PATH.numel()), "terminal": 3}
+        self._npath = int(PATH.shape[0])
+        nlp = {"x": w, "p": ca.vertcat(sp, ft), "f": obj, "g": g}
+        self._solver = ca.nlpsol("swingfree_ocp", st.solver, nlp, self._solver_options())
+
+    def _solver_options(self) -> dict:
+        st = self.settings
+        opts = {"print_time": False, "expand": True}
+        if st.solver == "ipopt":
+            opts.update({
+                "ipopt.print_level": st.print_level, "ipopt.sb": "yes", "ipopt.max_iter": st.max_iter,
+                "ipopt.tol": st.tol, "ipopt.linear_solver": st.linear_solver, "ipopt.mu_strategy": "adaptive",
+                "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5,
+            })
+        elif st.solver == "fatrop":
+            opts.update({"structure_detection": "auto", "fatrop.print_level": st.print_level,
+                         "fatrop.max_iter": st.max_iter, "fatrop.tol": st.tol})
+        return opts
+
+    # ------------------------------------------------------------------ bounds
+    def _path_bounds(self, npts: int):
+        lim = self.settings.limits
+        lo_r, hi_r = kin.reach(self.model.params)
+        lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf, -1, -1, -1, -1, -1, -1, (lo_r + lim.reach_margin) ** 2]
+        hi = [np.inf, 0.0, 0.0, 0.0, 0.0, 1, 1, 1, 1, 1, 1, (hi_r - lim.reach_margin) ** 2]
+        return np.tile(lo, npts), np.tile(hi, npts)
+
+    def _state_bounds(self, req: PlanRequest, x0: np.ndarray):
+        lim = self.settings.limits
+        (xs_, ys_, ps_), (xf, yf, pf) = req.start_pose, req.end_pose
+        lo = np.full(NX, -np.inf)
+        hi = np.full(NX, np.inf)
+        ylo, yhi = min(ys_, yf), max(ys_, yf)
+        plo, phi_ = min(ps_, pf), max(ps_, pf)
+        if req.mode is PathMode.PAPER:
+            xlo = xhi = xf
+            plo_, phi2 = plo, phi_
+        elif req.mode is PathMode.LINE:
+            xlo = xhi = xf
+            plo_, phi2 = plo - req.dphi, phi_ + req.dphi
+        elif req.mode is PathMode.CORRIDOR:
+            xlo, xhi = xf - req.corridor_width, xf + req.corridor_width
+            plo_, phi2 = plo - req.dphi, phi_ + req.dphi
+        else:
+            xlo, xhi = -np.inf, np.inf
+            ylo, yhi = -np.inf, np.inf
+            plo_, phi2 = plo - req.dphi, phi_ + req.dphi
+        lo[0:3], hi[0:3] = [xlo, ylo, plo_], [xhi, yhi, phi2]
+        lo[3:6], hi[3:6] = [-lim.task_speed, -lim.task_speed, -lim.phi_speed], [lim.task_speed, lim.task_speed, lim.phi_speed]
+        lo[6:9], hi[6:9] = [-lim.task_accel, -lim.task_accel, -lim.phi_accel], [lim.task_accel, lim.task_accel, lim.phi_accel]
+        fixed_x = xlo == xhi
+        fixed_phi = plo_ == phi2
+        for i, fixed in ((0, fixed_x), (2, fixed_phi)):
+            if fixed:
+                lo[[i + 3, i + 6]] = 0.0
+                hi[[i + 3, i + 6]] = 0.0
+        ulo = np.array([-lim.task_jerk, -lim.task_jerk, -lim.phi_jerk])
+        uhi = -ulo
+        if fixed_x:
+            ulo[0] = uhi[0] = 0.0
+        if fixed_phi:
+            ulo[2] = uhi[2] = 0.0
+        end = np.concatenate([[xf, yf, pf], np.zeros(6)])
+        return lo, hi, ulo, uhi, end
+
+    # ------------------------------------------------------------------ API
+    def ceiling(self, req: PlanRequest, sp=None) -> float:
+        """Stability ceiling: u_s at rest in the end pose (and the start, when it starts at rest)."""
+        m = self._model_for(sp)
+        values = []
+        poses = [req.end_pose] + ([req.start_pose] if req.x0 is None and req.initial_swing == 0 and req.initial_swing_rate == 0 else [])
+        for pose in poses:
+            q = m.equilibrium(m.inverse_kinematics(*pose))
+            values.append(m.stability(q, np.zeros(6), np.zeros(6)))
+        return float(min(values))
+
+    def _model_for(self, sp) -> Excavator:
+        if sp is None:
+            return self.model
+        return Excavator.from_params(self.model.params.replace(**dict(zip(SCENARIO_PARAMS, map(float, sp)))))
+
+    def start_state(self, req: PlanRequest, model: Excavator | None = None) -> np.ndarray:
+        """Scaled-free start state (15,): the request's measured x0, or rest at the start pose with its swing."""
+        if req.x0 is not None:
+            return np.asarray(req.x0, dtype=float)
+        m = model or self.model
+        qa0 = m.inverse_kinematics(*req.start_pose)
+        xp0 = initial_state(m, qa0, req.initial_swing, req.initial_swing_rate)
+        return np.concatenate([req.start_pose, np.zeros(6), xp0])
+
+    def plan(self, request, model: Excavator | None = None, warm: PlanResult | None = None, t0: float = 0.0) -> PlanResult:
+        """Plan a motion for ``request`` (a PlanRequest or a problem) on ``model`` (default: the planner's).
+
+        The payload mass, sling length, k and b are taken from ``model``; it must
+        share the planner model's geometry.
+        """
+        if not isinstance(request, PlanRequest):
+            model = model or request.model
+            request = PlanRequest.from_problem(request)
+        model = model or self.model
+        self._check_geometry(model)
+        st, tr = self.settings, self.settings.transcription
+        n, d = tr.N, tr.degree
+        npts = n * d
+        sp = np.array([getattr(model.params, k) for k in SCENARIO_PARAMS])
+        x0 = self.start_state(request, model)
+        for pose, what in ((request.start_pose, "start"), (request.end_pose, "end")):
+            try:
+                model.inverse_kinematics(*pose)
+            except SwingfreeError as exc:
+                raise type(exc)(f"{what} pose: {exc}") from exc
+        ceiling = self.ceiling(request, sp)
+        lo, hi, ulo, uhi, end = self._state_bounds(request, x0)
+        # bounds of every scaled decision variable
+        lbx_s = np.tile(lo / _X_SCALE, (n + 1, 1))
+        ubx_s = np.tile(hi / _X_SCALE, (n + 1, 1))
+        lbx_s[0] = ubx_s[0] = x0 / _X_SCALE
+        lbx_s[n, :3] = ubx_s[n, :3] = end[:3]
+        lbx_s[n, 3:9] = ubx_s[n, 3:9] = 0.0
+        lbx_s[n, 12:15] = ubx_s[n, 12:15] = 0.0
+        lbc = np.tile(lo / _X_SCALE, (npts, 1))
+        ubc = np.tile(hi / _X_SCALE, (npts, 1))
+        lbu, ubu = np.tile(ulo, (n, 1)), np.tile(uhi, (n, 1))
+        z_lo = request.u_min if request.u_min is not None else 0.0
+        if request.free_time:
+            t_lo, t_hi = request.t_f_bounds
+        else:
+            t_lo = t_hi = request.t_f
+        inf_a = np.full(3 * npts, np.inf)
+        lbx = np.concatenate([lbx_s.ravel(), lbc.ravel(), -inf_a, lbu.ravel(), [z_lo, t_lo]])
+        ubx = np.concatenate([ubx_s.ravel(), ubc.ravel(), inf_a, ubu.ravel(), [ceiling, t_hi]])
+        plo, phi = self._path_bounds(npts)
+        ng_dyn = self._ng["defects"]  # collocation defects, continuity and equations of motion
+        lbg = np.concatenate([np.zeros(ng_dyn), plo, np.zeros(3)])
+        ubg = np.concatenate([np.zeros(ng_dyn), phi, np.zeros(3)])
+        w0 = self._initial_guess(request, x0, end, warm, t0)
+        w0 = np.clip(w0, lbx, ubx)
+        pvec = np.concatenate([sp, [1.0 if request.free_time else 0.0]])
+        t = time.perf_counter()
+        sol = self._solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=pvec)
+        solve_time = time.perf_counter() - t
+        stats = self._solver.stats()
+        wopt = np.asarray(sol["x"]).ravel()
+        result = self._result(request, model, wopt, sp, ceiling, stats, solve_time, t0, lbg, ubg, np.asarray(sol["g"]).ravel())
+        self._last = result
+        return result
+
+    def replan(self, state, t_now: float, request: PlanRequest | None = None) -> PlanResult:
+        """Re-plan from a measured state at time ``t_now`` [s] of the last plan, to the same end.
+
+        ``state`` is the 15-vector [p, p_d, p_dd, xp] (see ``state_from_joints``).
+        The remaining duration is the last plan's end time minus ``t_now``; the
+        solve is warm-started from the last plan.
+        """
+        last = self._last
+        if last is None and request is None:
+            raise SwingfreeError("replan needs a previous plan or a request")
+        base = request or last.request
+        t_end = (last.t0 + last.t_f) if last is not None else base.t_f
+        remaining = t_end - t_now
+        if remaining <= 0.1:
+            raise SwingfreeError(f"nothing left to re-plan: t_now = {t_now:.3f} s is past the plan's end {t_end:.3f} s")
+        req = replace(base, x0=tuple(np.asarray(state, dtype=float)), t_f=remaining,
+                      start_pose=tuple(np.asarray(state, dtype=float)[:3]))
+        return self.plan(req, model=self._model_for(None) if last is None else self._last_model, warm=last, t0=t_now)
+
+    def state_from_joints(self, qa, qad, qadd, xp) -> np.ndarray:
+        """Planner state (15,) from measured actuated joints (q, q_d, q_dd) and passive state xp (6,)."""
+        p = kin.task_pose(self.model.params, np.asarray(qa, float))
+        sym_qa = ca.SX.sym("qa", 3)
+        jac = ca.jacobian(ca.vertcat(*kin.task_pose(self.model.params, sym_qa, kin.CA)), sym_qa)
+        jf = ca.Function("j", [sym_qa], [jac, ca.jtimes(jac @ ca.DM(qad), sym_qa, ca.DM(qad))])
+        j, jdq = (np.asarray(v) for v in jf(np.asarray(qa, float)))
+        pd = j @ np.asarray(qad, float)
+        pdd = j @ np.asarray(qadd, float) + jdq.ravel()
+        return np.concatenate([np.array(p, float), pd, pdd, np.asarray(xp, float)])
+
+    # ------------------------------------------------------------------ internals
+    def _check_geometry(self, model: Excavator):
+        a, b = model.params, self.model.params
+        diff = [k for k in a.names() if k not in SCENARIO_PARAMS and getattr(a, k) != getattr(b, k)]
+        if diff:
+            raise SwingfreeError(f"the planner was built for another machine geometry (differs in {diff}); build a Planner for this model")
+
+    def _initial_guess(self, req, x0, end, warm, t0):
+        n, d = self.settings.transcription.N, self.settings.transcription.degree
+        t_f = req.t_f
+        t_nodes = np.arange(n + 1) / n * t_f
+        t_coll = np.concatenate([(k + self._tau[1:]) / n * t_f for k in range(n)])
+
+        def guess(ts):
+            if warm is not None:
+                p, v, a = warm.task(t0 + ts)
+                xp = np.array([np.interp(t0 + ts, warm.t0 + np.linspace(0, warm.t_f, warm.xs.shape[0]), warm.xs[:, 9 + i])
+                               for i in range(6)]).T
+                return np.hstack([p, v, a, xp])
+            prof = [np.asarray(v) for v in _quintic_vec(x0[:3], end[:3], t_f, ts)]
+            frac = np.clip(ts / t_f, 0, 1)[:, None]
+            xp = x0[9:15] * (1 - frac) + frac * np.r_[x0[9], _theta5_rest(self.model, end), x0[11], 0, 0, 0]
+            xp[:, [0, 2]] = x0[[9, 11]]
+            return np.hstack([*prof[:3], xp])
+
+        xs = guess(t_nodes)
+        xc = guess(t_coll)
+        xs[0] = x0
+        if warm is not None:
+            tm = t0 + (np.arange(n) + 0.5) / n * t_f
+            k = np.minimum(((tm - warm.t0) / (warm.t_f / warm.us.shape[0])).astype(int), warm.us.shape[0] - 1)
+            us = warm.us[np.clip(k, 0, None)]
+            z0 = warm.z
+        else:
+            tm = (np.arange(n) + 0.5) / n * t_f
+            us = _quintic_vec(x0[:3], end[:3], t_f, tm)[3]
+            z0 = 1.0
+        ac = np.zeros((n * d, 3))
+        return np.concatenate([(xs / _X_SCALE).ravel(), (xc / _X_SCALE).ravel(), ac.ravel(), us.ravel(), [z0, t_f]])
+
+    def _result(self, req, model, w, sp, ceiling, stats, solve_time, t0, lbg, ubg, g):
+        n, d = self.settings.transcription.N, self.settings.transcription.degree
+        a, b, c, e = np.cumsum(self._layout)
+        xs = w[:a].reshape(n + 1, NX) * _X_SCALE
+        xc = w[a:b].reshape(n * d, NX) * _X_SCALE
+        ac = w[b:c].reshape(n * d, 3) * _A_SCALE
+        us = w[c:e].reshape(n, NU)
+        z, t_f = float(w[-2]), float(w[-1])
+        ret = stats.get("return_status", "")
+        pts = self._point.map(n * d)(xc.T, ac.T, np.repeat(us, d, axis=0).T, np.tile(sp, (n * d, 1)).T, z)
+        us_pred = np.asarray(pts[5]).ravel()
+        psi_pred = np.asarray(pts[6]).ravel()
+        viol = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
+        ng = self._ng["defects"]
+        predicted = {
+            "min_us_dyn": float(np.min(us_pred)),
+            "max_swing_deg": float(np.degrees(np.max(np.abs(psi_pred)))),
+            "max_defect": float(np.max(viol[:ng])) if ng else 0.0,
+            "max_path_violation": float(np.max(viol[ng:])) if viol.size > ng else 0.0,
+        }
+        solver = {"return_status": ret, "iterations": int(stats.get("iter_count", -1)),
+                  "build_time": self.build_time, "solve_time": solve_time}
+        result = PlanResult(status=PlanStatus.SUCCESS, message="", suggestion="", request=req, t0=t0, t_f=t_f,
+                            xs=xs, us=us, z=z, ceiling=ceiling, predicted=predicted, solver=solver,
+                            _ik_rates=model.ik_rates)
+        self._last_model = model
+        if ret in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            return self._verify(result, model)
+        binding = self._binding(viol[ng:], viol[:ng], req)
+        result.binding = binding
+        if ret in ("Infeasible_Problem_Detected", "Restoration_Failed", "Local_Infeasibility") or "nfeasib" in ret:
+            result.status = PlanStatus.INFEASIBLE
+            result.message = f"no motion satisfies the constraints (solver: {ret}); most violated: {binding}"
+        elif ret == "Maximum_Iterations_Exceeded":
+            result.status = PlanStatus.ITERATION_LIMIT
+            result.message = f"the solver stopped after {solver['iterations']} iterations; most violated: {binding}"
+        else:
+            result.status = PlanStatus.SOLVER_ERROR
+            result.message = f"the solver failed: {ret}; most violated: {binding}"
+        result.suggestion = _SUGGESTIONS.get(binding.split(" ")[0], "relax the limits or lengthen t_f")
+        return result
+
+    def _binding(self, path_viol, defect_viol, req) -> str:
+        names = ["stability", "support-force-A", "support-force-B", "contact-A", "contact-B",
+                 "joint-speed-2", "joint-speed-3", "joint-speed-4", "torque-2", "torque-3", "torque-4", "reach"]
+        per = path_viol.reshape(-1, self._npath).max(axis=0) if path_viol.size else np.zeros(self._npath)
+        k = int(np.argmax(per))
+        if per[k] <= 1e-6:
+            return "dynamics (the end at rest cannot be reached in t_f)" if defect_viol.max(initial=0) > 1e-6 else "none"
+        return f"{names[k]} (violation {per[k]:.3g})"
+
+    def _verify(self, result: PlanResult, model: Excavator) -> PlanResult:
+        """Re-simulate on the unilateral model; mark the plan failed if it disagrees or breaks a constraint."""
+        st = self.settings
+        x0 = result.xs[0]
+        sim = simulate(model, result.trajectory(), result.t0 + result.t_f + st.resim_rest, x0=x0[9:15],
+                       settings=SimulationSettings(), t0=result.t0)
+        summary = summarize(sim)
+        result.resim = sim
+        result.resim_summary = summary
+        gap = abs(summary["min_us_dyn"] - result.predicted["min_us_dyn"])
+        result.predicted["resim_min_us_gap"] = gap
+        floor = result.request.u_min
+        if summary["liftoff_intervals"]:
+            result.status = PlanStatus.RESIM_VIOLATION
+            result.message = f"re-simulation lifts support {summary['liftoff_intervals'][0]['support']} off the ground"
+            result.suggestion = "raise u_min or lengthen t_f"
+        elif floor is not None and summary["min_us_dyn"] < floor - st.resim_us_tol:
+            result.status = PlanStatus.RESIM_VIOLATION
+            result.message = f"re-simulated min u_s {summary['min_us_dyn']:.4f} is below the floor {floor}"
+            result.suggestion = "refine the grid (larger N)"
+        elif gap > st.resim_us_tol:
+            result.status = PlanStatus.RESIM_MISMATCH
+            result.message = (f"re-simulated min u_s {summary['min_us_dyn']:.4f} differs from the prediction "
+                              f"{result.predicted['min_us_dyn']:.4f} by {gap:.4f}")
+            result.suggestion = "refine the grid (larger N or degree)"
+        else:
+            result.message = "solved and verified by re-simulation"
+        return result
+
+
+_SUGGESTIONS = {
+    "stability": "lower u_min, lengthen t_f or widen dphi (the floor cannot be held)",
+    "support-force-A": "lengthen t_f or lower the payload mass (support A would lift)",
+    "support-force-B": "lengthen t_f (support B would lift)",
+    "contact-A": "lengthen t_f or lower the payload mass (support A would lift)",
+    "contact-B": "lengthen t_f",
+    "joint-speed-2": "lengthen t_f or raise Limits.joint_speed",
+    "joint-speed-3": "lengthen t_f or raise Limits.joint_speed",
+    "joint-speed-4": "lengthen t_f or raise Limits.joint_speed",
+    "torque-2": "lengthen t_f or raise Limits.torque",
+    "torque-3": "lengthen t_f or raise Limits.torque",
+    "torque-4": "lengthen t_f or raise Limits.torque",
+    "reach": "move the poses inside the workspace",
+    "dynamics": "lengthen t_f or relax the rate limits",
+}
+
+
+def _theta5_rest(model: Excavator, end) -> float:
+    q = model.equilibrium(model.inverse_kinematics(*end[:3]))
+    return float(q[4])
+
+
+def _quintic_vec(p0, pf, t_f, ts):
+    """Rest-to-rest quintic from p0 to pf (3,): (p, p_d, p_dd, p_ddd), each (N, 3)."""
+    tau = np.clip(np.asarray(ts, float) / t_f, 0, 1)[:, None]
+    dp = (np.asarray(pf, float) - np.asarray(p0, float))[None, :]
+    p = p0 + dp * tau**3 * (6 * tau**2 - 15 * tau + 10)
+    v = dp / t_f * 30 * tau**2 * (1 - tau) ** 2
+    a = dp / t_f**2 * 60 * tau * (1 - tau) * (1 - 2 * tau)
+    j = dp / t_f**3 * 60 * (1 - 6 * tau + 6 * tau**2)
+    return p, v, a, j
