@@ -46,6 +46,37 @@ def _print_summary(summary: dict) -> None:
     print(f"max dy_A        {summary['max_dy_A'] * 1e3:.2f} mm, lift-off {summary['liftoff_time']:.3f} s")
 
 
+def _cmd_plan(args) -> int:
+    from .ocp import DirectCollocation, PlannerSettings
+    from .problem import load_problem
+    from .study import run_plan, write_plan
+
+    problem = load_problem(args.problem)
+    changes = {}
+    if args.u_min is not None:
+        changes["u_min"] = args.u_min
+    if args.dphi_deg is not None:
+        import math
+        changes["dphi"] = math.radians(args.dphi_deg)
+    settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree), solver=args.solver)
+    plan = run_plan(problem, mode=args.mode, free_time=args.free_time or None, settings=settings, **changes)
+    s = plan.solver
+    print(f"status          {plan.status.value}: {plan.message}")
+    print(f"solver          {s['return_status']}, {s['iterations']} iterations, build {s['build_time']:.1f} s, solve {s['solve_time']:.2f} s")
+    if not plan.success:
+        raise PlanFailed(f"plan failed ({plan.status.value}): {plan.message}; suggestion: {plan.suggestion}")
+    summary = write_plan(args.out, problem, plan)
+    print(f"t_f             {plan.t_f:.3f} s; z = {plan.z:.4f}, ceiling {plan.ceiling:.4f}")
+    _print_summary(summary)
+    q = summary["quintic"]
+    print(f"quintic         min u_s^dyn {q['min_us_dyn']:.4f}, residual swing {q['residual_swing_deg']:.3f} deg")
+    return 0
+
+
+class PlanFailed(SwingfreeError):
+    """The planner returned a non-success status."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swingfree", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -56,6 +87,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectory", help="CSV with columns t, theta2..4, theta2_d.., theta2_dd.. (rad) instead of the quintic")
     p.add_argument("--plots", action="store_true", help="also draw the paper-style figures")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("plan", help="plan a swing-free, tip-safe motion by optimal control and verify it")
+    p.add_argument("problem", help="problem file (TOML)")
+    p.add_argument("--out", required=True, help="folder for plan.csv, summary.json and the comparison plots")
+    p.add_argument("--mode", choices=["paper", "line", "corridor", "free"], help="path freedom (default: the problem's [plan] mode)")
+    p.add_argument("--free-time", action="store_true", help="minimise the duration (needs u_min)")
+    p.add_argument("--u-min", type=float, help="floor on u_s^dyn (default: the problem's [plan] u_min)")
+    p.add_argument("--dphi-deg", type=float, help="bucket angle freedom +- [deg]")
+    p.add_argument("--N", type=int, default=60, help="collocation intervals (default 60)")
+    p.add_argument("--degree", type=int, default=3, help="collocation degree (default 3)")
+    p.add_argument("--solver", default="ipopt", choices=["ipopt"], help="NLP solver")
+    p.set_defaults(func=_cmd_plan)
     return parser
 
 

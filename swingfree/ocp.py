@@ -34,6 +34,7 @@ mode widths and floor enter through bounds, so re-planning never rebuilds.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -45,6 +46,7 @@ from . import kinematics as kin
 from .errors import SwingfreeError
 from .metrics import summarize
 from .model import SCENARIO_PARAMS, Excavator
+from .params import ExcavatorParams
 from .simulate import SimulationSettings, initial_state, simulate
 from .stability import restoring_overturning
 
@@ -112,6 +114,7 @@ class PlannerSettings:
     solver: str = "ipopt"             #: NLP solver plugin of CasADi
     linear_solver: str = "mumps"      #: IPOPT's linear solver
     max_iter: int = 400               #: solver iteration limit
+    max_cpu_time: float = 60.0        #: solver time limit [s]
     tol: float = 1e-6                 #: solver tolerance
     w_stability: float = 100.0        #: weight of -z
     w_swing: float = 1.0              #: weight of the mean squared swing [1/rad^2]
@@ -325,6 +328,7 @@ class Planner:
             qad / lim.joint_speed,                 # in [-1, 1]
             tau / ca.DM(lim.torque),               # in [-1, 1]
             gx**2 + gy**2,                         # reach annulus
+            x[0:6],                                # task pose and rate bounds between the nodes
         )
         jerk_scale = ca.DM([lim.task_jerk, lim.task_jerk, lim.phi_jerk])
         cost_swing = psi**2 + psi_d**2 / omega2
@@ -348,29 +352,36 @@ class Planner:
         self._point = point
         npts = n * d
         Xs = ca.MX.sym("Xs", NX, n + 1)      # scaled states at interval starts
-        Xc = ca.MX.sym("Xc", NX, npts)       # scaled states at collocation points
+        Xc = ca.MX.sym("Xc", 6, npts)        # scaled passive states at collocation points
         Ac = ca.MX.sym("Ac", 3, npts)        # scaled passive accelerations at collocation points
-        U = ca.MX.sym("U", NU, n)
+        U = ca.MX.sym("U", NU, n)            # task jerk, constant on each interval
         z = ca.MX.sym("z")
         T = ca.MX.sym("T")
         sp = ca.MX.sym("sp", len(SCENARIO_PARAMS))
         w = ca.vertcat(ca.vec(Xs), ca.vec(Xc), ca.vec(Ac), ca.vec(U), z, T)
-        self._layout = (NX * (n + 1), NX * npts, 3 * npts, NU * n)
-
-        Ur = ca.repmat(U, d, 1).reshape((NU, npts))  # control of each collocation point
+        self._layout = (NX * (n + 1), 6 * npts, 3 * npts, NU * n)
+        h = T / n
         scale = ca.DM(_X_SCALE)
-        ascale = ca.DM(_A_SCALE)
-        Xc_real = Xc * ca.repmat(scale, 1, npts)
-        Ac_real = Ac * ca.repmat(ascale, 1, npts)
+        # Task states (p, p_d, p_dd) are exactly cubic under constant jerk: no collocation variables needed.
+        task_pts, task_ends = [], []
+        for k in range(n):
+            x0 = Xs[0:9, k]
+            for j in range(1, d + 1):
+                task_pts.append(_cubic(x0, U[:, k], tau[j] * h))
+            task_ends.append(_cubic(x0, U[:, k], h))
+        task_c = ca.horzcat(*task_pts)
+        Ur = ca.repmat(U, d, 1).reshape((NU, npts))  # control of each collocation point
+        Xc_real = ca.vertcat(task_c, Xc * ca.repmat(scale[9:15], 1, npts))
+        Ac_real = Ac * ca.repmat(ca.DM(_A_SCALE), 1, npts)
         pmap = point.map(npts, "serial")
         F, RES, PATH, CS, CJ, _, _, _ = pmap(Xc_real, Ac_real, Ur, ca.repmat(sp, 1, npts), ca.repmat(z, 1, npts))
-        h = T / n
         defects = []
         for k in range(n):
-            Z = ca.horzcat(Xs[:, k], Xc[:, k * d:(k + 1) * d])
+            Z = ca.horzcat(Xs[9:15, k], Xc[:, k * d:(k + 1) * d])
             deriv = Z @ ca.DM(C[:, 1:])
-            defects.append(ca.vec(deriv - h * F[:, k * d:(k + 1) * d]))
-            defects.append(Z @ ca.DM(D) - Xs[:, k + 1])
+            defects.append(ca.vec(deriv - h * F[9:15, k * d:(k + 1) * d]))
+            defects.append(Z @ ca.DM(D) - Xs[9:15, k + 1])
+            defects.append(task_ends[k] - Xs[0:9, k + 1])
         defects.append(ca.vec(RES))
         weights = ca.repmat(ca.DM(B[1:]), n, 1).T  # quadrature weight of each collocation point
         mean_swing = ca.sum2(weights * CS) / n
@@ -394,7 +405,7 @@ class Planner:
             opts.update({
                 "ipopt.print_level": st.print_level, "ipopt.sb": "yes", "ipopt.max_iter": st.max_iter,
                 "ipopt.tol": st.tol, "ipopt.linear_solver": st.linear_solver, "ipopt.mu_strategy": "adaptive",
-                "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5,
+                "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5, "ipopt.max_cpu_time": st.max_cpu_time,
             })
         elif st.solver == "fatrop":
             opts.update({"structure_detection": "auto", "fatrop.print_level": st.print_level,
@@ -402,11 +413,16 @@ class Planner:
         return opts
 
     # ------------------------------------------------------------------ bounds
-    def _path_bounds(self, npts: int):
+    def _path_bounds(self, npts: int, state_lo, state_hi):
         lim = self.settings.limits
         lo_r, hi_r = kin.reach(self.model.params)
         lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf, -1, -1, -1, -1, -1, -1, (lo_r + lim.reach_margin) ** 2]
         hi = [np.inf, 0.0, 0.0, 0.0, 0.0, 1, 1, 1, 1, 1, 1, (hi_r - lim.reach_margin) ** 2]
+        # a task coordinate fixed at the nodes (with zero rate and acceleration) is fixed in between:
+        # an equality there would only make the constraint Jacobian rank-deficient
+        fixed = state_lo[0:6] == state_hi[0:6]
+        lo = np.r_[lo, np.where(fixed, -np.inf, state_lo[0:6])]
+        hi = np.r_[hi, np.where(fixed, np.inf, state_hi[0:6])]
         return np.tile(lo, npts), np.tile(hi, npts)
 
     def _state_bounds(self, req: PlanRequest, x0: np.ndarray):
@@ -494,6 +510,8 @@ class Planner:
             except SwingfreeError as exc:
                 raise type(exc)(f"{what} pose: {exc}") from exc
         ceiling = self.ceiling(request, sp)
+        if request.u_min is not None and request.u_min > ceiling:
+            return self._unreachable_floor(request, ceiling, t0, model)
         lo, hi, ulo, uhi, end = self._state_bounds(request, x0)
         # bounds of every scaled decision variable
         lbx_s = np.tile(lo / _X_SCALE, (n + 1, 1))
@@ -502,8 +520,8 @@ class Planner:
         lbx_s[n, :3] = ubx_s[n, :3] = end[:3]
         lbx_s[n, 3:9] = ubx_s[n, 3:9] = 0.0
         lbx_s[n, 12:15] = ubx_s[n, 12:15] = 0.0
-        lbc = np.tile(lo / _X_SCALE, (npts, 1))
-        ubc = np.tile(hi / _X_SCALE, (npts, 1))
+        lbc = np.tile((lo / _X_SCALE)[9:15], (npts, 1))
+        ubc = np.tile((hi / _X_SCALE)[9:15], (npts, 1))
         lbu, ubu = np.tile(ulo, (n, 1)), np.tile(uhi, (n, 1))
         z_lo = request.u_min if request.u_min is not None else 0.0
         if request.free_time:
@@ -513,7 +531,7 @@ class Planner:
         inf_a = np.full(3 * npts, np.inf)
         lbx = np.concatenate([lbx_s.ravel(), lbc.ravel(), -inf_a, lbu.ravel(), [z_lo, t_lo]])
         ubx = np.concatenate([ubx_s.ravel(), ubc.ravel(), inf_a, ubu.ravel(), [ceiling, t_hi]])
-        plo, phi = self._path_bounds(npts)
+        plo, phi = self._path_bounds(npts, lo, hi)
         ng_dyn = self._ng["defects"]  # collocation defects, continuity and equations of motion
         lbg = np.concatenate([np.zeros(ng_dyn), plo, np.zeros(3)])
         ubg = np.concatenate([np.zeros(ng_dyn), phi, np.zeros(3)])
@@ -525,6 +543,8 @@ class Planner:
         solve_time = time.perf_counter() - t
         stats = self._solver.stats()
         wopt = np.asarray(sol["x"]).ravel()
+        fixed = lbx == ubx
+        wopt[fixed] = lbx[fixed]  # IPOPT may relax fixed bounds by ~1e-8; the start and end are exact
         result = self._result(request, model, wopt, sp, ceiling, stats, solve_time, t0, lbg, ubg, np.asarray(sol["g"]).ravel())
         self._last = result
         return result
@@ -597,16 +617,23 @@ class Planner:
             us = _quintic_vec(x0[:3], end[:3], t_f, tm)[3]
             z0 = 1.0
         ac = np.zeros((n * d, 3))
-        return np.concatenate([(xs / _X_SCALE).ravel(), (xc / _X_SCALE).ravel(), ac.ravel(), us.ravel(), [z0, t_f]])
+        return np.concatenate([(xs / _X_SCALE).ravel(), (xc[:, 9:15] / _X_SCALE[9:15]).ravel(), ac.ravel(),
+                               us.ravel(), [z0, t_f]])
 
     def _result(self, req, model, w, sp, ceiling, stats, solve_time, t0, lbg, ubg, g):
         n, d = self.settings.transcription.N, self.settings.transcription.degree
         a, b, c, e = np.cumsum(self._layout)
         xs = w[:a].reshape(n + 1, NX) * _X_SCALE
-        xc = w[a:b].reshape(n * d, NX) * _X_SCALE
         ac = w[b:c].reshape(n * d, 3) * _A_SCALE
         us = w[c:e].reshape(n, NU)
         z, t_f = float(w[-2]), float(w[-1])
+        h = t_f / n
+        s_loc = np.tile(self._tau[1:] * h, n)[:, None]
+        xk, uk = np.repeat(xs[:n, 0:9], d, axis=0), np.repeat(us, d, axis=0)
+        p, v, acc = xk[:, 0:3], xk[:, 3:6], xk[:, 6:9]
+        task = np.hstack([p + v * s_loc + acc * s_loc**2 / 2 + uk * s_loc**3 / 6,
+                          v + acc * s_loc + uk * s_loc**2 / 2, acc + uk * s_loc])
+        xc = np.hstack([task, w[a:b].reshape(n * d, 6) * _X_SCALE[9:15]])
         ret = stats.get("return_status", "")
         pts = self._point.map(n * d)(xc.T, ac.T, np.repeat(us, d, axis=0).T, np.tile(sp, (n * d, 1)).T, z)
         us_pred = np.asarray(pts[5]).ravel()
@@ -627,12 +654,12 @@ class Planner:
         self._last_model = model
         if ret in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
             return self._verify(result, model)
-        binding = self._binding(viol[ng:], viol[:ng], req)
+        binding = self._binding(viol[ng:ng + self._ng["path"]], np.r_[viol[:ng], viol[ng + self._ng["path"]:]], req)
         result.binding = binding
         if ret in ("Infeasible_Problem_Detected", "Restoration_Failed", "Local_Infeasibility") or "nfeasib" in ret:
             result.status = PlanStatus.INFEASIBLE
             result.message = f"no motion satisfies the constraints (solver: {ret}); most violated: {binding}"
-        elif ret == "Maximum_Iterations_Exceeded":
+        elif ret in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded"):
             result.status = PlanStatus.ITERATION_LIMIT
             result.message = f"the solver stopped after {solver['iterations']} iterations; most violated: {binding}"
         else:
@@ -641,9 +668,22 @@ class Planner:
         result.suggestion = _SUGGESTIONS.get(binding.split(" ")[0], "relax the limits or lengthen t_f")
         return result
 
+    def _unreachable_floor(self, req, ceiling, t0, model) -> PlanResult:
+        n = self.settings.transcription.N
+        return PlanResult(
+            status=PlanStatus.INFEASIBLE, request=req, t0=t0, t_f=req.t_f,
+            message=(f"the floor u_min = {req.u_min} is above the stability ceiling {ceiling:.4f} "
+                     "(u_s at rest in the end pose): no motion can hold it"),
+            suggestion=f"lower u_min below {ceiling:.4f}, or choose an end pose closer to the machine",
+            binding="stability", xs=np.zeros((n + 1, NX)), us=np.zeros((n, NU)), z=float("nan"),
+            ceiling=ceiling, predicted={}, solver={"return_status": "not solved", "iterations": 0,
+                                                   "build_time": self.build_time, "solve_time": 0.0},
+            _ik_rates=model.ik_rates)
+
     def _binding(self, path_viol, defect_viol, req) -> str:
         names = ["stability", "support-force-A", "support-force-B", "contact-A", "contact-B",
-                 "joint-speed-2", "joint-speed-3", "joint-speed-4", "torque-2", "torque-3", "torque-4", "reach"]
+                 "joint-speed-2", "joint-speed-3", "joint-speed-4", "torque-2", "torque-3", "torque-4", "reach",
+                 "x_H", "y_H", "phi", "x_H-rate", "y_H-rate", "phi-rate"]
         per = path_viol.reshape(-1, self._npath).max(axis=0) if path_viol.size else np.zeros(self._npath)
         k = int(np.argmax(per))
         if per[k] <= 1e-6:
@@ -694,7 +734,16 @@ _SUGGESTIONS = {
     "torque-4": "lengthen t_f or raise Limits.torque",
     "reach": "move the poses inside the workspace",
     "dynamics": "lengthen t_f or relax the rate limits",
+    "x_H": "widen the corridor", "y_H": "check the start and end heights", "phi": "widen dphi",
+    "x_H-rate": "lengthen t_f or raise Limits.task_speed", "y_H-rate": "lengthen t_f or raise Limits.task_speed",
+    "phi-rate": "lengthen t_f or raise Limits.phi_speed",
 }
+
+
+def _cubic(x, u, s):
+    """Task state (p, p_d, p_dd), 9 values, after time s from x = (p, p_d, p_dd) under constant jerk u."""
+    p, v, a = x[0:3], x[3:6], x[6:9]
+    return ca.vertcat(p + v * s + a * s**2 / 2 + u * s**3 / 6, v + a * s + u * s**2 / 2, a + u * s)
 
 
 def _theta5_rest(model: Excavator, end) -> float:
@@ -711,3 +760,14 @@ def _quintic_vec(p0, pf, t_f, ts):
     a = dp / t_f**2 * 60 * tau * (1 - tau) * (1 - 2 * tau)
     j = dp / t_f**3 * 60 * (1 - 6 * tau + 6 * tau**2)
     return p, v, a, j
+
+
+@functools.lru_cache(maxsize=8)
+def _planner_for(geometry: ExcavatorParams, settings: PlannerSettings) -> Planner:
+    return Planner(Excavator.from_params(geometry), settings)
+
+
+def planner_for(model: Excavator, settings: PlannerSettings | None = None) -> Planner:
+    """A planner for ``model``'s geometry, built once per geometry and settings in this process."""
+    geometry = model.params.replace(**{k: getattr(ExcavatorParams.paper(), k) for k in SCENARIO_PARAMS})
+    return _planner_for(geometry, settings or PlannerSettings())
