@@ -38,3 +38,68 @@ def bench_simulate(problem_path, repeat: int = 7) -> dict:
         "rhs_evaluations": result.stats["rhs_evaluations"], "method": problem.simulation.method,
         "rtol": problem.simulation.rtol, "atol": problem.simulation.atol, **machine(),
     }
+
+
+def bench_identify(seeds: int = 20, r2: float = 0.97) -> dict:
+    """Spread of k and b recovered from simulated free decays with noise giving R^2 ~ r2."""
+    from . import identify as ident
+
+    truth = {"k": 4.61e6, "b": 45098.0}
+    geo = dict(mass=22890.0, inertia=154320.0, la=2.5, lb=0.5, x_m=1.0, y_m=0.8)
+    clean = ident.simulate_decay(truth["k"], truth["b"], **geo)
+    sigma = ident.noise_for_r2(*clean, geo["x_m"], geo["y_m"], r2)
+    ks, bs, r2s = [], [], []
+    t = time.perf_counter()
+    for seed in range(seeds):
+        ts, ax, ay = ident.simulate_decay(truth["k"], truth["b"], **geo, noise=sigma, seed=seed)
+        res = ident.identify(ts, ax, ay, **geo)
+        ks.append(res.k)
+        bs.append(res.b)
+        r2s.append(res.fit.r2)
+    wall = (time.perf_counter() - t) / seeds
+    return {
+        "truth": truth, "geometry": geo, "noise_sigma": sigma, "seeds": seeds,
+        "k_mean": statistics.mean(ks), "k_std": statistics.stdev(ks), "k_max_rel_error": max(abs(k / truth["k"] - 1) for k in ks),
+        "b_mean": statistics.mean(bs), "b_std": statistics.stdev(bs), "b_max_rel_error": max(abs(b / truth["b"] - 1) for b in bs),
+        "r2_mean": statistics.mean(r2s), "wall_per_identification_s": wall, **machine(),
+    }
+
+
+def bench_ocp(problem_path, repeat: int = 3) -> dict:
+    """Planner timings on a scenario in line mode at N = 60: build, cold solve, warm re-plan.
+
+    The re-plan starts from the re-simulated state at t = 4 s with the payload pushed by 2 deg.
+    """
+    import math
+
+    import numpy as np
+
+    from .ocp import Planner, PlannerSettings, PlanRequest
+
+    problem = load_problem(problem_path)
+    t = time.perf_counter()
+    planner = Planner(problem.model, PlannerSettings())
+    build = time.perf_counter() - t
+    request = PlanRequest.from_problem(problem, mode="line")
+    cold, plan = [], None
+    for _ in range(repeat):
+        plan = planner.plan(request, model=problem.model)
+        cold.append(plan.solver["solve_time"])
+    sim = plan.resim
+    k = int(np.searchsorted(sim.ts, 4.0))
+    xp = np.r_[sim.q[k, [0, 4, 5]], sim.qd[k, [0, 4, 5]]]
+    xp[1] += math.radians(2.0)
+    state = planner.state_from_joints(sim.q[k, 1:4], sim.qd[k, 1:4], sim.qdd[k, 1:4], xp)
+    warm = []
+    for _ in range(repeat):
+        planner.plan(request, model=problem.model)
+        re = planner.replan(state, 4.0)
+        warm.append(re.solver["solve_time"])
+    return {
+        "problem": problem.name, "mode": "line", "N": planner.settings.transcription.N,
+        "degree": planner.settings.transcription.degree, "solver": planner.settings.solver,
+        "linear_solver": planner.settings.linear_solver, "build_s": build,
+        "cold_solve_median_s": statistics.median(cold), "cold_iterations": plan.solver["iterations"],
+        "cold_status": plan.status.value, "warm_replan_median_s": statistics.median(warm),
+        "warm_iterations": re.solver["iterations"], "warm_status": re.status.value, **machine(),
+    }

@@ -73,6 +73,32 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _cmd_identify(args) -> int:
+    import json
+
+    from . import identify, report
+
+    ts, ax, ay = identify.read_accelerometer_csv(args.data)
+    res = identify.identify(ts, ax, ay, mass=args.mass, inertia=args.inertia, la=args.la, lb=args.lb,
+                            x_m=args.xm, y_m=args.ym)
+    if args.plot:
+        from . import plots
+        plots.free_decay(res.ts, res.heave, res.fit(res.ts - res.ts[0]), args.plot, f"R^2 = {res.fit.r2:.3f}")
+    if args.json:
+        print(json.dumps(report._jsonable(res.as_dict())))
+        return 0
+    print(" k   A_k [m/s^2]   B_k [1/s]   omega_dk [rad/s]   psi_k [rad]")
+    for i, m in enumerate(res.as_dict()["modes"], 1):
+        print(f" {i}   {m['A']:11.4f}   {m['B']:9.4f}   {m['omega_d']:16.4f}   {m['psi']:11.4f}")
+    print(f"R^2 = {res.fit.r2:.4f}")
+    print("j   a_j measured    a_j model (23)")
+    for j, (e, t) in enumerate(zip(res.coefficients_measured, res.coefficients_model)):
+        print(f"{j}   {e:14.6g}  {t:14.6g}")
+    print(f"k = {res.k / 1e3:.1f} kN/m")
+    print(f"b = {res.b:.0f} Ns/m")
+    return 0
+
+
 class PlanFailed(SwingfreeError):
     """The planner returned a non-success status."""
 
@@ -99,6 +125,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--degree", type=int, default=3, help="collocation degree (default 3)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt"], help="NLP solver")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
+    p.add_argument("data", help="CSV with columns t, a_x, a_y (s, m/s^2)")
+    p.add_argument("--mass", type=float, required=True, help="mass of machine and fixed arm m [kg]")
+    p.add_argument("--inertia", type=float, required=True, help="inertia about the mass centre J [kg m^2]")
+    p.add_argument("--la", type=float, required=True, help="distance from the mass centre to support A [m]")
+    p.add_argument("--lb", type=float, required=True, help="distance from the mass centre to support B [m]")
+    p.add_argument("--xm", type=float, required=True, help="accelerometer x_M relative to the mass centre [m]")
+    p.add_argument("--ym", type=float, required=True, help="accelerometer y_M relative to the mass centre [m]")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", help="PNG of measured vs fitted s_dd")
+    p.set_defaults(func=_cmd_identify)
     return parser
 
 

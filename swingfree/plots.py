@@ -136,3 +136,16 @@ def joints(results: dict, path, title: str = "") -> Path:
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
+
+
+def free_decay(ts, measured, fitted, path, title: str = "") -> Path:
+    """Measured and fitted vertical acceleration of the mass centre (the paper's Fig. 11b)."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(ts, measured, ".", ms=2, color="0.5", label="measured (19)")
+    ax.plot(ts, fitted, "-", lw=1.3, color="tab:red", label="fitted (20)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\ddot s$ [m/s$^2$]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
