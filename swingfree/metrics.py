@@ -26,17 +26,17 @@ def after(ts, t0: float) -> np.ndarray:
 def residual_swing(ts, swing, t_motion: float) -> float:
     """Largest |sling angle from the vertical| [rad] once the prescribed motion has ended."""
     mask = after(ts, t_motion)
-    return float(np.max(np.abs(swing[mask]))) if np.any(mask) else 0.0
+    return float(np.nanmax(np.abs(swing[mask]))) if np.any(mask) else 0.0
 
 
 def max_swing(swing) -> float:
-    """Largest |sling angle from the vertical| [rad] over the whole run."""
-    return float(np.max(np.abs(swing)))
+    """Largest |sling angle from the vertical| [rad] over the run (NaN samples: sling slack)."""
+    return float(np.nanmax(np.abs(swing)))
 
 
 def rms(values) -> float:
-    """Root mean square of samples (uniform grid assumed)."""
-    return float(np.sqrt(np.mean(np.square(values))))
+    """Root mean square of samples (uniform grid assumed; NaN samples ignored)."""
+    return float(np.sqrt(np.nanmean(np.square(values))))
 
 
 def liftoff_intervals(events, t_end: float) -> list[dict]:
@@ -85,6 +85,7 @@ def summarize(result) -> dict:
         "liftoff_time": float(sum(iv["end"] - iv["start"] for iv in intervals)),
         "peak_torques": {f"tau{j + 2}": float(v) for j, v in enumerate(torques)},
         "peak_joint_speeds": {f"theta{j + 2}_d": float(v) for j, v in enumerate(peak_abs(result.qd[:, 1:4]))},
+        "overturned": any(e.kind == "overturned" for e in result.events),
         "duration": float(result.t_motion),
         "t_end": float(ts[-1]),
     }

@@ -42,6 +42,10 @@ def _out(dm, single: bool) -> np.ndarray:
     a = np.asarray(dm, dtype=float)
     return a[:, 0] if single else a.T
 
+#: an empty hook (payload mass 0) is modelled as 1 g, which keeps M(q) regular; the sling's
+#: own motion is mass-independent and its load on the machine negligible
+EMPTY_HOOK_MASS = 1e-3
+
 #: parameters a scenario changes (payload mass, sling length, support stiffness and damping);
 #: ``Excavator.parametric`` takes them as a symbolic input so one NLP serves many scenarios
 SCENARIO_PARAMS = ("m5", "L6x", "k", "b")
@@ -164,6 +168,14 @@ class Excavator:
     def from_params(params: ExcavatorParams) -> "Excavator":
         """The model for ``params``, built once per parameter set and cached."""
         return Excavator(params)
+
+    def with_payload_fraction(self, fraction: float) -> "Excavator":
+        """The same machine with ``fraction`` of its payload mass (0: an empty hook)."""
+        return Excavator.from_params(self.params.replace(m5=max(fraction * self.params.m5, EMPTY_HOOK_MASS)))
+
+    def without_payload(self) -> "Excavator":
+        """The same machine with an empty hook (EMPTY_HOOK_MASS)."""
+        return Excavator.from_params(self.params.replace(m5=EMPTY_HOOK_MASS))
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q) -> np.ndarray:

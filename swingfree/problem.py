@@ -15,6 +15,8 @@ Layout (all sections but [motion] optional)::
     [initial]     swing_deg, swing_rate_deg_s (from the vertical, counter-clockwise +)
     [simulation]  t_end [s], rtol, atol, output_rate [Hz], method
     [parameters]  any other ExcavatorParams field, SI (e.g. m1 = 18000.0)
+    [events]      sling_slack [m] or sling_slack_time [s] (payload on the ground, loose slings),
+                  mass_change_time [s] and mass_fraction (sudden loss of payload)
     [plan]        options of the optimal-control planner (see swingfree.ocp)
 """
 
@@ -28,15 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ParameterError, ProblemError, SwingfreeError
-from .model import Excavator
+from .model import EMPTY_HOOK_MASS, Excavator
 from .params import ExcavatorParams
-from .simulate import SimulationSettings
+from .simulate import MassChange, SimulationSettings, SlackSling
 from .trajectories import Quintic, TaskSpaceTrajectory
 
 _NUM = (int, float)
-#: an empty hook (payload mass 0) is modelled as 1 g, which keeps M(q) regular;
-#: the sling's own motion is mass-independent and its load on the machine negligible
-EMPTY_HOOK_MASS = 1e-3
 
 # section -> key -> (types, check, description)
 _SCHEMA: dict[str, dict[str, tuple]] = {
@@ -66,6 +65,12 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "atol": (_NUM, lambda v: 0 < v < 1e-2, "absolute tolerance, in (0, 1e-2)"),
         "output_rate": (_NUM, lambda v: 1 <= v <= 1e4, "output samples per second [Hz], in [1, 1e4]"),
         "method": (str, lambda v: v in ("DOP853", "RK45", "Radau", "BDF", "LSODA"), "solve_ivp method: DOP853, RK45, Radau, BDF or LSODA"),
+    },
+    "events": {
+        "sling_slack": (_NUM, lambda v: v > 0, "slack of the sling with the payload on the ground [m], > 0"),
+        "sling_slack_time": (_NUM, lambda v: v > 0, "the sling tightens when H has risen as much as in this time of the motion [s], > 0"),
+        "mass_change_time": (_NUM, lambda v: v >= 0, "time of a sudden payload mass change [s], >= 0"),
+        "mass_fraction": (_NUM, lambda v: 0 <= v <= 1, "payload mass fraction left after the change, in [0, 1]"),
     },
     "plan": {
         "mode": (str, lambda v: v in ("paper", "line", "corridor", "free"), "path mode: paper, line, corridor or free"),
@@ -98,6 +103,7 @@ class Problem:
     initial_swing_rate: float = 0.0  #: its rate [rad/s]
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     plan: dict = field(default_factory=dict)  #: raw [plan] options (SI, rad), read by the planners
+    events: tuple = ()             #: hybrid events of the payload (simulate.MassChange, simulate.SlackSling)
     source: str | None = None      #: file the problem came from
 
     @property
@@ -178,6 +184,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     if "residual_swing_deg" in plan:
         plan["residual_swing"] = math.radians(plan.pop("residual_swing_deg"))
     model = Excavator.from_params(params)
+    events = _events(sections["events"], motion, where0)
     problem = Problem(
         name=data.get("name", Path(source).stem if source else "problem"),
         description=data.get("description", ""),
@@ -186,7 +193,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         phi=math.radians(motion["phi_deg"]), t_f=t_f, t_end=t_end,
         initial_swing=math.radians(sections["initial"].get("swing_deg", 0.0)),
         initial_swing_rate=math.radians(sections["initial"].get("swing_rate_deg_s", 0.0)),
-        simulation=settings, plan=plan, source=source,
+        simulation=settings, plan=plan, events=events, source=source,
     )
     # reachability of both ends and of the path between them: fail now, with the point named
     ys = np.linspace(problem.y_start, problem.y_end, 41)
@@ -195,6 +202,28 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     except SwingfreeError as exc:
         raise ProblemError(f"{where0}[motion] {exc}") from exc
     return problem
+
+
+def _events(ev: dict, motion: dict, where: str) -> tuple:
+    out = []
+    if "sling_slack" in ev and "sling_slack_time" in ev:
+        raise ProblemError(f"{where}[events] give sling_slack or sling_slack_time, not both")
+    if "sling_slack_time" in ev:
+        rise = motion["y_H_end"] - motion["y_H_start"]
+        if rise <= 0:
+            raise ProblemError(f"{where}[events] sling_slack_time needs a raising motion (y_H_end > y_H_start)")
+        t = float(ev["sling_slack_time"])
+        if t >= motion["duration"]:
+            raise ProblemError(f"{where}[events] sling_slack_time = {t} must be shorter than the motion ({motion['duration']} s)")
+        y, _, _ = Quintic(motion["y_H_start"], motion["y_H_end"], float(motion["duration"])).values(np.array([t]))
+        out.append(SlackSling(float(y[0] - motion["y_H_start"])))
+    elif "sling_slack" in ev:
+        out.append(SlackSling(float(ev["sling_slack"])))
+    if ("mass_change_time" in ev) != ("mass_fraction" in ev):
+        raise ProblemError(f"{where}[events] mass_change_time and mass_fraction go together")
+    if "mass_change_time" in ev:
+        out.append(MassChange(float(ev["mass_change_time"]), float(ev["mass_fraction"])))
+    return tuple(out)
 
 
 def load_problem(path: str | Path) -> Problem:
