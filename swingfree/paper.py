@@ -1,4 +1,4 @@
-"""Reproduction of the seed paper's numerical experiments (Figs. 4-7).
+"""Reproduction of the seed paper's numerical experiments (Figs. 4-10).
 
 ``reproduce(problems_dir, out_dir)`` simulates the paper's scenarios, draws
 the figures that correspond to the paper's and writes ``findings.md``: what
@@ -15,7 +15,8 @@ from . import metrics, plots, report
 from .problem import load_problem
 from .simulate import simulate
 
-SCENARIOS = ("paper_fig5a", "paper_fig5b", "paper_fig6", "paper_fig7")
+SCENARIOS = ("paper_fig5a", "paper_fig5b", "paper_fig6", "paper_fig7", "paper_fig8", "paper_fig9",
+             "paper_fig10", "paper_raise")
 
 
 def _at_height(result, y: float) -> int:
@@ -26,8 +27,10 @@ def _at_height(result, y: float) -> int:
 
 def findings(results: dict) -> list[dict]:
     """Paper statement vs swingfree measurement, one row per finding."""
-    r5a, r5b, r6, r7 = (results[k] for k in SCENARIOS)
-    s5a, s5b, s6, s7 = (metrics.summarize(results[k]) for k in SCENARIOS)
+    r5a, r5b, r6, r7, r8, r9, r10, rr = (results[k] for k in SCENARIOS)
+    s5a, s5b, s6, s7, s8, s9, s10, sr = (metrics.summarize(results[k]) for k in SCENARIOS)
+    t8 = next(e.t for e in r8.events if e.kind == "tightening")
+    before8 = r8.us_dyn[r8.ts < t8].min()
     k = _at_height(r5b, 2.5)
     gap_25 = 100.0 * (r5b.us_dyn[k] - r5b.us_static[k]) / r5b.us_static[k]
     k5 = slice(None, _at_height(r5b, 2.0))
@@ -53,6 +56,19 @@ def findings(results: dict) -> list[dict]:
         {"figure": "7", "paper": "7 deg swing: A lifts off (max dy_A 0.08 m), three impacts, u_s^dyn < 1 at 8.5 s, recovers",
          "swingfree": f"max dy_A {s7['max_dy_A']:.3f} m, {touchdowns7} touchdowns of A, min u_s^dyn "
                       f"{s7['min_us_dyn']:.4f} at {s7['t_min_us_dyn']:.2f} s; B never lifts (max dy_B {1e3 * s7['max_dy_B']:.1f} mm)"},
+        {"figure": "8", "paper": "loose slings for 2 s: at tightening the CG jumps towards B, A separates, u_s drops, then recovers",
+         "swingfree": f"3500 kg: sling taut at {t8:.2f} s; u_s^dyn {before8:.3f} before, min {s8['min_us_dyn']:.4f} at "
+                      f"{s8['t_min_us_dyn']:.2f} s; A lifts {1e3 * s8['max_dy_A']:.1f} mm for {s8['liftoff_time']:.2f} s; "
+                      f"recovers (dy_A {1e3 * r8.dy[-1, 0]:.1f} mm at the end); 4300 kg overturns (rigid sling)"},
+        {"figure": "9", "paper": "raising, sudden change of payload weight: oscillation, no extremes, no separation",
+         "swingfree": f"half of 2500 kg lost at 6 s: base pitch oscillates {1e3 * np.ptp(r9.q[r9.ts > 6, 0]):.1f} mrad "
+                      f"peak-to-peak; no lift-off ({len(s9['liftoff_intervals'])} intervals); min u_s^dyn {s9['min_us_dyn']:.4f}"},
+        {"figure": "10", "paper": "lowering, sudden change of payload weight: oscillation, no extremes, no separation",
+         "swingfree": f"half of 2500 kg lost at 6 s: base pitch oscillates {1e3 * np.ptp(r10.q[r10.ts > 6, 0]):.1f} mrad "
+                      f"peak-to-peak; no lift-off ({len(s10['liftoff_intervals'])} intervals); min u_s^dyn {s10['min_us_dyn']:.4f}"},
+        {"figure": "-", "paper": "raising along the same line (y_H from -4.5 to 4 m)",
+         "swingfree": f"2500 kg: min u_s^dyn {sr['min_us_dyn']:.4f} at y_H = {sr['y_H_at_min_us_dyn']:.2f} m, "
+                      f"residual swing {sr['residual_swing_deg']:.2f} deg"},
     ]
 
 
@@ -73,6 +89,12 @@ def reproduce(problems_dir: str | Path, out_dir: str | Path) -> dict:
                                     "Fig. 6: 4300 kg, no swing")
     plots.deformation_and_stability({"7 deg swing": results["paper_fig7"]}, out_dir / "fig7_deformation_stability.png",
                                     "Fig. 7: 4300 kg, 7 deg initial swing")
+    plots.deformation_and_stability({"loose slings": results["paper_fig8"]}, out_dir / "fig8_deformation_stability.png",
+                                    "Fig. 8: 3500 kg picked up with slings slack for 2 s")
+    plots.deformation_and_stability({"raising": results["paper_fig9"]}, out_dir / "fig9_deformation_stability.png",
+                                    "Fig. 9: raising, half the load lost at 6 s")
+    plots.deformation_and_stability({"lowering": results["paper_fig10"]}, out_dir / "fig10_deformation_stability.png",
+                                    "Fig. 10: lowering, half the load lost at 6 s")
     plots.frame_strip(pb5a.model, results["paper_fig5a"], out_dir / "fig4a_frames.png", title="Fig. 4a: no swing")
     plots.frame_strip(pb5b.model, results["paper_fig5b"], out_dir / "fig4b_frames.png", title="Fig. 4b: 10 deg swing")
     rows = findings(results)
