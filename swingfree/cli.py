@@ -99,6 +99,23 @@ def _cmd_identify(args) -> int:
     return 0
 
 
+def _cmd_compare(args) -> int:
+    from .problem import load_problem
+    from .study import compare
+
+    problem = load_problem(args.problem)
+    out = args.out or f"results/compare/{problem.name}"
+    rows = compare(problem, out, robustness=not args.no_robustness)
+    for row in rows:
+        if row["status"] == "ok":
+            print(f"{row['planner']:18s} t_f {row['duration']:6.2f} s  min u_s {row['min_us_dyn']:.4f}  "
+                  f"residual swing {row['residual_swing_deg']:.3f} deg  lift-off {row['liftoff_time']:.2f} s")
+        else:
+            print(f"{row['planner']:18s} failed: {row['note']}")
+    print(f"written to {out}/table.md")
+    return 0
+
+
 class PlanFailed(SwingfreeError):
     """The planner returned a non-success status."""
 
@@ -125,6 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--degree", type=int, default=3, help="collocation degree (default 3)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt"], help="NLP solver")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("compare", help="run every planner on a problem and compare them on the full model")
+    p.add_argument("problem", help="problem file (TOML)")
+    p.add_argument("--out", help="folder (default results/compare/<scenario>)")
+    p.add_argument("--no-robustness", action="store_true", help="skip the sling-length robustness study")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
     p.add_argument("data", help="CSV with columns t, a_x, a_y (s, m/s^2)")

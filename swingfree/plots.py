@@ -149,3 +149,16 @@ def free_decay(ts, measured, fitted, path, title: str = "") -> Path:
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
     return _save(fig, path)
+
+
+def robustness(errors, curves: dict, path, title: str = "") -> Path:
+    """Residual swing against the relative error of the sling length, one line per planner."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for name, values in curves.items():
+        ax.plot(100 * np.asarray(errors), values, "o-", lw=1.2, ms=4, label=name)
+    ax.set_xlabel("sling length error [%]")
+    ax.set_ylabel("residual swing [deg]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    return _save(fig, path)

@@ -68,6 +68,17 @@ def write_csv(path: str | Path, columns: dict) -> Path:
     return write_atomic(path, csv_text(columns))
 
 
+def write_csv_rows(path: str | Path, rows: list[dict], columns: list[str]) -> Path:
+    """Atomically write dict rows as CSV with the given columns (missing values empty)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow(["" if row.get(c) is None else (f"{row[c]:.10g}" if isinstance(row[c], float) else row[c])
+                         for c in columns])
+    return write_atomic(path, buf.getvalue())
+
+
 def markdown_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
     """Markdown table of ``rows``; ``columns`` are (key, header, format spec)."""
     head = "| " + " | ".join(h for _, h, _ in columns) + " |"

@@ -79,3 +79,107 @@ def plan_paper_scenarios(problems_dir, out_dir, modes=("paper", "line"), setting
     report.write_json(Path(out_dir) / "table.json", rows)
     report.write_atomic(Path(out_dir) / "table.md", table)
     return rows
+
+
+# ---------------------------------------------------------------------- comparison of planners
+COMPARE_KEYS = ("duration", "min_us_dyn", "t_min_us_dyn", "y_H_at_min_us_dyn", "rms_swing_deg", "residual_swing_deg",
+                "max_swing_deg", "max_dy_A", "liftoff_time", "overturned")
+
+
+def _candidates(problem, ocp_settings=None):
+    """Planner name -> (trajectory or None, planning wall time [s], note). Each planner runs once."""
+    import time
+
+    from . import shaping, topp
+    from .trajectories import TaskSpaceTrajectory
+
+    out = {}
+    t = time.perf_counter()
+    out["quintic"] = (problem.trajectory, time.perf_counter() - t, "the paper's equation (1)")
+    u_min = problem.plan.get("u_min", 1.15)
+    limits = topp.ToppLimits(u_min=u_min if u_min >= 1.0 else None)
+    for name, duration in (("topp_time_optimal", None), ("topp_fixed", problem.t_f)):
+        try:
+            res = topp.plan_topp(problem.model, problem.x_h, problem.y_start, problem.y_end, problem.phi,
+                                 limits, duration=duration)
+            note = f"accel jump {res.accel_jump['start']:.2f} / {res.accel_jump['end']:.2f} rad/s^2 at the ends"
+            out[name] = (res.trajectory, res.wall_time, note)
+        except topp.ToppError as exc:
+            out[name] = (None, 0.0, str(exc))
+    omega = shaping.pendulum_frequency(problem.model.params.g, problem.model.params.L6x)
+    for name in shaping.SHAPERS:
+        t = time.perf_counter()
+        prof = shaping.ShapedProfile.over(problem.y_start, problem.y_end, problem.t_f, shaping.design(name, omega))
+        traj = TaskSpaceTrajectory(problem.model.ik_rates, problem.x_h, prof, problem.phi)
+        out[name.lower()] = (traj, time.perf_counter() - t, f"tuned to omega = {omega:.3f} rad/s")
+    plan = run_plan(problem, settings=ocp_settings)
+    wall = plan.solver["solve_time"]  # the NLP build (once per machine) is not counted
+    out[f"ocp_{plan.request.mode.value}"] = (plan.trajectory() if plan.success else None, wall,
+                                             plan.message if not plan.success else f"z = {plan.z:.4f}")
+    return out
+
+
+def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> list[dict]:
+    """Run every planner on ``problem``, simulate each on the full model, write table and figures."""
+    from .simulate import simulate as sim
+
+    out = Path(out_dir)
+    rows, runs = [], {}
+    for name, (traj, wall, note) in _candidates(problem, ocp_settings).items():
+        row = {"planner": name, "planning_wall_s": wall, "note": note}
+        if traj is not None:
+            t_end = max(problem.t_end, traj.t_motion + 3.0)
+            r = sim(problem.model, traj, t_end, initial_swing=problem.initial_swing,
+                    initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation)
+            s = metrics.summarize(r)
+            row.update({k: s[k] for k in COMPARE_KEYS})
+            row.update({f"peak_{k}": v for k, v in s["peak_torques"].items()})
+            row.update({f"peak_{k}": v for k, v in s["peak_joint_speeds"].items()})
+            row["status"] = "ok"
+            ts = np.linspace(0.0, traj.t_motion, int(round(traj.t_motion * PLAN_RATE)) + 1)
+            report.write_csv(out / name / "plan.csv", dict(zip(PLAN_COLUMNS, to_table(traj, ts).T)))
+            runs[name] = (r, traj)
+        else:
+            row["status"] = "failed"
+        rows.append(row)
+    columns = ["planner", "status", *COMPARE_KEYS, "peak_tau2", "peak_tau3", "peak_tau4",
+               "peak_theta2_d", "peak_theta3_d", "peak_theta4_d", "planning_wall_s", "note"]
+    report.write_csv_rows(out / "table.csv", rows, columns)
+    table = report.markdown_table(rows, [
+        ("planner", "planner", ""), ("duration", "duration [s]", ".2f"), ("min_us_dyn", "min u_s^dyn", ".4f"),
+        ("t_min_us_dyn", "at t [s]", ".2f"), ("rms_swing_deg", "mean swing [deg]", ".3f"),
+        ("residual_swing_deg", "residual swing [deg]", ".3f"), ("max_swing_deg", "max swing [deg]", ".2f"),
+        ("max_dy_A", "max dy_A [m]", ".4f"), ("liftoff_time", "lift-off [s]", ".2f"),
+        ("peak_tau2", "peak tau2 [N m]", ".3g"), ("peak_theta2_d", "peak theta2_d [rad/s]", ".3f"),
+        ("planning_wall_s", "planning [s]", ".3f"), ("status", "status", "")])
+    report.write_atomic(out / "table.md", f"### {problem.name}\n\n{problem.description}\n\n{table}")
+    results = {name: r for name, (r, _) in runs.items()}
+    plots.overlay(results, out / "overlay.png", f"{problem.name}: every planner on the full model")
+    plots.stability_vs_height(results, out / "stability_vs_height.png", f"{problem.name}: u_s along the path")
+    plots.joints(results, out / "joints.png", f"{problem.name}: joint motions")
+    if robustness:
+        errors = np.linspace(-0.3, 0.3, 7)
+        curves = robustness_curves(problem, {n: tr for n, (_, tr) in runs.items()
+                                             if n in ("zv", "zvd", "ei", "quintic") or n.startswith("ocp")}, errors)
+        report.write_json(out / "robustness.json", {"sling_length_error": errors, "residual_swing_deg": curves})
+        plots.robustness(errors, curves, out / "robustness.png",
+                         f"{problem.name}: residual swing vs sling-length error (designed for L = {problem.model.params.L6x} m)")
+    return rows
+
+
+def robustness_curves(problem, trajectories: dict, errors) -> dict:
+    """Residual swing [deg] of each trajectory, designed for the nominal sling, on slings of length L (1 + e).
+
+    Started without initial swing so the residual measures what the motion itself excites.
+    """
+    from .simulate import simulate as sim
+
+    curves = {}
+    for name, traj in trajectories.items():
+        vals = []
+        for e in errors:
+            model = problem.model.__class__.from_params(problem.model.params.replace(L6x=problem.model.params.L6x * (1 + e)))
+            r = sim(model, traj, traj.t_motion + 3.0, settings=problem.simulation)
+            vals.append(metrics.summarize(r)["residual_swing_deg"])
+        curves[name] = vals
+    return curves
