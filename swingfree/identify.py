@@ -18,7 +18,6 @@ accelerometer at M = (x_M, y_M) relative to C:
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,8 @@ import numpy as np
 import scipy.integrate
 import scipy.optimize
 
-from .errors import SwingfreeError, TrajectoryError
+from .csvio import read_columns
+from .errors import SwingfreeError
 
 MIN_SAMPLES = 50
 
@@ -218,20 +218,7 @@ def _check_samples(ts, series: dict) -> None:
 
 def read_accelerometer_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Columns ``t, a_x, a_y`` (s, m/s^2) of a CSV file, validated."""
-    path = Path(path)
-    try:
-        with path.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise TrajectoryError(f"cannot read {path}: {exc.strerror}") from exc
-    need = ("t", "a_x", "a_y")
-    if not rows or any(c not in rows[0] for c in need):
-        have = list(rows[0]) if rows else []
-        raise IdentificationError(f"{path}: needs columns {list(need)}, has {have}")
-    try:
-        data = np.array([[float(r[c]) for c in need] for r in rows])
-    except (TypeError, ValueError) as exc:
-        raise IdentificationError(f"{path}: non-numeric value ({exc})") from exc
+    data = read_columns(path, ("t", "a_x", "a_y"), IdentificationError, "accelerometer file")
     ts, ax, ay = data.T
     _check_samples(ts, {"a_x": ax, "a_y": ay})
     return ts, ax, ay

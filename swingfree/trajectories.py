@@ -8,7 +8,6 @@ fuses into one compiled right-hand side.
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +16,7 @@ import casadi as ca
 import numpy as np
 import scipy.interpolate
 
+from .csvio import read_columns
 from .errors import TrajectoryError
 
 PLAN_COLUMNS = (
@@ -159,21 +159,7 @@ class SampledTrajectory:
     @classmethod
     def from_csv(cls, path: str | Path) -> "SampledTrajectory":
         """Read a plan CSV with columns ``PLAN_COLUMNS`` (radians, SI)."""
-        path = Path(path)
-        try:
-            with path.open(newline="") as fh:
-                rows = list(csv.DictReader(fh))
-        except OSError as exc:
-            raise TrajectoryError(f"cannot read trajectory file {path}: {exc.strerror}") from exc
-        if not rows:
-            raise TrajectoryError(f"trajectory file {path} has no data rows")
-        missing = [c for c in PLAN_COLUMNS if c not in rows[0]]
-        if missing:
-            raise TrajectoryError(f"trajectory file {path} lacks column(s) {missing}; required: {list(PLAN_COLUMNS)}")
-        try:
-            data = np.array([[float(r[c]) for c in PLAN_COLUMNS] for r in rows])
-        except (TypeError, ValueError) as exc:
-            raise TrajectoryError(f"trajectory file {path}: non-numeric value ({exc})") from exc
+        data = read_columns(path, PLAN_COLUMNS, TrajectoryError, "trajectory file")
         return cls(data[:, 0], data[:, 1:4], data[:, 4:7], data[:, 7:10])
 
 

@@ -75,7 +75,7 @@ def test_cli_json_and_plot(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("content, message", [
-    ("t,a_x\n0,1\n", r"needs columns \['t', 'a_x', 'a_y'\]"),
+    ("t,a_x\n0,1\n", r"lacks column\(s\) \['a_y'\]; required: \['t', 'a_x', 'a_y'\]"),
     ("t,a_x,a_y\n" + "".join(f"{i * 0.01},0,{'nan' if i == 5 else 0}\n" for i in range(100)), "NaN .* row 6"),
     ("t,a_x,a_y\n0,0,0\n0.01,0,0\n", "at least 50 samples"),
     ("t,a_x,a_y\n" + "".join(f"{(i % 50) * 0.01},0,0\n" for i in range(100)), "strictly increasing"),

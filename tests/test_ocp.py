@@ -135,3 +135,11 @@ def test_cli_plan_failure_exits_nonzero_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "infeasible" in err and "lower u_min" in err
     assert not out.exists()
+
+
+def test_free_time_plan_is_shorter_and_keeps_the_floor(fig5a):
+    plan = run_plan(fig5a, mode="line", free_time=True)
+    assert plan.status is PlanStatus.SUCCESS, plan.message
+    assert plan.t_f < 0.6 * fig5a.t_f
+    assert plan.resim_summary["min_us_dyn"] >= 1.15 - 0.005
+    assert plan.resim_summary["residual_swing_deg"] < 0.05
