@@ -58,6 +58,16 @@ def _bind(fn: ca.Function, values) -> ca.Function:
     return ca.Function(fn.name(), args, outs, fn.name_in()[:-1], fn.name_out())
 
 
+def _cse(outputs: list) -> list:
+    """Common subexpressions of several SX outputs eliminated together."""
+    flat = ca.cse(ca.vertcat(*[ca.vec(o) for o in outputs]))
+    out, k = [], 0
+    for o in outputs:
+        out.append(ca.reshape(flat[k:k + o.numel()], o.shape))
+        k += o.numel()
+    return out
+
+
 def build_functions(params: ExcavatorParams) -> dict[str, ca.Function]:
     """Every model Function, each with the scenario parameters ``sp`` (SCENARIO_PARAMS) as last input."""
     sp = ca.SX.sym("sp", len(SCENARIO_PARAMS))
@@ -88,7 +98,11 @@ def build_functions(params: ExcavatorParams) -> dict[str, ca.Function]:
     stab = add("stability", [q, qd, qdd], [m_res / m_ov, m_res, m_ov, moments], ["q", "qd", "qdd"],
                ["us", "m_res", "m_ov", "moments"])
     gen = add("generalized_forces", [q, qd, qdd], [sym.M @ qdd + h], ["q", "qd", "qdd"])
-    add("inverse_dynamics", [q, qd, qdd], [ca.cse(dyn.inverse_dynamics(p, sym))], ["q", "qd", "qdd"])
+    q_id = dyn.inverse_dynamics(p, sym)
+    inv = add("inverse_dynamics", [q, qd, qdd], [ca.cse(q_id)], ["q", "qd", "qdd"])
+    # the same M and V + G, read off the d'Alembert form (it is linear in qdd): far fewer operations
+    mass_k = ca.Function("mass_kane", [q, sp], [ca.cse(ca.jacobian(q_id, qdd))])
+    bias_k = ca.Function("bias_kane", [q, qd, sp], [ca.cse(inv(q, qd, ca.DM.zeros(6), sp))])
 
     # Passive/actuated split (16)-(17) with support forces selected by a contact mode.
     xp = ca.SX.sym("xp", 6)            # [theta1, theta5, s, theta1_d, theta5_d, s_d]
@@ -98,23 +112,23 @@ def build_functions(params: ExcavatorParams) -> dict[str, ca.Function]:
     mode = ca.SX.sym("mode", 2)        # 1 = support carries load, 0 = free
     fq = ca.vertcat(xp[0], qa, xp[1], xp[2])
     fqd = ca.vertcat(xp[3], qad, xp[4], xp[5])
-    M_ = fn["mass_matrix"](fq, sp)
+    M_ = mass_k(fq, sp)
     f_raw_, gap_, dy_, dyd_ = fn["support_forces"](fq, fqd, sp)
     f_sup = mode * f_raw_
     gen_sup = -(fn["support_jacobian"](fq, sp).T @ f_sup)
-    rhs_I = gen_sup[_I] - fn["bias"](fq, fqd, sp)[_I] - M_[_I, _II] @ qadd
+    rhs_I = gen_sup[_I] - bias_k(fq, fqd, sp)[_I] - M_[_I, _II] @ qadd
     qdd_I = ca.solve(M_[_I, _I], rhs_I)
     xp_dot = ca.vertcat(xp[3:6], qdd_I)
     fqdd = ca.vertcat(qdd_I[0], qadd, qdd_I[1], qdd_I[2])
     dydd = ca.Function("dydd", [q, qd, qdd, sp], [ca.jtimes(sym.dyd, q, qd) + ca.jtimes(sym.dyd, qd, qdd)])
     force_rate = p.k * dyd_ + p.b * dydd(fq, fqd, fqdd, sp)
-    tau_ = gen(fq, fqd, fqdd, sp)[_II]
+    tau_ = inv(fq, fqd, fqdd, sp)[_II]
     us_, mres_, mov_, mom_ = stab(fq, fqd, fqdd, sp)
     names_in = ["xp", "qa", "qad", "qadd", "mode"]
     args = [xp, qa, qad, qadd, mode]
-    add("passive_rhs", args, [xp_dot], names_in, ["xp_dot"])
-    add("passive_gaps", args, [gap_, dy_, dyd_, force_rate], names_in, ["gap", "dy", "dyd", "force_rate"])
-    add("passive_outputs", args, [qdd_I, tau_, us_, mres_, mov_, mom_, -f_sup, dy_, gap_], names_in,
+    add("passive_rhs", args, _cse([xp_dot]), names_in, ["xp_dot"])
+    add("passive_gaps", args, _cse([gap_, dy_, dyd_, force_rate]), names_in, ["gap", "dy", "dyd", "force_rate"])
+    add("passive_outputs", args, _cse([qdd_I, tau_, us_, mres_, mov_, mom_, -f_sup, dy_, gap_]), names_in,
         ["qdd_passive", "tau", "us_dyn", "m_res", "m_ov", "moments", "normal_forces", "dy", "gap"])
 
     # Static stability (paper's u_s^st): undeformed base, payload vertical, at rest.

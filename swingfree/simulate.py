@@ -21,6 +21,7 @@ import scipy.integrate
 
 from . import kinematics as kin
 from .errors import SimulationError
+from .fastcall import BufferedFunction
 from .model import Excavator
 
 SUPPORTS = ("A", "B")
@@ -122,14 +123,14 @@ class _Dynamics:
         xp = ca.SX.sym("xp", 6)
         mode = ca.SX.sym("mode", 2)
         sym = trajectory.symbolic(t)
-        if sym is not None:
+        if sym is not None:  # closed-form motion: one fused function of (t, x, mode)
             qa, qad, qadd = sym
-            rhs = model.passive_rhs(xp, qa, qad, qadd, mode)
-            gaps = model.passive_gaps(xp, qa, qad, qadd, mode)
-            self._rhs = ca.Function("rhs", [t, xp, mode], [rhs])
-            self._gaps = ca.Function("gaps", [t, xp, mode], list(gaps))
+            self._rhs = BufferedFunction(ca.Function("rhs", [t, xp, mode], [model.passive_rhs(xp, qa, qad, qadd, mode)]))
+            self._gaps = BufferedFunction(ca.Function("gaps", [t, xp, mode], list(model.passive_gaps(xp, qa, qad, qadd, mode))))
             self._fused = True
         else:
+            self._rhs = BufferedFunction(model.passive_rhs)
+            self._gaps = BufferedFunction(model.passive_gaps)
             self._fused = False
         self._cache_key = None
         self._cache_val = None
@@ -140,8 +141,8 @@ class _Dynamics:
 
     def rhs(self, t, x, mode):
         if self._fused:
-            return np.asarray(self._rhs(t, x, mode)).ravel()
-        return np.asarray(self.model.passive_rhs(x, *self._joint(t), mode)).ravel()
+            return self._rhs(t, x, mode)[0].copy()
+        return self._rhs(x, *self._joint(t), mode)[0].copy()
 
     def gaps(self, t, x, mode):
         """(gap [m], dy [m], dy_d, force_rate) per support, each shape (2,)."""
@@ -150,8 +151,8 @@ class _Dynamics:
             if self._fused:
                 out = self._gaps(t, x, mode)
             else:
-                out = self.model.passive_gaps(x, *self._joint(t), mode)
-            gap, dy, dyd, frate = (np.asarray(v).ravel() for v in out)
+                out = self._gaps(x, *self._joint(t), mode)
+            gap, dy, dyd, frate = (v.copy() for v in out)
             self._cache_key, self._cache_val = key, (np.maximum(dy, dy + self.ratio * dyd), dy, dyd, frate)
         return self._cache_val
 
