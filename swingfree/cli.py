@@ -107,7 +107,7 @@ def _cmd_compare(args) -> int:
     out = args.out or f"results/compare/{problem.name}"
     rows = compare(problem, out, robustness=not args.no_robustness)
     for row in rows:
-        if row["status"] == "ok":
+        if row["status"] != "failed":
             print(f"{row['planner']:18s} t_f {row['duration']:6.2f} s  min u_s {row['min_us_dyn']:.4f}  "
                   f"residual swing {row['residual_swing_deg']:.3f} deg  lift-off {row['liftoff_time']:.2f} s")
         else:

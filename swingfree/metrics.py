@@ -24,9 +24,10 @@ def after(ts, t0: float) -> np.ndarray:
 
 
 def residual_swing(ts, swing, t_motion: float) -> float:
-    """Largest |sling angle from the vertical| [rad] once the prescribed motion has ended."""
+    """Largest |sling angle from the vertical| [rad] once the prescribed motion has ended
+    (NaN when the run ended before the motion did, e.g. because the machine overturned)."""
     mask = after(ts, t_motion)
-    return float(np.nanmax(np.abs(swing[mask]))) if np.any(mask) else 0.0
+    return float(np.nanmax(np.abs(swing[mask]))) if np.any(mask) else float("nan")
 
 
 def max_swing(swing) -> float:

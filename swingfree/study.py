@@ -135,7 +135,7 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
             row.update({k: s[k] for k in COMPARE_KEYS})
             row.update({f"peak_{k}": v for k, v in s["peak_torques"].items()})
             row.update({f"peak_{k}": v for k, v in s["peak_joint_speeds"].items()})
-            row["status"] = "ok"
+            row["status"] = "overturned" if s["overturned"] else "ok"
             ts = np.linspace(0.0, traj.t_motion, int(round(traj.t_motion * PLAN_RATE)) + 1)
             report.write_csv(out / name / "plan.csv", dict(zip(PLAN_COLUMNS, to_table(traj, ts).T)))
             runs[name] = (r, traj)
