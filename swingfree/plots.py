@@ -162,3 +162,18 @@ def robustness(errors, curves: dict, path, title: str = "") -> Path:
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=9)
     return _save(fig, path)
+
+
+def torques(results: dict, path, title: str = "") -> Path:
+    """Driving torques tau2..tau4 (17) against time. ``results``: label -> result."""
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), sharex=True)
+    for label, r in results.items():
+        for j in range(3):
+            axes[j].plot(r.ts, r.tau[:, j] / 1e3, lw=1.1, label=label)
+    for j in range(3):
+        axes[j].set_ylabel(fr"$\tau_{j + 2}$ [kN m]")
+        axes[j].set_xlabel("t [s]")
+        axes[j].grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)

@@ -157,6 +157,7 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
     plots.overlay(results, out / "overlay.png", f"{problem.name}: every planner on the full model")
     plots.stability_vs_height(results, out / "stability_vs_height.png", f"{problem.name}: u_s along the path")
     plots.joints(results, out / "joints.png", f"{problem.name}: joint motions")
+    plots.torques(results, out / "torques.png", f"{problem.name}: driving torques")
     if robustness:
         errors = np.linspace(-0.3, 0.3, 7)
         curves = robustness_curves(problem, {n: tr for n, (_, tr) in runs.items()

@@ -111,7 +111,7 @@ def test_energy_is_conserved_without_damping(model):
     energy = np.array([m.energy(q, qd) for q, qd in zip(r.q[::20], r.qd[::20])])
     swing_energy = m.params.m5 * 9.81 * m.params.L6x * (1 - math.cos(math.radians(25)))
     drift = np.abs(energy - energy[0]).max()
-    assert drift < 1e-6 * swing_energy, f"energy drift {drift:.3e} J"
+    assert drift < 1e-8 * swing_energy, f"energy drift {drift:.3e} J"  # measured 7e-9 J, i.e. 2e-12
     # and the motion is not trivial: the payload keeps swinging, the base rocks
     assert np.abs(np.degrees(r.swing)).max() > 20.0
     assert np.ptp(r.q[:, 0]) > 1e-4
