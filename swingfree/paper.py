@@ -7,6 +7,7 @@ the paper reports next to what swingfree measures.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,12 @@ def findings(results: dict) -> list[dict]:
     r5a, r5b, r6, r7, r8, r9, r10, rr = (results[k] for k in SCENARIOS)
     s5a, s5b, s6, s7, s8, s9, s10, sr = (metrics.summarize(results[k]) for k in SCENARIOS)
     t8 = next(e.t for e in r8.events if e.kind == "tightening")
+    r8h = results.get("paper_fig8_4300kg")
+    heavy8 = ""
+    if r8h is not None:
+        over = [e.t for e in r8h.events if e.kind == "overturned"]
+        heavy8 = (f"with 4300 kg the machine overturns at {over[0]:.2f} s" if over
+                  else f"with 4300 kg max dy_A {metrics.summarize(r8h)['max_dy_A']:.3f} m")
     before8 = r8.us_dyn[r8.ts < t8].min()
     k = _at_height(r5b, 2.5)
     gap_25 = 100.0 * (r5b.us_dyn[k] - r5b.us_static[k]) / r5b.us_static[k]
@@ -59,7 +66,7 @@ def findings(results: dict) -> list[dict]:
         {"figure": "8", "paper": "loose slings for 2 s: at tightening the CG jumps towards B, A separates, u_s drops, then recovers",
          "swingfree": f"3500 kg: sling taut at {t8:.2f} s; u_s^dyn {before8:.3f} before, min {s8['min_us_dyn']:.4f} at "
                       f"{s8['t_min_us_dyn']:.2f} s; A lifts {1e3 * s8['max_dy_A']:.1f} mm for {s8['liftoff_time']:.2f} s; "
-                      f"recovers (dy_A {1e3 * r8.dy[-1, 0]:.1f} mm at the end); 4300 kg overturns (rigid sling)"},
+                      f"recovers (dy_A {1e3 * r8.dy[-1, 0]:.1f} mm at the end); {heavy8}"},
         {"figure": "9", "paper": "raising, sudden change of payload weight: oscillation, no extremes, no separation",
          "swingfree": f"half of 2500 kg lost at 6 s: base pitch oscillates {1e3 * np.ptp(r9.q[r9.ts > 6, 0]):.1f} mrad "
                       f"peak-to-peak; no lift-off ({len(s9['liftoff_intervals'])} intervals); min u_s^dyn {s9['min_us_dyn']:.4f}"},
@@ -77,6 +84,11 @@ def reproduce(problems_dir: str | Path, out_dir: str | Path) -> dict:
     problems_dir, out_dir = Path(problems_dir), Path(out_dir)
     problems = {name: load_problem(problems_dir / f"{name}.toml") for name in SCENARIOS}
     results = {name: simulate(pb) for name, pb in problems.items()}
+    # the Fig. 8 pick-up with the 4300 kg the paper uses near u_s = 1
+    heavy = problems["paper_fig8"]
+    heavy = dataclasses.replace(heavy, name="paper_fig8_4300kg",
+                                model=heavy.model.__class__.from_params(heavy.model.params.replace(m5=4300.0)))
+    results["paper_fig8_4300kg"] = simulate(heavy)
     for name, r in results.items():
         report.write_json(out_dir / name / "summary.json", {"problem": name, **metrics.summarize(r)})
         report.write_csv(out_dir / name / "timeseries.csv", r.columns())
