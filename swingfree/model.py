@@ -97,7 +97,7 @@ def build_functions(params: ExcavatorParams) -> dict[str, ca.Function]:
     m_res, m_ov = restoring_overturning(moments)
     stab = add("stability", [q, qd, qdd], [m_res / m_ov, m_res, m_ov, moments], ["q", "qd", "qdd"],
                ["us", "m_res", "m_ov", "moments"])
-    gen = add("generalized_forces", [q, qd, qdd], [sym.M @ qdd + h], ["q", "qd", "qdd"])
+    add("generalized_forces", [q, qd, qdd], [sym.M @ qdd + h], ["q", "qd", "qdd"])
     q_id = dyn.inverse_dynamics(p, sym)
     inv = add("inverse_dynamics", [q, qd, qdd], [ca.cse(q_id)], ["q", "qd", "qdd"])
     # the same M and V + G, read off the d'Alembert form (it is linear in qdd): far fewer operations

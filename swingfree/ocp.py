@@ -425,9 +425,9 @@ class Planner:
         hi = np.r_[hi, np.where(fixed, np.inf, state_hi[0:6])]
         return np.tile(lo, npts), np.tile(hi, npts)
 
-    def _state_bounds(self, req: PlanRequest, x0: np.ndarray):
+    def _state_bounds(self, req: PlanRequest):
         lim = self.settings.limits
-        (xs_, ys_, ps_), (xf, yf, pf) = req.start_pose, req.end_pose
+        (_, ys_, ps_), (xf, yf, pf) = req.start_pose, req.end_pose
         lo = np.full(NX, -np.inf)
         hi = np.full(NX, np.inf)
         ylo, yhi = min(ys_, yf), max(ys_, yf)
@@ -499,7 +499,7 @@ class Planner:
             request = PlanRequest.from_problem(request)
         model = model or self.model
         self._check_geometry(model)
-        st, tr = self.settings, self.settings.transcription
+        tr = self.settings.transcription
         n, d = tr.N, tr.degree
         npts = n * d
         sp = np.array([getattr(model.params, k) for k in SCENARIO_PARAMS])
@@ -512,7 +512,7 @@ class Planner:
         ceiling = self.ceiling(request, sp)
         if request.u_min is not None and request.u_min > ceiling:
             return self._unreachable_floor(request, ceiling, t0, model)
-        lo, hi, ulo, uhi, end = self._state_bounds(request, x0)
+        lo, hi, ulo, uhi, end = self._state_bounds(request)
         # bounds of every scaled decision variable
         lbx_s = np.tile(lo / _X_SCALE, (n + 1, 1))
         ubx_s = np.tile(hi / _X_SCALE, (n + 1, 1))

@@ -2,14 +2,12 @@
 
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swingfree import Excavator, kinematics as kin
-from swingfree.dynamics import build_symbolic
 from swingfree.simulate import SimulationSettings, simulate
 from swingfree.trajectories import Quintic, TaskSpaceTrajectory
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swingfree import Excavator, kinematics as kin, load_problem, metrics
-from swingfree.simulate import MassChange, SimulationSettings, simulate, sling_tightening
+from swingfree.simulate import MassChange, simulate, sling_tightening
 from swingfree.trajectories import Quintic, TaskSpaceTrajectory
 
 from .test_problem_cli import ROOT

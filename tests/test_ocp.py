@@ -8,7 +8,7 @@ import pytest
 
 from swingfree import load_problem
 from swingfree.cli import main
-from swingfree.ocp import PathMode, PlanRequest, PlanStatus, planner_for
+from swingfree.ocp import PlanStatus, planner_for
 from swingfree.simulate import simulate
 from swingfree.study import run_plan
 

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from swingfree import metrics, shaping, topp
+from swingfree import shaping, topp
 from swingfree.cli import main
-from swingfree.simulate import simulate
 from swingfree.trajectories import Quintic
 
 from .test_problem_cli import ROOT

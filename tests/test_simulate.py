@@ -1,7 +1,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from swingfree import metrics
 from swingfree.simulate import SimulationSettings, simulate
@@ -38,10 +37,9 @@ def test_paper_fig7_lifts_off_and_recovers(fig7):
     assert np.all(fig7.dy[:, 1] < 0)
 
 
-def test_liftoff_events_are_located_on_dy_zero(fig7, heavy_model):
+def test_liftoff_events_are_located_on_dy_zero(fig7):
     ev = [e for e in fig7.events if e.kind == "liftoff"]
     assert ev
-    tr = paper_trajectory(heavy_model)
     for e in ev:
         # the recorded time lies between the grid samples where dy_A changes sign
         k = np.searchsorted(fig7.ts, e.t)

@@ -1,7 +1,5 @@
 import math
 
-import numpy as np
-import pytest
 
 from swingfree import Excavator
 from swingfree.simulate import simulate
