@@ -25,7 +25,8 @@ def _cmd_simulate(args) -> int:
         traj = SampledTrajectory.from_csv(args.trajectory)
         t_end = max(problem.t_end, traj.t_motion)
         result = simulate(problem.model, traj, t_end, initial_swing=problem.initial_swing,
-                          initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation)
+                          initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation,
+                          events=problem.events)
     else:
         result = simulate(problem)
     summary = {"problem": problem.name, "trajectory": args.trajectory or "quintic", **metrics.summarize(result)}

@@ -87,6 +87,7 @@ def summarize(result) -> dict:
         "peak_torques": {f"tau{j + 2}": float(v) for j, v in enumerate(torques)},
         "peak_joint_speeds": {f"theta{j + 2}_d": float(v) for j, v in enumerate(peak_abs(result.qd[:, 1:4]))},
         "overturned": any(e.kind == "overturned" for e in result.events),
+        "events": [{"t": e.t, "what": e.support, "kind": e.kind} for e in result.events],
         "duration": float(result.t_motion),
         "t_end": float(ts[-1]),
     }

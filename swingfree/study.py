@@ -35,7 +35,7 @@ def write_plan(out_dir, problem, plan, quintic=None) -> dict:
     out = Path(out_dir)
     quintic = quintic or simulate(problem)
     summary = {"problem": problem.name, **plan.summary(),
-               "quintic": {k: v for k, v in metrics.summarize(quintic).items() if k != "liftoff_intervals"}}
+               "quintic": {k: v for k, v in metrics.summarize(quintic).items() if k not in ("liftoff_intervals", "events")}}
     report.write_csv(out / "plan.csv", plan_table(plan))
     report.write_json(out / "summary.json", summary)
     label = f"OCP {plan.request.mode.value}" + (" free time" if plan.request.free_time else "")
@@ -130,7 +130,7 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
         if traj is not None:
             t_end = max(problem.t_end, traj.t_motion + 3.0)
             r = sim(problem.model, traj, t_end, initial_swing=problem.initial_swing,
-                    initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation)
+                    initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation, events=problem.events)
             s = metrics.summarize(r)
             row.update({k: s[k] for k in COMPARE_KEYS})
             row.update({f"peak_{k}": v for k, v in s["peak_torques"].items()})
