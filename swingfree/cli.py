@@ -122,7 +122,8 @@ class PlanFailed(SwingfreeError):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swingfree", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="swingfree", description="Swing-free, tip-safe lifting motions for hydraulic excavators used as cranes.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("simulate", help="simulate a problem's quintic (or a given trajectory) on the full model")

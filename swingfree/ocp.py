@@ -499,6 +499,8 @@ class Planner:
             request = PlanRequest.from_problem(request)
         model = model or self.model
         self._check_geometry(model)
+        if request.free_time and request.u_min is None:
+            raise SwingfreeError("a free-time plan needs a stability floor: set u_min (CLI --u-min or [plan] u_min)")
         tr = self.settings.transcription
         n, d = tr.N, tr.degree
         npts = n * d

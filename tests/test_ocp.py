@@ -143,3 +143,10 @@ def test_free_time_plan_is_shorter_and_keeps_the_floor(fig5a):
     assert plan.t_f < 0.6 * fig5a.t_f
     assert plan.resim_summary["min_us_dyn"] >= 1.15 - 0.005
     assert plan.resim_summary["residual_swing_deg"] < 0.05
+
+
+def test_free_time_needs_a_floor(fig5a):
+    from swingfree.errors import SwingfreeError
+
+    with pytest.raises(SwingfreeError, match="free-time plan needs a stability floor"):
+        run_plan(fig5a, mode="line", free_time=True, u_min=None)
