@@ -288,6 +288,10 @@ class Planner:
         self._build()
         self.build_time = time.perf_counter() - t
         self._last: PlanResult | None = None
+        self._last_model = model
+        qa, qad = ca.SX.sym("qa", 3), ca.SX.sym("qad", 3)
+        jac = ca.jacobian(ca.vertcat(*kin.task_pose(model.params, qa, kin.CA)), qa)
+        self._task_rates = ca.Function("task_rates", [qa, qad], [jac, ca.jtimes(jac @ qad, qa, qad)])
 
     # ------------------------------------------------------------------ NLP
     def _point_function(self) -> ca.Function:
@@ -568,15 +572,12 @@ class Planner:
             raise SwingfreeError(f"nothing left to re-plan: t_now = {t_now:.3f} s is past the plan's end {t_end:.3f} s")
         req = replace(base, x0=tuple(np.asarray(state, dtype=float)), t_f=remaining,
                       start_pose=tuple(np.asarray(state, dtype=float)[:3]))
-        return self.plan(req, model=self._model_for(None) if last is None else self._last_model, warm=last, t0=t_now)
+        return self.plan(req, model=self._last_model, warm=last, t0=t_now)
 
     def state_from_joints(self, qa, qad, qadd, xp) -> np.ndarray:
         """Planner state (15,) from measured actuated joints (q, q_d, q_dd) and passive state xp (6,)."""
         p = kin.task_pose(self.model.params, np.asarray(qa, float))
-        sym_qa = ca.SX.sym("qa", 3)
-        jac = ca.jacobian(ca.vertcat(*kin.task_pose(self.model.params, sym_qa, kin.CA)), sym_qa)
-        jf = ca.Function("j", [sym_qa], [jac, ca.jtimes(jac @ ca.DM(qad), sym_qa, ca.DM(qad))])
-        j, jdq = (np.asarray(v) for v in jf(np.asarray(qa, float)))
+        j, jdq = (np.asarray(v) for v in self._task_rates(np.asarray(qa, float), np.asarray(qad, float)))
         pd = j @ np.asarray(qad, float)
         pdd = j @ np.asarray(qadd, float) + jdq.ravel()
         return np.concatenate([np.array(p, float), pd, pdd, np.asarray(xp, float)])
