@@ -103,12 +103,13 @@ def support_force_raw(p: ExcavatorParams, sym: SymbolicModel) -> ca.SX:
 
 
 def contact_gap(p: ExcavatorParams, sym: SymbolicModel) -> ca.SX:
-    """Per support, max(dy, k dy + b dyd): the support carries load exactly where this is < 0.
+    """Per support, max(dy, dy + b/k dyd) [m]: the support carries load exactly where this is < 0.
 
     A support that has lifted off (dy > 0) carries nothing, and the damper
-    never pulls the ground (k dy + b dyd > 0 means zero force).
+    never pulls the ground (k dy + b dyd > 0 means zero force). In metres, so
+    the simulator can compare it with a length tolerance.
     """
-    return ca.fmax(sym.dy, support_force_raw(p, sym))
+    return ca.fmax(sym.dy, sym.dy + (p.b / p.k) * sym.dyd)
 
 
 def mass_centre_accelerations(sym: SymbolicModel) -> dict:

@@ -118,7 +118,6 @@ class _Dynamics:
     def __init__(self, model: Excavator, trajectory):
         self.model = model
         self.trajectory = trajectory
-        self.ratio = model.params.b / model.params.k
         t = ca.SX.sym("t")
         xp = ca.SX.sym("xp", 6)
         mode = ca.SX.sym("mode", 2)
@@ -152,8 +151,7 @@ class _Dynamics:
                 out = self._gaps(t, x, mode)
             else:
                 out = self._gaps(x, *self._joint(t), mode)
-            gap, dy, dyd, frate = (v.copy() for v in out)
-            self._cache_key, self._cache_val = key, (np.maximum(dy, dy + self.ratio * dyd), dy, dyd, frate)
+            self._cache_key, self._cache_val = key, tuple(v.copy() for v in out)
         return self._cache_val
 
     def decide_mode(self, t, x, mode_hint, tol=1e-10) -> np.ndarray:
@@ -165,7 +163,7 @@ class _Dynamics:
                 mode[i] = 1.0 if gap[i] < 0 else 0.0
             else:
                 # force_rate / k is the rate of dy + b/k dy_d; equal in both modes at a zero force
-                rate = dyd[i] if dy[i] >= dy[i] + self.ratio * dyd[i] else frate[i] / self.model.params.k
+                rate = dyd[i] if dyd[i] <= 0.0 else frate[i] / self.model.params.k
                 mode[i] = 1.0 if rate < 0 else 0.0
         return mode
 
