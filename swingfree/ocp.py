@@ -49,6 +49,7 @@ from .model import SCENARIO_PARAMS, Excavator
 from .params import ExcavatorParams
 from .simulate import SimulationSettings, initial_state, simulate
 from .stability import restoring_overturning
+from .trajectories import Quintic
 
 NX = 15  #: state: p (3), p_d (3), p_dd (3), passive xp (6)
 NU = 3   #: control: task jerk
@@ -601,7 +602,7 @@ class Planner:
                 xp = np.array([np.interp(t0 + ts, warm.t0 + np.linspace(0, warm.t_f, warm.xs.shape[0]), warm.xs[:, 9 + i])
                                for i in range(6)]).T
                 return np.hstack([p, v, a, xp])
-            prof = [np.asarray(v) for v in _quintic_vec(x0[:3], end[:3], t_f, ts)]
+            prof = [np.asarray(v) for v in _quintic_guess(x0[:3], end[:3], t_f, ts)]
             frac = np.clip(ts / t_f, 0, 1)[:, None]
             xp = x0[9:15] * (1 - frac) + frac * np.r_[x0[9], _theta5_rest(self.model, end), x0[11], 0, 0, 0]
             xp[:, [0, 2]] = x0[[9, 11]]
@@ -617,7 +618,7 @@ class Planner:
             z0 = warm.z
         else:
             tm = (np.arange(n) + 0.5) / n * t_f
-            us = _quintic_vec(x0[:3], end[:3], t_f, tm)[3]
+            us = _quintic_guess(x0[:3], end[:3], t_f, tm)[3]
             z0 = 1.0
         ac = np.zeros((n * d, 3))
         return np.concatenate([(xs / _X_SCALE).ravel(), (xc[:, 9:15] / _X_SCALE[9:15]).ravel(), ac.ravel(),
@@ -754,15 +755,11 @@ def _theta5_rest(model: Excavator, end) -> float:
     return float(q[4])
 
 
-def _quintic_vec(p0, pf, t_f, ts):
-    """Rest-to-rest quintic from p0 to pf (3,): (p, p_d, p_dd, p_ddd), each (N, 3)."""
-    tau = np.clip(np.asarray(ts, float) / t_f, 0, 1)[:, None]
-    dp = (np.asarray(pf, float) - np.asarray(p0, float))[None, :]
-    p = p0 + dp * tau**3 * (6 * tau**2 - 15 * tau + 10)
-    v = dp / t_f * 30 * tau**2 * (1 - tau) ** 2
-    a = dp / t_f**2 * 60 * tau * (1 - tau) * (1 - 2 * tau)
-    j = dp / t_f**3 * 60 * (1 - 6 * tau + 6 * tau**2)
-    return p, v, a, j
+def _quintic_guess(p0, pf, t_f, ts):
+    """The paper's quintic (1) per task coordinate from p0 to pf (3,): (p, p_d, p_dd, p_ddd), each (N, 3)."""
+    profiles = [Quintic(float(a), float(b), t_f) for a, b in zip(p0, pf)]
+    p, v, a = (np.column_stack(c) for c in zip(*(q.values(ts) for q in profiles)))
+    return p, v, a, np.column_stack([q.jerk(ts) for q in profiles])
 
 
 @functools.lru_cache(maxsize=8)

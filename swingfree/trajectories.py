@@ -57,6 +57,13 @@ class Quintic:
         ydd = dy / self.t_f**2 * 60 * tau * (1 - tau) * (1 - 2 * tau)
         return y, yd, ydd
 
+    def jerk(self, t) -> np.ndarray:
+        """Third derivative at times t (numpy); zero outside [0, t_f], discontinuous at both ends."""
+        t = np.asarray(t, dtype=float)
+        tau = t / self.t_f
+        inside = (tau >= 0.0) & (tau <= 1.0)
+        return np.where(inside, (self.y_f - self.y_s) / self.t_f**3 * 60 * (1 - 6 * tau + 6 * tau**2), 0.0)
+
 
 class TaskSpaceTrajectory:
     """H moves on a vertical line x_H = const with constant bucket angle phi, y_H(t) a ``Quintic``.
