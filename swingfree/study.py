@@ -15,11 +15,10 @@ from .trajectories import PLAN_COLUMNS, to_table
 PLAN_RATE = 200.0  #: samples per second of plan.csv [Hz]
 
 
-def plan_table(plan, rate: float = PLAN_RATE) -> dict:
-    """Columns of plan.csv (PLAN_COLUMNS) sampled at ``rate`` from the plan's start to its end."""
-    n = int(round(plan.t_f * rate)) + 1
-    ts = plan.t0 + np.linspace(0.0, plan.t_f, n)
-    return dict(zip(PLAN_COLUMNS, to_table(plan.trajectory(), ts).T))
+def plan_table(trajectory, t0: float, t1: float, rate: float = PLAN_RATE) -> dict:
+    """Columns of plan.csv (PLAN_COLUMNS): ``trajectory`` sampled at ``rate`` [Hz] from t0 to t1 [s]."""
+    ts = t0 + np.linspace(0.0, t1 - t0, int(round((t1 - t0) * rate)) + 1)
+    return dict(zip(PLAN_COLUMNS, to_table(trajectory, ts).T))
 
 
 def run_plan(problem, mode: str | None = None, free_time: bool | None = None,
@@ -36,7 +35,7 @@ def write_plan(out_dir, problem, plan, quintic=None) -> dict:
     quintic = quintic or simulate(problem)
     summary = {"problem": problem.name, **plan.summary(),
                "quintic": {k: v for k, v in metrics.summarize(quintic).items() if k not in ("liftoff_intervals", "events")}}
-    report.write_csv(out / "plan.csv", plan_table(plan))
+    report.write_csv(out / "plan.csv", plan_table(plan.trajectory(), plan.t0, plan.t0 + plan.t_f))
     report.write_json(out / "summary.json", summary)
     label = f"OCP {plan.request.mode.value}" + (" free time" if plan.request.free_time else "")
     runs = {"quintic (paper)": quintic, label: plan.resim}
@@ -136,8 +135,7 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
             row.update({f"peak_{k}": v for k, v in s["peak_torques"].items()})
             row.update({f"peak_{k}": v for k, v in s["peak_joint_speeds"].items()})
             row["status"] = "overturned" if s["overturned"] else "ok"
-            ts = np.linspace(0.0, traj.t_motion, int(round(traj.t_motion * PLAN_RATE)) + 1)
-            report.write_csv(out / name / "plan.csv", dict(zip(PLAN_COLUMNS, to_table(traj, ts).T)))
+            report.write_csv(out / name / "plan.csv", plan_table(traj, 0.0, traj.t_motion))
             runs[name] = (r, traj)
         else:
             row["status"] = "failed"
