@@ -120,23 +120,29 @@ def overlay(results: dict, path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def joints(results: dict, path, title: str = "") -> Path:
-    """Actuated joint angles and rates against time. ``results``: label -> result."""
-    fig, axes = plt.subplots(2, 3, figsize=(11, 5.5), sharex=True)
+def _joint_panels(results: dict, rows, path, title: str) -> Path:
+    """One column per actuated joint, one row per (series of a result, y-label pattern) in ``rows``."""
+    fig, axes = plt.subplots(len(rows), 3, figsize=(11, 2.75 * len(rows) + 0.5), sharex=True, squeeze=False)
     for label, r in results.items():
+        for i, (series, _) in enumerate(rows):
+            for j in range(3):
+                axes[i, j].plot(r.ts, series(r)[:, j], lw=1.1, label=label)
+    for i, (_, ylabel) in enumerate(rows):
         for j in range(3):
-            line, = axes[0, j].plot(r.ts, np.degrees(r.q[:, j + 1]), lw=1.1, label=label)
-            axes[1, j].plot(r.ts, np.degrees(r.qd[:, j + 1]), lw=1.1, color=line.get_color())
+            axes[i, j].set_ylabel(ylabel.format(j + 2))
+            axes[i, j].grid(alpha=0.3)
     for j in range(3):
-        axes[0, j].set_ylabel(fr"$\theta_{j + 2}$ [deg]")
-        axes[1, j].set_ylabel(fr"$\dot\theta_{j + 2}$ [deg/s]")
-        axes[1, j].set_xlabel("t [s]")
-    for a in axes.ravel():
-        a.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
+        axes[-1, j].set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
     return _save(fig, path)
 
+
+def joints(results: dict, path, title: str = "") -> Path:
+    """Actuated joint angles and rates against time. ``results``: label -> result."""
+    return _joint_panels(results, [(lambda r: np.degrees(r.q[:, 1:4]), r"$\theta_{}$ [deg]"),
+                                   (lambda r: np.degrees(r.qd[:, 1:4]), r"$\dot\theta_{}$ [deg/s]")], path, title)
 
 def free_decay(ts, measured, fitted, path, title: str = "") -> Path:
     """Measured and fitted vertical acceleration of the mass centre (the paper's Fig. 11b)."""
@@ -166,14 +172,4 @@ def robustness(errors, curves: dict, path, title: str = "") -> Path:
 
 def torques(results: dict, path, title: str = "") -> Path:
     """Driving torques tau2..tau4 (17) against time. ``results``: label -> result."""
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), sharex=True)
-    for label, r in results.items():
-        for j in range(3):
-            axes[j].plot(r.ts, r.tau[:, j] / 1e3, lw=1.1, label=label)
-    for j in range(3):
-        axes[j].set_ylabel(fr"$\tau_{j + 2}$ [kN m]")
-        axes[j].set_xlabel("t [s]")
-        axes[j].grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return _joint_panels(results, [(lambda r: r.tau / 1e3, r"$\tau_{}$ [kN m]")], path, title)
