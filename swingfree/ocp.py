@@ -49,6 +49,7 @@ from .model import SCENARIO_PARAMS, Excavator
 from .params import ExcavatorParams
 from .simulate import SimulationSettings, initial_state, simulate
 from .stability import restoring_overturning
+from .stagenlp import Block, build_nlp, compiler_available
 from .trajectories import Quintic
 
 NX = 15  #: state: p (3), p_d (3), p_dd (3), passive xp (6)
@@ -57,6 +58,16 @@ NU = 3   #: control: task jerk
 _X_SCALE = np.array([1, 1, 1, 1, 1, 1, 1, 1, 1, 0.01, 0.1, 0.01, 0.05, 0.2, 0.05])
 #: scale of the passive accelerations (algebraic variables)
 _A_SCALE = np.array([0.2, 1.0, 0.2])
+#: the NLP parameter vector: the scenario (SCENARIO_PARAMS), the free-time switch, 1/N, then constants
+_P_NAMES = ("m5", "L6x", "k", "b", "free_time", "inv_n", "w_stability", "w_time", "w_swing", "w_jerk",
+            "joint_speed", "torque2", "torque3", "torque4", "task_jerk", "phi_jerk")
+_P_CONST = 6  #: index of the first constant in _P_NAMES
+assert _P_NAMES[:4] == SCENARIO_PARAMS
+
+
+def _stage_size(degree: int) -> int:
+    """Number of local variables of one interval (see ``Planner._stage_function``)."""
+    return 2 * NX + 9 * degree + NU + 2
 
 
 class PathMode(str, enum.Enum):
@@ -112,11 +123,14 @@ class PlannerSettings:
     """Algorithm options of the planner."""
 
     transcription: DirectCollocation = field(default_factory=DirectCollocation)  #: grid and scheme
-    solver: str = "ipopt"             #: NLP solver plugin of CasADi
+    solver: str = "ipopt"             #: NLP solver plugin of CasADi (only IPOPT is supported)
     linear_solver: str = "mumps"      #: IPOPT's linear solver
+    compiled: bool | None = None      #: compile the NLP derivatives to C (cached on disk); None: if a compiler exists
     max_iter: int = 400               #: solver iteration limit
     max_cpu_time: float = 60.0        #: solver time limit [s]
     tol: float = 1e-6                 #: solver tolerance
+    mu_strategy: str = "monotone"     #: IPOPT barrier update ("monotone" took 48 iterations on Fig. 5b, "adaptive" 69)
+    mu_init: float = 0.01             #: IPOPT initial barrier parameter
     w_stability: float = 100.0        #: weight of -z
     w_swing: float = 1.0              #: weight of the mean squared swing [1/rad^2]
     w_jerk: float = 1e-2              #: weight of the mean squared normalised jerk
@@ -295,11 +309,17 @@ class Planner:
         self._task_rates = ca.Function("task_rates", [qa, qad], [jac, ca.jtimes(jac @ qad, qa, qad)])
 
     # ------------------------------------------------------------------ NLP
+    def _constants(self) -> np.ndarray:
+        """Numeric tail of the NLP parameter vector: weights and limits (see ``_P_NAMES``)."""
+        st, lim = self.settings, self.settings.limits
+        return np.array([st.w_stability, st.w_time, st.w_swing, st.w_jerk, lim.joint_speed, *lim.torque,
+                         lim.task_jerk, lim.phi_jerk], dtype=float)
+
     def _point_function(self) -> ca.Function:
         """Per collocation point, in implicit form: the passive accelerations ``a`` are algebraic
         variables and the equations of motion (15) of theta1, theta5, s are residuals, written with
         the cheap d'Alembert inverse dynamics. Returns the scaled state derivative, the residual,
-        path constraints and running costs."""
+        path constraints and running costs. ``c`` is the constants part of the NLP parameters."""
         st, m = self.settings, self.model
         fn = m.parametric
         x = ca.SX.sym("x", NX)
@@ -307,6 +327,8 @@ class Planner:
         u = ca.SX.sym("u", NU)
         sp = ca.SX.sym("sp", len(SCENARIO_PARAMS))
         z = ca.SX.sym("z")
+        c = ca.SX.sym("c", len(_P_NAMES) - _P_CONST)
+        joint_speed, torque, jerk_scale = c[4], c[5:8], ca.vertcat(c[8], c[8], c[9])
         p, pd, pdd, xp = x[0:3], x[3:6], x[6:9], x[9:15]
         qa, qad, qadd = m.ik_rates(p, pd, pdd)
         q = ca.vertcat(xp[0], qa, xp[1], xp[2])
@@ -319,7 +341,6 @@ class Planner:
         us_exact, _, _, moments = fn["stability"](q, qd, qdd, sp)
         res, ov = restoring_overturning(moments, st.smoothing)
         tau = q_id[1:4]
-        lim = st.limits
         psi_raw = kin.sling_angle(m.params, q)
         psi = ca.atan2(ca.sin(psi_raw), ca.cos(psi_raw))  # wrapped: theta5 is kept in (-pi, pi]
         psi_d = qd[0] + qd[1] + qd[2] + qd[3] + qd[4]
@@ -330,12 +351,11 @@ class Planner:
             (res - z * ov) * 1e-5,                 # >= 0: stability epigraph
             f_raw * 1e-5,                          # <= 0: supports press (N >= 0)
             dy * 1e2,                              # <= 0: supports compressed
-            qad / lim.joint_speed,                 # in [-1, 1]
-            tau / ca.DM(lim.torque),               # in [-1, 1]
+            qad / joint_speed,                     # in [-1, 1]
+            tau / torque,                          # in [-1, 1]
             gx**2 + gy**2,                         # reach annulus
             x[0:6],                                # task pose and rate bounds between the nodes
         )
-        jerk_scale = ca.DM([lim.task_jerk, lim.task_jerk, lim.phi_jerk])
         cost_swing = psi**2 + psi_d**2 / omega2
         cost_jerk = ca.sumsqr(u / jerk_scale)
         outs = [f / _X_SCALE, residual, path, cost_swing, cost_jerk, us_exact, psi, tau]
@@ -343,82 +363,112 @@ class Planner:
         sizes = np.cumsum([0] + [int(o.numel()) for o in outs])
         outs = [cse[int(sizes[i]):int(sizes[i + 1])] for i in range(len(outs))]
         return ca.Function(
-            "point", [x, a, u, sp, z], outs,
-            ["x", "a", "u", "sp", "z"], ["f", "residual", "path", "cost_swing", "cost_jerk", "us", "psi", "tau"],
+            "point", [x, a, u, sp, z, c], outs,
+            ["x", "a", "u", "sp", "z", "c"], ["f", "residual", "path", "cost_swing", "cost_jerk", "us", "psi", "tau"],
         )
 
+    def _stage_function(self, point: ca.Function) -> ca.Function:
+        """One interval: (local variables, NLP parameters) -> (constraints, running cost).
+
+        Local variables (scaled): the interval's start state (15), passive states
+        (6, d) and accelerations (3, d) at its collocation points, its jerk (3),
+        the next interval's start state (15), z and T. Constraint rows: the
+        collocation defects (6 d), continuity of the passive (6) and task (9)
+        states, the equations of motion (3 d), then the path constraints of each
+        collocation point (d blocks of ``npath``).
+        """
+        d = self.settings.transcription.degree
+        tau, C, D, B = _collocation(d, self.settings.transcription.scheme)
+        w = ca.SX.sym("w", _stage_size(d))
+        P = ca.SX.sym("P", len(_P_NAMES))
+        xs, xc = w[0:NX], ca.reshape(w[NX:NX + 6 * d], 6, d)
+        ac = ca.reshape(w[NX + 6 * d:NX + 9 * d], 3, d)
+        u = w[NX + 9 * d:NX + 9 * d + NU]
+        xn = w[NX + 9 * d + NU:2 * NX + 9 * d + NU]
+        z, T = w[-2], w[-1]
+        sp, inv_n, c = P[0:4], P[5], P[_P_CONST:]
+        h = T * inv_n
+        scale = ca.DM(_X_SCALE)
+        defects, residuals, paths = [], [], []
+        cost = 0
+        fs = []
+        for j in range(1, d + 1):
+            x_j = ca.vertcat(_cubic(xs[0:9], u, tau[j] * h), xc[:, j - 1] * scale[9:15])
+            f, res, path, cs, cj = point(x_j, ac[:, j - 1] * ca.DM(_A_SCALE), u, sp, z, c)[:5]
+            fs.append(f[9:15])
+            residuals.append(res)
+            paths.append(path)
+            cost += B[j] * (P[_P_NAMES.index("w_swing")] * cs + P[_P_NAMES.index("w_jerk")] * cj) * inv_n
+        Z = ca.horzcat(xs[9:15], xc)
+        defects = ca.vec(Z @ ca.DM(C[:, 1:]) - h * ca.horzcat(*fs))
+        g = ca.vertcat(defects, Z @ ca.DM(D) - xn[9:15], _cubic(xs[0:9], u, h) - xn[0:9], *residuals, *paths)
+        return ca.Function("stage", [w, P], [g, cost])
+
+    def _terminal_function(self, point: ca.Function) -> ca.Function:
+        """The end: (end state (15), z, T; NLP parameters) -> (rest in equilibrium (3), linear objective)."""
+        w = ca.SX.sym("w", NX + 2)
+        P = ca.SX.sym("P", len(_P_NAMES))
+        z, T, ft = w[NX], w[NX + 1], P[4]
+        res = point(w[0:NX] * ca.DM(_X_SCALE), ca.DM.zeros(3), ca.DM.zeros(NU), P[0:4], z, P[_P_CONST:])[1]
+        obj = (1 - ft) * (-P[_P_NAMES.index("w_stability")] * z) + ft * P[_P_NAMES.index("w_time")] * T
+        return ca.Function("terminal", [w, P], [res, obj])
+
     def _build(self):
-        st = self.settings
-        tr = st.transcription
+        tr = self.settings.transcription
         n, d = tr.N, tr.degree
-        tau, C, D, B = _collocation(d, tr.scheme)
-        self._tau = tau
+        self._tau = _collocation(d, tr.scheme)[0]
         point = self._point_function()
         self._point = point
         npts = n * d
-        Xs = ca.MX.sym("Xs", NX, n + 1)      # scaled states at interval starts
-        Xc = ca.MX.sym("Xc", 6, npts)        # scaled passive states at collocation points
-        Ac = ca.MX.sym("Ac", 3, npts)        # scaled passive accelerations at collocation points
-        U = ca.MX.sym("U", NU, n)            # task jerk, constant on each interval
-        z = ca.MX.sym("z")
-        T = ca.MX.sym("T")
-        sp = ca.MX.sym("sp", len(SCENARIO_PARAMS))
-        w = ca.vertcat(ca.vec(Xs), ca.vec(Xc), ca.vec(Ac), ca.vec(U), z, T)
         self._layout = (NX * (n + 1), 6 * npts, 3 * npts, NU * n)
-        h = T / n
-        scale = ca.DM(_X_SCALE)
-        # Task states (p, p_d, p_dd) are exactly cubic under constant jerk: no collocation variables needed.
-        task_pts, task_ends = [], []
-        for k in range(n):
-            x0 = Xs[0:9, k]
-            for j in range(1, d + 1):
-                task_pts.append(_cubic(x0, U[:, k], tau[j] * h))
-            task_ends.append(_cubic(x0, U[:, k], h))
-        task_c = ca.horzcat(*task_pts)
-        Ur = ca.repmat(U, d, 1).reshape((NU, npts))  # control of each collocation point
-        Xc_real = ca.vertcat(task_c, Xc * ca.repmat(scale[9:15], 1, npts))
-        Ac_real = Ac * ca.repmat(ca.DM(_A_SCALE), 1, npts)
-        pmap = point.map(npts, "serial")
-        F, RES, PATH, CS, CJ, _, _, _ = pmap(Xc_real, Ac_real, Ur, ca.repmat(sp, 1, npts), ca.repmat(z, 1, npts))
-        defects = []
-        for k in range(n):
-            Z = ca.horzcat(Xs[9:15, k], Xc[:, k * d:(k + 1) * d])
-            deriv = Z @ ca.DM(C[:, 1:])
-            defects.append(ca.vec(deriv - h * F[9:15, k * d:(k + 1) * d]))
-            defects.append(Z @ ca.DM(D) - Xs[9:15, k + 1])
-            defects.append(task_ends[k] - Xs[0:9, k + 1])
-        defects.append(ca.vec(RES))
-        weights = ca.repmat(ca.DM(B[1:]), n, 1).T  # quadrature weight of each collocation point
-        mean_swing = ca.sum2(weights * CS) / n
-        mean_jerk = ca.sum2(weights * CJ) / n
-        # terminal: at rest with zero passive accelerations, i.e. in static equilibrium
-        x_end = Xs[:, n] * scale
-        res_end = point(x_end, ca.DM.zeros(3), ca.DM.zeros(NU), sp, z)[1]
-        ft = ca.MX.sym("free_time")  # 1: minimise T, 0: maximise z
-        obj = ((1 - ft) * (-st.w_stability * z) + ft * st.w_time * T
-               + st.w_swing * mean_swing + st.w_jerk * mean_jerk)
-        g = ca.vertcat(*defects, ca.vec(PATH), res_end)
-        self._ng = {"defects": sum(int(dd.numel()) for dd in defects), "path": int(PATH.numel()), "terminal": 3}
-        self._npath = int(PATH.shape[0])
-        nlp = {"x": w, "p": ca.vertcat(sp, ft), "f": obj, "g": g}
-        self._solver = ca.nlpsol("swingfree_ocp", st.solver, nlp, self._solver_options())
+        o_xc, o_ac, o_u, o_z = np.cumsum(self._layout)
+        self._nw = int(o_z) + 2
+        k = np.arange(n)[:, None]
+        stage_index = np.hstack([
+            k * NX + np.arange(NX), o_xc + k * 6 * d + np.arange(6 * d), o_ac + k * 3 * d + np.arange(3 * d),
+            o_u + k * NU + np.arange(NU), (k + 1) * NX + np.arange(NX), np.full((n, 2), [o_z, o_z + 1]),
+        ])
+        terminal_index = np.r_[n * NX + np.arange(NX), o_z, o_z + 1][None, :]
+        self._blocks = [Block(self._stage_function(point), stage_index),
+                        Block(self._terminal_function(point), terminal_index)]
+        self._npath = int(point.size1_out(2))
+        # kind of every constraint row: -1 dynamics (equalities), else the index of the path constraint
+        n_dyn = 6 * d + 6 + 9 + 3 * d
+        stage_kind = np.r_[np.full(n_dyn, -1), np.tile(np.arange(self._npath), d)]
+        self._row_kind = np.r_[np.tile(stage_kind, n), np.full(3, -1)]
+        self._solvers = {}
+        compiled = self.settings.compiled
+        if compiled is None:
+            compiled = compiler_available()
+        self._compiled = bool(compiled)
+        # compile (or load) the derivatives now, so that the first plan does not pay for it
+        self._solver_for(np.ones(self._row_kind.size, dtype=bool))
+
+    def _solver_for(self, keep: np.ndarray):
+        """The IPOPT solver of the NLP whose constraint rows are ``keep``; built once per row set."""
+        key = keep.tobytes()
+        if key not in self._solvers:
+            nlp, derivs, info = build_nlp(self._blocks, self._nw, len(_P_NAMES), keep, compiled=self._compiled)
+            self._library = info
+            self._solvers[key] = ca.nlpsol("swingfree_ocp", self.settings.solver, nlp,
+                                           {**self._solver_options(), **derivs})
+        return self._solvers[key]
 
     def _solver_options(self) -> dict:
         st = self.settings
-        opts = {"print_time": False, "expand": True}
-        if st.solver == "ipopt":
-            opts.update({
-                "ipopt.print_level": st.print_level, "ipopt.sb": "yes", "ipopt.max_iter": st.max_iter,
-                "ipopt.tol": st.tol, "ipopt.linear_solver": st.linear_solver, "ipopt.mu_strategy": "adaptive",
-                "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5, "ipopt.max_cpu_time": st.max_cpu_time,
-            })
-        elif st.solver == "fatrop":
-            opts.update({"structure_detection": "auto", "fatrop.print_level": st.print_level,
-                         "fatrop.max_iter": st.max_iter, "fatrop.tol": st.tol})
-        return opts
+        if st.solver != "ipopt":
+            raise SwingfreeError(f"PlannerSettings.solver must be 'ipopt' (got {st.solver!r})")
+        return {
+            "print_time": False, "calc_lam_p": False, "no_nlp_grad": True,
+            "ipopt.print_level": st.print_level, "ipopt.sb": "yes", "ipopt.max_iter": st.max_iter,
+            "ipopt.tol": st.tol, "ipopt.linear_solver": st.linear_solver, "ipopt.mu_strategy": st.mu_strategy,
+            "ipopt.mu_init": st.mu_init,
+            "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5, "ipopt.max_cpu_time": st.max_cpu_time,
+        }
 
     # ------------------------------------------------------------------ bounds
-    def _path_bounds(self, npts: int, state_lo, state_hi):
+    def _path_bounds(self, state_lo, state_hi):
+        """Bounds (lo, hi) of the path constraints of one collocation point, each (npath,)."""
         lim = self.settings.limits
         lo_r, hi_r = kin.reach(self.model.params)
         lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf, -1, -1, -1, -1, -1, -1, (lo_r + lim.reach_margin) ** 2]
@@ -428,7 +478,7 @@ class Planner:
         fixed = state_lo[0:6] == state_hi[0:6]
         lo = np.r_[lo, np.where(fixed, -np.inf, state_lo[0:6])]
         hi = np.r_[hi, np.where(fixed, np.inf, state_hi[0:6])]
-        return np.tile(lo, npts), np.tile(hi, npts)
+        return lo, hi
 
     def _state_bounds(self, req: PlanRequest):
         lim = self.settings.limits
@@ -538,21 +588,26 @@ class Planner:
         inf_a = np.full(3 * npts, np.inf)
         lbx = np.concatenate([lbx_s.ravel(), lbc.ravel(), -inf_a, lbu.ravel(), [z_lo, t_lo]])
         ubx = np.concatenate([ubx_s.ravel(), ubc.ravel(), inf_a, ubu.ravel(), [ceiling, t_hi]])
-        plo, phi = self._path_bounds(npts, lo, hi)
-        ng_dyn = self._ng["defects"]  # collocation defects, continuity and equations of motion
-        lbg = np.concatenate([np.zeros(ng_dyn), plo, np.zeros(3)])
-        ubg = np.concatenate([np.zeros(ng_dyn), phi, np.zeros(3)])
-        w0 = self._initial_guess(request, x0, end, warm, t0)
+        plo, phi = self._path_bounds(lo, hi)
+        kind = self._row_kind  # dynamics rows are equalities, path rows take their point's bounds
+        lbg = np.where(kind < 0, 0.0, plo[kind])
+        ubg = np.where(kind < 0, 0.0, phi[kind])
+        keep = np.isfinite(lbg) | np.isfinite(ubg)  # rows unbounded for this request are left out
+        w0 = self._initial_guess(request, x0, end, warm, t0, model)
         w0 = np.clip(w0, lbx, ubx)
-        pvec = np.concatenate([sp, [1.0 if request.free_time else 0.0]])
+        pvec = np.concatenate([sp, [1.0 if request.free_time else 0.0, 1.0 / n], self._constants()])
+        solver = self._solver_for(keep)
         t = time.perf_counter()
-        sol = self._solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=pvec)
+        sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg[keep], ubg=ubg[keep], p=pvec)
         solve_time = time.perf_counter() - t
-        stats = self._solver.stats()
+        stats = solver.stats()
         wopt = np.asarray(sol["x"]).ravel()
         fixed = lbx == ubx
         wopt[fixed] = lbx[fixed]  # IPOPT may relax fixed bounds by ~1e-8; the start and end are exact
-        result = self._result(request, model, wopt, sp, ceiling, stats, solve_time, t0, lbg, ubg, np.asarray(sol["g"]).ravel())
+        g = np.zeros(keep.size)
+        g[keep] = np.asarray(sol["g"]).ravel()
+        result = self._result(request, model, wopt, sp, ceiling, stats, solve_time, t0,
+                              np.where(keep, lbg, -np.inf), np.where(keep, ubg, np.inf), g)
         self._last = result
         return result
 
@@ -590,26 +645,29 @@ class Planner:
         if diff:
             raise SwingfreeError(f"the planner was built for another machine geometry (differs in {diff}); build a Planner for this model")
 
-    def _initial_guess(self, req, x0, end, warm, t0):
-        n, d = self.settings.transcription.N, self.settings.transcription.degree
+    def _initial_guess(self, req, x0, end, warm, t0, model=None):
+        n = self.settings.transcription.N
         t_f = req.t_f
         t_nodes = np.arange(n + 1) / n * t_f
         t_coll = np.concatenate([(k + self._tau[1:]) / n * t_f for k in range(n)])
+        m = model or self.model
 
         def guess(ts):
             if warm is not None:
                 p, v, a = warm.task(t0 + ts)
                 xp = np.array([np.interp(t0 + ts, warm.t0 + np.linspace(0, warm.t_f, warm.xs.shape[0]), warm.xs[:, 9 + i])
                                for i in range(6)]).T
-                return np.hstack([p, v, a, xp])
+                return np.hstack([p, v, a, xp]), np.zeros((ts.size, 3))
+            # the quintic along the straight line, with the passive state moving linearly from the
+            # start to rest in the end pose (a simulated quintic as the guess took more iterations)
             prof = [np.asarray(v) for v in _quintic_guess(x0[:3], end[:3], t_f, ts)]
             frac = np.clip(ts / t_f, 0, 1)[:, None]
-            xp = x0[9:15] * (1 - frac) + frac * np.r_[x0[9], _theta5_rest(self.model, end), x0[11], 0, 0, 0]
+            xp = x0[9:15] * (1 - frac) + frac * np.r_[x0[9], _theta5_rest(m, end), x0[11], 0, 0, 0]
             xp[:, [0, 2]] = x0[[9, 11]]
-            return np.hstack([*prof[:3], xp])
+            return np.hstack([*prof[:3], xp]), np.zeros((ts.size, 3))
 
-        xs = guess(t_nodes)
-        xc = guess(t_coll)
+        xs = guess(t_nodes)[0]
+        xc, ac = guess(t_coll)
         xs[0] = x0
         if warm is not None:
             tm = t0 + (np.arange(n) + 0.5) / n * t_f
@@ -620,9 +678,10 @@ class Planner:
             tm = (np.arange(n) + 0.5) / n * t_f
             us = _quintic_guess(x0[:3], end[:3], t_f, tm)[3]
             z0 = 1.0
-        ac = np.zeros((n * d, 3))
-        return np.concatenate([(xs / _X_SCALE).ravel(), (xc[:, 9:15] / _X_SCALE[9:15]).ravel(), ac.ravel(),
-                               us.ravel(), [z0, t_f]])
+        return np.concatenate([(xs / _X_SCALE).ravel(), (xc[:, 9:15] / _X_SCALE[9:15]).ravel(),
+                               (ac / _A_SCALE).ravel(), us.ravel(), [z0, t_f]])
+
+
 
     def _result(self, req, model, w, sp, ceiling, stats, solve_time, t0, lbg, ubg, g):
         n, d = self.settings.transcription.N, self.settings.transcription.degree
@@ -639,26 +698,27 @@ class Planner:
                           v + acc * s_loc + uk * s_loc**2 / 2, acc + uk * s_loc])
         xc = np.hstack([task, w[a:b].reshape(n * d, 6) * _X_SCALE[9:15]])
         ret = stats.get("return_status", "")
-        pts = self._point.map(n * d)(xc.T, ac.T, np.repeat(us, d, axis=0).T, np.tile(sp, (n * d, 1)).T, z)
+        pts = self._point.map(n * d)(xc.T, ac.T, np.repeat(us, d, axis=0).T, sp, z, self._constants())
         us_pred = np.asarray(pts[5]).ravel()
         psi_pred = np.asarray(pts[6]).ravel()
         viol = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
-        ng = self._ng["defects"]
+        dyn = self._row_kind < 0
         predicted = {
             "min_us_dyn": float(np.min(us_pred)),
             "max_swing_deg": float(np.degrees(np.max(np.abs(psi_pred)))),
-            "max_defect": float(np.max(viol[:ng])) if ng else 0.0,
-            "max_path_violation": float(np.max(viol[ng:])) if viol.size > ng else 0.0,
+            "max_defect": float(np.max(viol[dyn])),
+            "max_path_violation": float(np.max(viol[~dyn])),
         }
         solver = {"return_status": ret, "iterations": int(stats.get("iter_count", -1)),
-                  "build_time": self.build_time, "solve_time": solve_time}
+                  "build_time": self.build_time, "solve_time": solve_time,
+                  "derivatives": "compiled" if self._compiled else "interpreted"}
         result = PlanResult(status=PlanStatus.SUCCESS, message="", suggestion="", request=req, t0=t0, t_f=t_f,
                             xs=xs, us=us, z=z, ceiling=ceiling, predicted=predicted, solver=solver,
                             _ik_rates=model.ik_rates)
         self._last_model = model
         if ret in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
             return self._verify(result, model)
-        binding = self._binding(viol[ng:ng + self._ng["path"]], np.r_[viol[:ng], viol[ng + self._ng["path"]:]], req)
+        binding = self._binding(viol[~dyn], viol[dyn], req)
         result.binding = binding
         if ret in ("Infeasible_Problem_Detected", "Restoration_Failed", "Local_Infeasibility") or "nfeasib" in ret:
             result.status = PlanStatus.INFEASIBLE

@@ -1,0 +1,73 @@
+"""Block-assembled derivatives against CasADi's own AD of the whole NLP, and compiled against interpreted."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from swingfree import load_problem
+from swingfree.ocp import (
+    _P_NAMES,
+    DirectCollocation,
+    Planner,
+    PlannerSettings,
+    PlanRequest,
+)
+from swingfree.stagenlp import build_nlp, compiler_available
+
+from .test_problem_cli import ROOT
+
+
+@pytest.fixture(scope="module")
+def small(model):
+    planner = Planner(model, PlannerSettings(transcription=DirectCollocation(N=10), compiled=False))
+    rng = np.random.default_rng(3)
+    n_g = planner._row_kind.size
+    keep = rng.random(n_g) > 0.2  # drop some rows, as a request with unbounded rows does
+    # a physical point: the planner's initial guess for Fig. 5b, perturbed
+    req = PlanRequest.from_problem(load_problem(ROOT / "problems/paper_fig5b.toml"))
+    x0 = planner.start_state(req)
+    end = np.r_[req.end_pose, np.zeros(6)]
+    w = planner._initial_guess(req, x0, end, None, 0.0)
+    w = w + 1e-3 * rng.standard_normal(w.size)
+    p = np.r_[model.scenario_values, 0.0, 1 / 10, planner._constants()]
+    assert p.size == len(_P_NAMES)
+    lam_g = rng.standard_normal(int(keep.sum()))
+    return planner, keep, w, p, lam_g
+
+
+def _evaluate(opts, w, p, lam_g, lam_f=0.7):
+    f, grad = opts["grad_f"](w, p)
+    g, jac = opts["jac_g"](w, p)
+    hess = opts["hess_lag"](w, p, lam_f, lam_g)
+    return [np.asarray(ca.DM(v).full()) for v in (f, grad, g, jac, hess)]
+
+
+def test_assembled_derivatives_equal_whole_nlp_ad(small):
+    planner, keep, w, p, lam_g = small
+    nlp, opts, _ = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=False)
+    x, par = nlp["x"], nlp["p"]
+    lam = ca.MX.sym("lam", nlp["g"].shape[0])
+    lag = 0.7 * nlp["f"] + ca.dot(lam, nlp["g"])
+    oracle = ca.Function("oracle", [x, par, lam], [nlp["f"], ca.gradient(nlp["f"], x), nlp["g"],
+                                                  ca.jacobian(nlp["g"], x), ca.triu(ca.hessian(lag, x)[0])])
+    expected = [np.asarray(ca.DM(v).full()) for v in oracle(w, p, lam_g)]
+    got = _evaluate(opts, w, p, lam_g)
+    for name, a, b in zip(("f", "grad_f", "g", "jac_g", "hess_lag"), got, expected):
+        assert a.shape == b.shape, name
+        assert np.abs(a - b).max() <= 1e-9 * (1 + np.abs(b).max()), name
+    # the Hessian is an upper triangle, as IPOPT expects
+    assert opts["hess_lag"].sparsity_out(0).is_triu()
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_compiled_derivatives_equal_interpreted(small, tmp_path, monkeypatch):
+    monkeypatch.setenv("SWINGFREE_CACHE", str(tmp_path))
+    planner, keep, w, p, lam_g = small
+    _, interp, _ = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=False)
+    _, comp, info = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=True)
+    assert info["compiled_now"] and info["library"].startswith(str(tmp_path))
+    for a, b in zip(_evaluate(comp, w, p, lam_g), _evaluate(interp, w, p, lam_g)):
+        assert np.abs(a - b).max() <= 1e-10 * (1 + np.abs(b).max())
+    # a second build loads the cached library
+    _, _, info2 = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=True)
+    assert not info2["compiled_now"] and info2["library"] == info["library"]
