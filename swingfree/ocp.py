@@ -15,7 +15,13 @@ p_dd as states and the jerk as control, so the joint angles and rates follow
 exactly from the analytic IK (``kinematics.ik_rates_function``). The passive
 coordinates theta1, theta5, s obey the split (16) with bilateral supports; the
 constraints N_A, N_B >= 0 and dy_A, dy_B <= 0 at every collocation point keep
-that model valid. The objective is lexicographic in spirit:
+that model valid. They are collocated as a second-order system: their
+accelerations at the collocation points (Radau or Legendre) are the variables,
+the equations of motion are residuals there, and positions and rates are the
+exact integrals of the interpolated acceleration (see ``_Collocation``). This
+has a third of the variables of first-order collocation, converges in fewer
+iterations and re-simulates closer to its prediction. The objective is
+lexicographic in spirit:
 
 1. maximise z, the minimum of u_s^dyn (M_res - z M_ov >= 0 at every collocation
    point, with a smooth max splitting each body's moment), capped at the
@@ -27,8 +33,10 @@ that model valid. The objective is lexicographic in spirit:
 The end requires the whole machine at rest in equilibrium (task rates zero,
 passive rates and accelerations zero), so no residual swing or rocking is left.
 The NLP is built once per model geometry and settings; the payload mass, sling
-length, k and b are NLP parameters, and the start state, end pose, duration,
-mode widths and floor enter through bounds, so re-planning never rebuilds.
+length, k and b, 1/N, the weights and the limits are NLP parameters, and the
+start state, end pose, duration, mode widths and floor enter through bounds, so
+re-planning never rebuilds. Its exact derivatives are taken per interval and
+compiled to C once per machine geometry and degree (``stagenlp``).
 """
 
 from __future__ import annotations
@@ -67,7 +75,7 @@ assert _P_NAMES[:4] == SCENARIO_PARAMS
 
 def _stage_size(degree: int) -> int:
     """Number of local variables of one interval (see ``Planner._stage_function``)."""
-    return 2 * NX + 9 * degree + NU + 2
+    return 2 * NX + 3 * degree + NU + 2
 
 
 class PathMode(str, enum.Enum):
@@ -269,20 +277,37 @@ class PlanTrajectory:
         return self.plan.sample(ts)
 
 
-def _collocation(degree: int, scheme: str):
-    """Points tau (d+1,), derivative matrix C (d+1, d+1), end weights D (d+1,), quadrature B (d+1,)."""
-    tau = np.append(0.0, ca.collocation_points(degree, scheme))
-    n = degree + 1
-    C, D, B = np.zeros((n, n)), np.zeros(n), np.zeros(n)
-    for j in range(n):
+@dataclass(frozen=True)
+class _Collocation:
+    """Second-order collocation on one interval, local time tau in [0, 1].
+
+    The passive accelerations at the d collocation points define a polynomial
+    of degree d - 1 (the Lagrange interpolant); velocity and position are its
+    exact first and second integrals from the interval's start state:
+    v(tau) = v0 + h sum_j a_j L1_j(tau), q(tau) = q0 + h tau v0 + h^2 sum_j a_j L2_j(tau).
+    """
+
+    tau: np.ndarray  #: 0 and the collocation points, shape (d + 1,)
+    A1: np.ndarray   #: L1_j(tau_i), shape (d, d)
+    A2: np.ndarray   #: L2_j(tau_i), shape (d, d)
+    b1: np.ndarray   #: L1_j(1), shape (d,)
+    b2: np.ndarray   #: L2_j(1), shape (d,)
+    B: np.ndarray    #: quadrature weights of the collocation points, shape (d,)
+
+
+def _collocation(degree: int, scheme: str) -> _Collocation:
+    pts = np.asarray(ca.collocation_points(degree, scheme))
+    d = degree
+    A1, A2, b1, b2, B = np.zeros((d, d)), np.zeros((d, d)), np.zeros(d), np.zeros(d), np.zeros(d)
+    for j in range(d):
         basis = np.polynomial.Polynomial([1.0])
-        for r in range(n):
+        for r in range(d):
             if r != j:
-                basis *= np.polynomial.Polynomial([-tau[r], 1.0]) / (tau[j] - tau[r])
-        D[j] = basis(1.0)
-        C[j] = basis.deriv()(tau)
-        B[j] = basis.integ()(1.0)
-    return tau, C, D, B
+                basis *= np.polynomial.Polynomial([-pts[r], 1.0]) / (pts[j] - pts[r])
+        L1 = basis.integ(lbnd=0.0)
+        L2 = L1.integ(lbnd=0.0)
+        A1[:, j], A2[:, j], b1[j], b2[j], B[j] = L1(pts), L2(pts), L1(1.0), L2(1.0), L1(1.0)
+    return _Collocation(np.append(0.0, pts), A1, A2, b1, b2, B)
 
 
 class Planner:
@@ -370,38 +395,39 @@ class Planner:
     def _stage_function(self, point: ca.Function) -> ca.Function:
         """One interval: (local variables, NLP parameters) -> (constraints, running cost).
 
-        Local variables (scaled): the interval's start state (15), passive states
-        (6, d) and accelerations (3, d) at its collocation points, its jerk (3),
-        the next interval's start state (15), z and T. Constraint rows: the
-        collocation defects (6 d), continuity of the passive (6) and task (9)
-        states, the equations of motion (3 d), then the path constraints of each
-        collocation point (d blocks of ``npath``).
+        Local variables (scaled): the interval's start state (15), the passive
+        accelerations at its collocation points (3, d), its jerk (3), the next
+        interval's start state (15), z and T. Constraint rows: continuity of the
+        passive (6) and task (9) states, the equations of motion (3 d), then the
+        path constraints of each collocation point (d blocks of ``npath``).
         """
         d = self.settings.transcription.degree
-        tau, C, D, B = _collocation(d, self.settings.transcription.scheme)
+        col = _collocation(d, self.settings.transcription.scheme)
         w = ca.SX.sym("w", _stage_size(d))
         P = ca.SX.sym("P", len(_P_NAMES))
-        xs, xc = w[0:NX], ca.reshape(w[NX:NX + 6 * d], 6, d)
-        ac = ca.reshape(w[NX + 6 * d:NX + 9 * d], 3, d)
-        u = w[NX + 9 * d:NX + 9 * d + NU]
-        xn = w[NX + 9 * d + NU:2 * NX + 9 * d + NU]
+        xs = w[0:NX]
+        acc = ca.reshape(w[NX:NX + 3 * d], 3, d) * ca.repmat(ca.DM(_A_SCALE), 1, d)
+        u = w[NX + 3 * d:NX + 3 * d + NU]
+        xn = w[NX + 3 * d + NU:2 * NX + 3 * d + NU]
         z, T = w[-2], w[-1]
         sp, inv_n, c = P[0:4], P[5], P[_P_CONST:]
         h = T * inv_n
         scale = ca.DM(_X_SCALE)
-        defects, residuals, paths = [], [], []
+        q0, v0 = xs[9:12] * scale[9:12], xs[12:15] * scale[12:15]
+        residuals, paths = [], []
         cost = 0
-        fs = []
-        for j in range(1, d + 1):
-            x_j = ca.vertcat(_cubic(xs[0:9], u, tau[j] * h), xc[:, j - 1] * scale[9:15])
-            f, res, path, cs, cj = point(x_j, ac[:, j - 1] * ca.DM(_A_SCALE), u, sp, z, c)[:5]
-            fs.append(f[9:15])
+        for i in range(d):
+            q_i = q0 + h * col.tau[i + 1] * v0 + h**2 * (acc @ ca.DM(col.A2[i]))
+            v_i = v0 + h * (acc @ ca.DM(col.A1[i]))
+            x_i = ca.vertcat(_cubic(xs[0:9], u, col.tau[i + 1] * h), q_i, v_i)
+            res, path, cs, cj = point(x_i, acc[:, i], u, sp, z, c)[1:5]
             residuals.append(res)
             paths.append(path)
-            cost += B[j] * (P[_P_NAMES.index("w_swing")] * cs + P[_P_NAMES.index("w_jerk")] * cj) * inv_n
-        Z = ca.horzcat(xs[9:15], xc)
-        defects = ca.vec(Z @ ca.DM(C[:, 1:]) - h * ca.horzcat(*fs))
-        g = ca.vertcat(defects, Z @ ca.DM(D) - xn[9:15], _cubic(xs[0:9], u, h) - xn[0:9], *residuals, *paths)
+            cost += col.B[i] * (P[_P_NAMES.index("w_swing")] * cs + P[_P_NAMES.index("w_jerk")] * cj) * inv_n
+        q1 = q0 + h * v0 + h**2 * (acc @ ca.DM(col.b2))
+        v1 = v0 + h * (acc @ ca.DM(col.b1))
+        g = ca.vertcat(q1 / scale[9:12] - xn[9:12], v1 / scale[12:15] - xn[12:15],
+                       _cubic(xs[0:9], u, h) - xn[0:9], *residuals, *paths)
         return ca.Function("stage", [w, P], [g, cost])
 
     def _terminal_function(self, point: ca.Function) -> ca.Function:
@@ -416,16 +442,17 @@ class Planner:
     def _build(self):
         tr = self.settings.transcription
         n, d = tr.N, tr.degree
-        self._tau = _collocation(d, tr.scheme)[0]
+        self._col = _collocation(d, tr.scheme)
+        self._tau = self._col.tau
         point = self._point_function()
         self._point = point
         npts = n * d
-        self._layout = (NX * (n + 1), 6 * npts, 3 * npts, NU * n)
-        o_xc, o_ac, o_u, o_z = np.cumsum(self._layout)
+        self._layout = (NX * (n + 1), 3 * npts, NU * n)
+        o_ac, o_u, o_z = np.cumsum(self._layout)
         self._nw = int(o_z) + 2
         k = np.arange(n)[:, None]
         stage_index = np.hstack([
-            k * NX + np.arange(NX), o_xc + k * 6 * d + np.arange(6 * d), o_ac + k * 3 * d + np.arange(3 * d),
+            k * NX + np.arange(NX), o_ac + k * 3 * d + np.arange(3 * d),
             o_u + k * NU + np.arange(NU), (k + 1) * NX + np.arange(NX), np.full((n, 2), [o_z, o_z + 1]),
         ])
         terminal_index = np.r_[n * NX + np.arange(NX), o_z, o_z + 1][None, :]
@@ -433,7 +460,7 @@ class Planner:
                         Block(self._terminal_function(point), terminal_index)]
         self._npath = int(point.size1_out(2))
         # kind of every constraint row: -1 dynamics (equalities), else the index of the path constraint
-        n_dyn = 6 * d + 6 + 9 + 3 * d
+        n_dyn = 6 + 9 + 3 * d
         stage_kind = np.r_[np.full(n_dyn, -1), np.tile(np.arange(self._npath), d)]
         self._row_kind = np.r_[np.tile(stage_kind, n), np.full(3, -1)]
         self._solvers = {}
@@ -577,8 +604,6 @@ class Planner:
         lbx_s[n, :3] = ubx_s[n, :3] = end[:3]
         lbx_s[n, 3:9] = ubx_s[n, 3:9] = 0.0
         lbx_s[n, 12:15] = ubx_s[n, 12:15] = 0.0
-        lbc = np.tile((lo / _X_SCALE)[9:15], (npts, 1))
-        ubc = np.tile((hi / _X_SCALE)[9:15], (npts, 1))
         lbu, ubu = np.tile(ulo, (n, 1)), np.tile(uhi, (n, 1))
         z_lo = request.u_min if request.u_min is not None else 0.0
         if request.free_time:
@@ -586,8 +611,8 @@ class Planner:
         else:
             t_lo = t_hi = request.t_f
         inf_a = np.full(3 * npts, np.inf)
-        lbx = np.concatenate([lbx_s.ravel(), lbc.ravel(), -inf_a, lbu.ravel(), [z_lo, t_lo]])
-        ubx = np.concatenate([ubx_s.ravel(), ubc.ravel(), inf_a, ubu.ravel(), [ceiling, t_hi]])
+        lbx = np.concatenate([lbx_s.ravel(), -inf_a, lbu.ravel(), [z_lo, t_lo]])
+        ubx = np.concatenate([ubx_s.ravel(), inf_a, ubu.ravel(), [ceiling, t_hi]])
         plo, phi = self._path_bounds(lo, hi)
         kind = self._row_kind  # dynamics rows are equalities, path rows take their point's bounds
         lbg = np.where(kind < 0, 0.0, plo[kind])
@@ -667,7 +692,7 @@ class Planner:
             return np.hstack([*prof[:3], xp]), np.zeros((ts.size, 3))
 
         xs = guess(t_nodes)[0]
-        xc, ac = guess(t_coll)
+        ac = guess(t_coll)[1]
         xs[0] = x0
         if warm is not None:
             tm = t0 + (np.arange(n) + 0.5) / n * t_f
@@ -678,16 +703,15 @@ class Planner:
             tm = (np.arange(n) + 0.5) / n * t_f
             us = _quintic_guess(x0[:3], end[:3], t_f, tm)[3]
             z0 = 1.0
-        return np.concatenate([(xs / _X_SCALE).ravel(), (xc[:, 9:15] / _X_SCALE[9:15]).ravel(),
-                               (ac / _A_SCALE).ravel(), us.ravel(), [z0, t_f]])
+        return np.concatenate([(xs / _X_SCALE).ravel(), (ac / _A_SCALE).ravel(), us.ravel(), [z0, t_f]])
 
 
 
     def _result(self, req, model, w, sp, ceiling, stats, solve_time, t0, lbg, ubg, g):
         n, d = self.settings.transcription.N, self.settings.transcription.degree
-        a, b, c, e = np.cumsum(self._layout)
+        a, c, e = np.cumsum(self._layout)
         xs = w[:a].reshape(n + 1, NX) * _X_SCALE
-        ac = w[b:c].reshape(n * d, 3) * _A_SCALE
+        ac = w[a:c].reshape(n * d, 3) * _A_SCALE
         us = w[c:e].reshape(n, NU)
         z, t_f = float(w[-2]), float(w[-1])
         h = t_f / n
@@ -696,7 +720,11 @@ class Planner:
         p, v, acc = xk[:, 0:3], xk[:, 3:6], xk[:, 6:9]
         task = np.hstack([p + v * s_loc + acc * s_loc**2 / 2 + uk * s_loc**3 / 6,
                           v + acc * s_loc + uk * s_loc**2 / 2, acc + uk * s_loc])
-        xc = np.hstack([task, w[a:b].reshape(n * d, 6) * _X_SCALE[9:15]])
+        col, ak = self._col, ac.reshape(n, d, 3)
+        q0, v0 = np.repeat(xs[:n, 9:12], d, axis=0), np.repeat(xs[:n, 12:15], d, axis=0)
+        qc = q0 + s_loc * v0 + h**2 * np.einsum("ij,kjc->kic", col.A2, ak).reshape(n * d, 3)
+        vc = v0 + h * np.einsum("ij,kjc->kic", col.A1, ak).reshape(n * d, 3)
+        xc = np.hstack([task, qc, vc])
         ret = stats.get("return_status", "")
         pts = self._point.map(n * d)(xc.T, ac.T, np.repeat(us, d, axis=0).T, sp, z, self._constants())
         us_pred = np.asarray(pts[5]).ravel()
