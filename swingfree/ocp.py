@@ -136,7 +136,8 @@ class PlannerSettings:
     compiled: bool | None = None      #: compile the NLP derivatives to C (cached on disk); None: if a compiler exists
     max_iter: int = 400               #: solver iteration limit
     max_cpu_time: float = 60.0        #: solver time limit [s]
-    tol: float = 1e-6                 #: solver tolerance
+    tol: float = 1e-4                 #: IPOPT tolerance of the scaled optimality error (1e-6: 48 iterations instead of 39 on Fig. 5b)
+    constr_viol_tol: float = 1e-6     #: IPOPT tolerance of the constraint violation (scaled variables)
     mu_strategy: str = "monotone"     #: IPOPT barrier update ("monotone" took 48 iterations on Fig. 5b, "adaptive" 69)
     mu_init: float = 0.01             #: IPOPT initial barrier parameter
     w_stability: float = 100.0        #: weight of -z
@@ -488,9 +489,9 @@ class Planner:
         return {
             "print_time": False, "calc_lam_p": False, "no_nlp_grad": True,
             "ipopt.print_level": st.print_level, "ipopt.sb": "yes", "ipopt.max_iter": st.max_iter,
-            "ipopt.tol": st.tol, "ipopt.linear_solver": st.linear_solver, "ipopt.mu_strategy": st.mu_strategy,
-            "ipopt.mu_init": st.mu_init,
-            "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 5, "ipopt.max_cpu_time": st.max_cpu_time,
+            "ipopt.tol": st.tol, "ipopt.constr_viol_tol": st.constr_viol_tol, "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_iter": 5, "ipopt.linear_solver": st.linear_solver,
+            "ipopt.mu_strategy": st.mu_strategy, "ipopt.mu_init": st.mu_init, "ipopt.max_cpu_time": st.max_cpu_time,
         }
 
     # ------------------------------------------------------------------ bounds
