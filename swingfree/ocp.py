@@ -61,6 +61,7 @@ from .stagenlp import Block, build_nlp, compiler_available
 from .trajectories import Quintic
 
 NX = 15  #: state: p (3), p_d (3), p_dd (3), passive xp (6)
+NS = NX + 2  #: a node's state with z and T, the local variables the constraints of a node see
 NU = 3   #: control: task jerk
 #: scale of each state (decision variables are state / scale)
 _X_SCALE = np.array([1, 1, 1, 1, 1, 1, 1, 1, 1, 0.01, 0.1, 0.01, 0.05, 0.2, 0.05])
@@ -75,7 +76,7 @@ assert _P_NAMES[:4] == SCENARIO_PARAMS
 
 def _stage_size(degree: int) -> int:
     """Number of local variables of one interval (see ``Planner._stage_function``)."""
-    return 2 * NX + 3 * degree + NU + 2
+    return NS + 3 * degree + NU + NX
 
 
 class PathMode(str, enum.Enum):
@@ -396,21 +397,20 @@ class Planner:
     def _stage_function(self, point: ca.Function) -> ca.Function:
         """One interval: (local variables, NLP parameters) -> (constraints, running cost).
 
-        Local variables (scaled): the interval's start state (15), the passive
-        accelerations at its collocation points (3, d), its jerk (3), the next
-        interval's start state (15), z and T. Constraint rows: continuity of the
-        passive (6) and task (9) states, the equations of motion (3 d), then the
-        path constraints of each collocation point (d blocks of ``npath``).
+        Local variables (scaled): the interval's start state (15), z and T, the
+        passive accelerations at its collocation points (3, d), its jerk (3), and
+        the next node's state (15). Constraint rows: the gap to the next state
+        (15), the equations of motion (3 d), then the path constraints of each
+        collocation point (d blocks of ``npath``).
         """
         d = self.settings.transcription.degree
         col = _collocation(d, self.settings.transcription.scheme)
         w = ca.SX.sym("w", _stage_size(d))
         P = ca.SX.sym("P", len(_P_NAMES))
-        xs = w[0:NX]
-        acc = ca.reshape(w[NX:NX + 3 * d], 3, d) * ca.repmat(ca.DM(_A_SCALE), 1, d)
-        u = w[NX + 3 * d:NX + 3 * d + NU]
-        xn = w[NX + 3 * d + NU:2 * NX + 3 * d + NU]
-        z, T = w[-2], w[-1]
+        xs, z, T = w[0:NX], w[NX], w[NX + 1]
+        acc = ca.reshape(w[NS:NS + 3 * d], 3, d) * ca.repmat(ca.DM(_A_SCALE), 1, d)
+        u = w[NS + 3 * d:NS + 3 * d + NU]
+        xn = w[NS + 3 * d + NU:NS + 3 * d + NU + NX]
         sp, inv_n, c = P[0:4], P[5], P[_P_CONST:]
         h = T * inv_n
         scale = ca.DM(_X_SCALE)
@@ -427,13 +427,13 @@ class Planner:
             cost += col.B[i] * (P[_P_NAMES.index("w_swing")] * cs + P[_P_NAMES.index("w_jerk")] * cj) * inv_n
         q1 = q0 + h * v0 + h**2 * (acc @ ca.DM(col.b2))
         v1 = v0 + h * (acc @ ca.DM(col.b1))
-        g = ca.vertcat(q1 / scale[9:12] - xn[9:12], v1 / scale[12:15] - xn[12:15],
-                       _cubic(xs[0:9], u, h) - xn[0:9], *residuals, *paths)
+        gap = xn - ca.vertcat(_cubic(xs[0:9], u, h), q1 / scale[9:12], v1 / scale[12:15])
+        g = ca.vertcat(gap, *residuals, *paths)
         return ca.Function("stage", [w, P], [g, cost])
 
     def _terminal_function(self, point: ca.Function) -> ca.Function:
-        """The end: (end state (15), z, T; NLP parameters) -> (rest in equilibrium (3), linear objective)."""
-        w = ca.SX.sym("w", NX + 2)
+        """The end: (last node: state, z, T; NLP parameters) -> (rest in equilibrium (3), linear objective)."""
+        w = ca.SX.sym("w", NS)
         P = ca.SX.sym("P", len(_P_NAMES))
         z, T, ft = w[NX], w[NX + 1], P[4]
         res = point(w[0:NX] * ca.DM(_X_SCALE), ca.DM.zeros(3), ca.DM.zeros(NU), P[0:4], z, P[_P_CONST:])[1]
@@ -447,21 +447,23 @@ class Planner:
         self._tau = self._col.tau
         point = self._point_function()
         self._point = point
-        npts = n * d
-        self._layout = (NX * (n + 1), 3 * npts, NU * n)
-        o_ac, o_u, o_z = np.cumsum(self._layout)
-        self._nw = int(o_z) + 2
-        k = np.arange(n)[:, None]
-        stage_index = np.hstack([
-            k * NX + np.arange(NX), o_ac + k * 3 * d + np.arange(3 * d),
-            o_u + k * NU + np.arange(NU), (k + 1) * NX + np.arange(NX), np.full((n, 2), [o_z, o_z + 1]),
-        ])
-        terminal_index = np.r_[n * NX + np.arange(NX), o_z, o_z + 1][None, :]
+        # variables node after node: node k's state, then interval k's accelerations and jerk;
+        # z and T are two variables at the end, shared by every node
+        stride = NX + 3 * d + NU
+        nodes = np.arange(n + 1)[:, None] * stride
+        self._ix_x = nodes + np.arange(NX)                          # (n + 1, 15)
+        self._ix_ac = nodes[:n] + NX + np.arange(3 * d)              # (n, 3 d)
+        self._ix_u = nodes[:n] + NX + 3 * d + np.arange(NU)          # (n, 3)
+        self._ix_z, self._ix_T = n * stride + NX, n * stride + NX + 1
+        self._nw = n * stride + NX + 2
+        node = np.hstack([self._ix_x, np.full((n + 1, 2), [self._ix_z, self._ix_T])])  # (n + 1, 17)
+        stage_index = np.hstack([node[:n], self._ix_ac, self._ix_u, self._ix_x[1:]])
+        terminal_index = node[n][None, :]
         self._blocks = [Block(self._stage_function(point), stage_index),
                         Block(self._terminal_function(point), terminal_index)]
         self._npath = int(point.size1_out(2))
         # kind of every constraint row: -1 dynamics (equalities), else the index of the path constraint
-        n_dyn = 6 + 9 + 3 * d
+        n_dyn = NX + 3 * d
         stage_kind = np.r_[np.full(n_dyn, -1), np.tile(np.arange(self._npath), d)]
         self._row_kind = np.r_[np.tile(stage_kind, n), np.full(3, -1)]
         self._solvers = {}
@@ -478,8 +480,7 @@ class Planner:
         if key not in self._solvers:
             nlp, derivs, info = build_nlp(self._blocks, self._nw, len(_P_NAMES), keep, compiled=self._compiled)
             self._library = info
-            self._solvers[key] = ca.nlpsol("swingfree_ocp", self.settings.solver, nlp,
-                                           {**self._solver_options(), **derivs})
+            self._solvers[key] = ca.nlpsol("swingfree_ocp", "ipopt", nlp, {**self._solver_options(), **derivs})
         return self._solvers[key]
 
     def _solver_options(self) -> dict:
@@ -611,9 +612,11 @@ class Planner:
             t_lo, t_hi = request.t_f_bounds
         else:
             t_lo = t_hi = request.t_f
-        inf_a = np.full(3 * npts, np.inf)
-        lbx = np.concatenate([lbx_s.ravel(), -inf_a, lbu.ravel(), [z_lo, t_lo]])
-        ubx = np.concatenate([ubx_s.ravel(), inf_a, ubu.ravel(), [ceiling, t_hi]])
+        lbx, ubx = np.full(self._nw, -np.inf), np.full(self._nw, np.inf)
+        lbx[self._ix_x], ubx[self._ix_x] = lbx_s, ubx_s
+        lbx[self._ix_u], ubx[self._ix_u] = lbu, ubu
+        lbx[self._ix_z], ubx[self._ix_z] = z_lo, ceiling
+        lbx[self._ix_T], ubx[self._ix_T] = t_lo, t_hi
         plo, phi = self._path_bounds(lo, hi)
         kind = self._row_kind  # dynamics rows are equalities, path rows take their point's bounds
         lbg = np.where(kind < 0, 0.0, plo[kind])
@@ -704,17 +707,21 @@ class Planner:
             tm = (np.arange(n) + 0.5) / n * t_f
             us = _quintic_guess(x0[:3], end[:3], t_f, tm)[3]
             z0 = 1.0
-        return np.concatenate([(xs / _X_SCALE).ravel(), (ac / _A_SCALE).ravel(), us.ravel(), [z0, t_f]])
+        w = np.zeros(self._nw)
+        w[self._ix_x] = xs / _X_SCALE
+        w[self._ix_ac] = (ac / _A_SCALE).reshape(n, -1)
+        w[self._ix_u] = us
+        w[self._ix_z], w[self._ix_T] = z0, t_f
+        return w
 
 
 
     def _result(self, req, model, w, sp, ceiling, stats, solve_time, t0, lbg, ubg, g):
         n, d = self.settings.transcription.N, self.settings.transcription.degree
-        a, c, e = np.cumsum(self._layout)
-        xs = w[:a].reshape(n + 1, NX) * _X_SCALE
-        ac = w[a:c].reshape(n * d, 3) * _A_SCALE
-        us = w[c:e].reshape(n, NU)
-        z, t_f = float(w[-2]), float(w[-1])
+        xs = w[self._ix_x] * _X_SCALE
+        ac = w[self._ix_ac].reshape(n * d, 3) * _A_SCALE
+        us = w[self._ix_u]
+        z, t_f = float(w[self._ix_z]), float(w[self._ix_T])
         h = t_f / n
         s_loc = np.tile(self._tau[1:] * h, n)[:, None]
         xk, uk = np.repeat(xs[:n, 0:9], d, axis=0), np.repeat(us, d, axis=0)
@@ -727,6 +734,9 @@ class Planner:
         vc = v0 + h * np.einsum("ij,kjc->kic", col.A1, ak).reshape(n * d, 3)
         xc = np.hstack([task, qc, vc])
         ret = stats.get("return_status", "")
+        if ret == "Invalid_Option":  # e.g. an HSL linear solver that is not installed
+            raise SwingfreeError(f"IPOPT rejected its options (PlannerSettings.linear_solver = "
+                                 f"{self.settings.linear_solver!r}; CasADi bundles 'mumps')")
         pts = self._point.map(n * d)(xc.T, ac.T, np.repeat(us, d, axis=0).T, sp, z, self._constants())
         us_pred = np.asarray(pts[5]).ravel()
         psi_pred = np.asarray(pts[6]).ravel()

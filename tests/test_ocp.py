@@ -150,3 +150,12 @@ def test_free_time_needs_a_floor(fig5a):
 
     with pytest.raises(SwingfreeError, match="free-time plan needs a stability floor"):
         run_plan(fig5a, mode="line", free_time=True, u_min=None)
+
+
+def test_unavailable_linear_solver_is_a_clear_error(fig5a):
+    from swingfree.errors import SwingfreeError
+    from swingfree.ocp import DirectCollocation, Planner, PlannerSettings
+
+    planner = Planner(fig5a.model, PlannerSettings(transcription=DirectCollocation(N=10), linear_solver="ma27"))
+    with pytest.raises(SwingfreeError, match="linear_solver = 'ma27'"):
+        planner.plan(fig5a)
