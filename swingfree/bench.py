@@ -65,41 +65,84 @@ def bench_identify(seeds: int = 20, r2: float = 0.97) -> dict:
     }
 
 
-def bench_ocp(problem_path, repeat: int = 3) -> dict:
-    """Planner timings on a scenario in line mode at N = 60: build, cold solve, warm re-plan.
+_LOAD_SCRIPT = """
+import json, sys, time
+t0 = time.perf_counter()
+from swingfree import load_problem
+from swingfree.ocp import Planner, PlannerSettings
+problem = load_problem(sys.argv[1])
+t1 = time.perf_counter()
+planner = Planner(problem.model, PlannerSettings())
+t2 = time.perf_counter()
+print(json.dumps({"imports_and_model_s": t1 - t0, "planner_s": t2 - t1,
+                  "compiled_now": planner._library["compiled_now"]}))
+"""
 
-    The re-plan starts from the re-simulated state at t = 4 s with the payload pushed by 2 deg.
+
+def _fresh_process(problem_path, cache: str) -> dict:
+    """Build a planner in a new Python process with the derivative cache ``cache``; its timings."""
+    import json
+    import subprocess
+    import sys
+
+    env = {**os.environ, "SWINGFREE_CACHE": cache}
+    t = time.perf_counter()
+    run = subprocess.run([sys.executable, "-c", _LOAD_SCRIPT, str(problem_path)], capture_output=True,
+                         text=True, env=env, check=True)
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    out["process_wall_s"] = time.perf_counter() - t
+    return out
+
+
+def bench_ocp(problem_path, repeat: int = 5) -> dict:
+    """Planner timings on a scenario in line mode at N = 60: compile, load, cold solve, warm re-plan.
+
+    ``first_process`` builds with an empty derivative cache (it compiles), ``second_process``
+    loads what the first compiled. The re-plan starts from the re-simulated state at
+    t = 4 s with the payload pushed by 2 deg. Solve times are IPOPT's; plan times add the
+    initial guess, the result and the re-simulation that verifies it.
     """
     import math
+    import tempfile
 
     import numpy as np
 
     from .ocp import Planner, PlannerSettings, PlanRequest
 
+    with tempfile.TemporaryDirectory() as cache:
+        first = _fresh_process(problem_path, cache)
+        second = _fresh_process(problem_path, cache)
     problem = load_problem(problem_path)
-    t = time.perf_counter()
     planner = Planner(problem.model, PlannerSettings())
-    build = time.perf_counter() - t
     request = PlanRequest.from_problem(problem, mode="line")
-    cold, plan = [], None
+    cold, cold_wall, plan = [], [], None
     for _ in range(repeat):
+        t = time.perf_counter()
         plan = planner.plan(request, model=problem.model)
+        cold_wall.append(time.perf_counter() - t)
         cold.append(plan.solver["solve_time"])
     sim = plan.resim
     k = int(np.searchsorted(sim.ts, 4.0))
     xp = np.r_[sim.q[k, [0, 4, 5]], sim.qd[k, [0, 4, 5]]]
     xp[1] += math.radians(2.0)
     state = planner.state_from_joints(sim.q[k, 1:4], sim.qd[k, 1:4], sim.qdd[k, 1:4], xp)
-    warm = []
+    warm, warm_wall = [], []
     for _ in range(repeat):
         planner.plan(request, model=problem.model)
+        t = time.perf_counter()
         re = planner.replan(state, 4.0)
+        warm_wall.append(time.perf_counter() - t)
         warm.append(re.solver["solve_time"])
     return {
         "problem": problem.name, "mode": "line", "N": planner.settings.transcription.N,
         "degree": planner.settings.transcription.degree, "solver": planner.settings.solver,
-        "linear_solver": planner.settings.linear_solver, "build_s": build,
-        "cold_solve_median_s": statistics.median(cold), "cold_iterations": plan.solver["iterations"],
-        "cold_status": plan.status.value, "warm_replan_median_s": statistics.median(warm),
-        "warm_iterations": re.solver["iterations"], "warm_status": re.status.value, **machine(),
+        "linear_solver": planner.settings.linear_solver, "derivatives": plan.solver["derivatives"],
+        "first_process": first, "second_process": second,
+        "cold_solve_median_s": statistics.median(cold), "cold_solve_min_s": min(cold),
+        "cold_plan_median_s": statistics.median(cold_wall), "cold_iterations": plan.solver["iterations"],
+        "cold_status": plan.status.value, "cold_min_us_dyn": plan.resim_summary["min_us_dyn"],
+        "warm_replan_median_s": statistics.median(warm), "warm_replan_min_s": min(warm),
+        "warm_plan_median_s": statistics.median(warm_wall), "warm_iterations": re.solver["iterations"],
+        "warm_status": re.status.value, "warm_residual_swing_deg": re.resim_summary["residual_swing_deg"],
+        "repeat": repeat, **machine(),
     }

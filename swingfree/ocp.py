@@ -273,7 +273,25 @@ class PlanTrajectory:
         self.breakpoints = (plan.t0, self.t_motion)
 
     def symbolic(self, t):
-        return None
+        """The plan in closed form in ``t`` (CasADi SX), so that its re-simulation runs compiled.
+
+        The piecewise-constant cubic coefficients are ``casadi.pw_const`` of t; the
+        pose holds its end values at rest outside the plan, as in ``PlanResult.task``.
+        """
+        plan = self.plan
+        n = plan.us.shape[0]
+        h = plan.t_f / n
+        tau = ca.fmin(ca.fmax(t - plan.t0, 0.0), plan.t_f)
+        changes = ca.DM(h * np.arange(1, n))
+        coeffs = np.hstack([plan.xs[:n, 0:9], plan.us, h * np.arange(n)[:, None]])  # (n, 13)
+        c = [ca.pw_const(tau, changes, ca.DM(coeffs[:, i])) for i in range(13)]
+        s = tau - c[12]
+        p0, v0, a0, u = (ca.vertcat(*c[i:i + 3]) for i in (0, 3, 6, 9))
+        inside = ca.logic_and(t >= plan.t0, t <= plan.t0 + plan.t_f)
+        p = p0 + v0 * s + a0 * s**2 / 2 + u * s**3 / 6
+        v = ca.if_else(inside, v0 + a0 * s + u * s**2 / 2, 0.0)
+        a = ca.if_else(inside, a0 + u * s, 0.0)
+        return tuple(plan._ik_rates(p, v, a))
 
     def evaluate(self, ts):
         return self.plan.sample(ts)
@@ -586,8 +604,7 @@ class Planner:
         if request.free_time and request.u_min is None:
             raise SwingfreeError("a free-time plan needs a stability floor: set u_min (CLI --u-min or [plan] u_min)")
         tr = self.settings.transcription
-        n, d = tr.N, tr.degree
-        npts = n * d
+        n = tr.N
         sp = np.array([getattr(model.params, k) for k in SCENARIO_PARAMS])
         x0 = self.start_state(request, model)
         for pose, what in ((request.start_pose, "start"), (request.end_pose, "end")):
