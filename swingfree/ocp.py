@@ -137,7 +137,7 @@ class PlannerSettings:
     compiled: bool | None = None      #: compile the NLP derivatives to C (cached on disk); None: if a compiler exists
     max_iter: int = 400               #: solver iteration limit
     max_cpu_time: float = 60.0        #: solver time limit [s]
-    tol: float = 1e-4                 #: IPOPT tolerance of the scaled optimality error (1e-6: 48 iterations instead of 39 on Fig. 5b)
+    tol: float = 1e-5                 #: IPOPT tolerance of the scaled optimality error (1e-4 stops before the swing is minimised)
     constr_viol_tol: float = 1e-6     #: IPOPT tolerance of the constraint violation (scaled variables)
     mu_strategy: str = "monotone"     #: IPOPT barrier update ("monotone" took 48 iterations on Fig. 5b, "adaptive" 69)
     mu_init: float = 0.01             #: IPOPT initial barrier parameter
