@@ -701,6 +701,11 @@ class Planner:
         def guess(ts):
             if warm is not None:
                 p, v, a = warm.task(t0 + ts)
+                if warm.resim is not None:  # the verified passive motion, with its accelerations
+                    sim = warm.resim
+                    cols = [c[:, i] for c in (sim.q, sim.qd, sim.qdd) for i in (0, 4, 5)]
+                    xa = np.column_stack([np.interp(t0 + ts, sim.ts, c) for c in cols])
+                    return np.hstack([p, v, a, xa[:, :6]]), xa[:, 6:]
                 xp = np.array([np.interp(t0 + ts, warm.t0 + np.linspace(0, warm.t_f, warm.xs.shape[0]), warm.xs[:, 9 + i])
                                for i in range(6)]).T
                 return np.hstack([p, v, a, xp]), np.zeros((ts.size, 3))
