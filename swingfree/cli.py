@@ -59,7 +59,9 @@ def _cmd_plan(args) -> int:
     if args.dphi_deg is not None:
         import math
         changes["dphi"] = math.radians(args.dphi_deg)
-    settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree), solver=args.solver)
+    robust = () if args.robust_sling is None else tuple(args.robust_sling)
+    settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree), solver=args.solver,
+                               robust_sling=robust)
     plan = run_plan(problem, mode=args.mode, free_time=args.free_time or None, settings=settings, **changes)
     s = plan.solver
     print(f"status          {plan.status.value}: {plan.message}")
@@ -121,6 +123,14 @@ class PlanFailed(SwingfreeError):
     """The planner returned a non-success status."""
 
 
+def _error_list(text: str) -> list[float]:
+    """Comma-separated relative errors, e.g. "-0.2,0.2"."""
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers such as -0.2,0.2, got {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swingfree", description="Swing-free, tip-safe lifting motions for hydraulic excavators used as cranes.")
@@ -143,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--N", type=int, default=60, help="collocation intervals (default 60)")
     p.add_argument("--degree", type=int, default=3, help="collocation degree (default 3)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt"], help="NLP solver")
+    p.add_argument("--robust-sling", type=_error_list, metavar="E1,E2",
+                   help="relative sling-length errors the plan must also bring to rest, e.g. -0.2,0.2 "
+                        "(default: the problem's [plan] robust_sling)")
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("compare", help="run every planner on a problem and compare them on the full model")

@@ -61,7 +61,10 @@ from .stagenlp import Block, build_nlp, compiler_available
 from .trajectories import Quintic
 
 NX = 15  #: state: p (3), p_d (3), p_dd (3), passive xp (6)
-NS = NX + 2  #: a node's state with z and T, the local variables the constraints of a node see
+#: path rows that depend on the passive motion (stability, support forces, contact, torques): a robust
+#: plan repeats them for every sling length; the others (joint speeds, reach, task bounds) depend on the
+#: actuated motion alone
+_PASSIVE_ROWS = (0, 1, 2, 3, 4, 8, 9, 10)
 NU = 3   #: control: task jerk
 #: scale of each state (decision variables are state / scale)
 _X_SCALE = np.array([1, 1, 1, 1, 1, 1, 1, 1, 1, 0.01, 0.1, 0.01, 0.05, 0.2, 0.05])
@@ -72,11 +75,6 @@ _P_NAMES = ("m5", "L6x", "k", "b", "free_time", "inv_n", "w_stability", "w_time"
             "joint_speed", "torque2", "torque3", "torque4", "task_jerk", "phi_jerk")
 _P_CONST = 6  #: index of the first constant in _P_NAMES
 assert _P_NAMES[:4] == SCENARIO_PARAMS
-
-
-def _stage_size(degree: int) -> int:
-    """Number of local variables of one interval (see ``Planner._stage_function``)."""
-    return NS + 3 * degree + NU + NX
 
 
 class PathMode(str, enum.Enum):
@@ -149,6 +147,7 @@ class PlannerSettings:
     resim_us_tol: float = 0.005       #: allowed |predicted - re-simulated| min u_s
     resim_rest: float = 3.0           #: rest simulated after t_f [s]
     limits: Limits = field(default_factory=Limits)  #: motion limits
+    robust_sling: tuple = ()          #: relative sling-length errors the plan must also bring to rest, e.g. (-0.2, 0.2)
     print_level: int = 0              #: IPOPT print level
 
 
@@ -415,48 +414,72 @@ class Planner:
     def _stage_function(self, point: ca.Function) -> ca.Function:
         """One interval: (local variables, NLP parameters) -> (constraints, running cost).
 
-        Local variables (scaled): the interval's start state (15), z and T, the
-        passive accelerations at its collocation points (3, d), its jerk (3), and
-        the next node's state (15). Constraint rows: the gap to the next state
-        (15), the equations of motion (3 d), then the path constraints of each
-        collocation point (d blocks of ``npath``).
+        Local variables (scaled): the interval's start node (``nx``: the task state
+        and one passive state per sling length), z and T, the passive accelerations
+        at its collocation points ((3, d) per sling length), its jerk (3), and the
+        next node. Constraint rows: the gap to the next node (``nx``), the
+        equations of motion (3 d per sling length), then per collocation point its
+        path constraints (``npath`` for the nominal sling, the passive ones for
+        each other length).
         """
         d = self.settings.transcription.degree
         col = _collocation(d, self.settings.transcription.scheme)
-        w = ca.SX.sym("w", _stage_size(d))
-        P = ca.SX.sym("P", len(_P_NAMES))
-        xs, z, T = w[0:NX], w[NX], w[NX + 1]
-        acc = ca.reshape(w[NS:NS + 3 * d], 3, d) * ca.repmat(ca.DM(_A_SCALE), 1, d)
-        u = w[NS + 3 * d:NS + 3 * d + NU]
-        xn = w[NS + 3 * d + NU:NS + 3 * d + NU + NX]
-        sp, inv_n, c = P[0:4], P[5], P[_P_CONST:]
+        nx, errors = self._nx, self._models
+        n_acc = 3 * d * len(errors)
+        w = ca.SX.sym("w", 2 * nx + 2 + n_acc + NU)
+        P = ca.SX.sym("P", self._np)
+        xs, z, T = w[0:nx], w[nx], w[nx + 1]
+        acc_all = w[nx + 2:nx + 2 + n_acc]
+        u = w[nx + 2 + n_acc:nx + 2 + n_acc + NU]
+        xn = w[nx + 2 + n_acc + NU:]
+        inv_n, c = P[5], P[_P_CONST:len(_P_NAMES)]
         h = T * inv_n
-        scale = ca.DM(_X_SCALE)
-        q0, v0 = xs[9:12] * scale[9:12], xs[12:15] * scale[12:15]
-        residuals, paths = [], []
+        scale = ca.DM(self._xscale)
+        ends, residuals = [], []
+        paths = [[] for _ in range(d)]
         cost = 0
-        for i in range(d):
-            q_i = q0 + h * col.tau[i + 1] * v0 + h**2 * (acc @ ca.DM(col.A2[i]))
-            v_i = v0 + h * (acc @ ca.DM(col.A1[i]))
-            x_i = ca.vertcat(_cubic(xs[0:9], u, col.tau[i + 1] * h), q_i, v_i)
-            res, path, cs, cj = point(x_i, acc[:, i], u, sp, z, c)[1:5]
-            residuals.append(res)
-            paths.append(path)
-            cost += col.B[i] * (P[_P_NAMES.index("w_swing")] * cs + P[_P_NAMES.index("w_jerk")] * cj) * inv_n
-        q1 = q0 + h * v0 + h**2 * (acc @ ca.DM(col.b2))
-        v1 = v0 + h * (acc @ ca.DM(col.b1))
-        gap = xn - ca.vertcat(_cubic(xs[0:9], u, h), q1 / scale[9:12], v1 / scale[12:15])
-        g = ca.vertcat(gap, *residuals, *paths)
+        for m in range(len(errors)):
+            sp_m = self._sling_params(P, m)
+            o = 9 + 6 * m
+            q0, v0 = xs[o:o + 3] * scale[o:o + 3], xs[o + 3:o + 6] * scale[o + 3:o + 6]
+            acc = ca.reshape(acc_all[3 * d * m:3 * d * (m + 1)], 3, d) * ca.repmat(ca.DM(_A_SCALE), 1, d)
+            for i in range(d):
+                q_i = q0 + h * col.tau[i + 1] * v0 + h**2 * (acc @ ca.DM(col.A2[i]))
+                v_i = v0 + h * (acc @ ca.DM(col.A1[i]))
+                x_i = ca.vertcat(_cubic(xs[0:9], u, col.tau[i + 1] * h), q_i, v_i)
+                res, path, cs, cj = point(x_i, acc[:, i], u, sp_m, z, c)[1:5]
+                residuals.append(res)
+                paths[i].append(path if m == 0 else path[list(_PASSIVE_ROWS)])
+                cost += col.B[i] * P[_P_NAMES.index("w_swing")] * cs * inv_n / len(errors)
+                if m == 0:
+                    cost += col.B[i] * P[_P_NAMES.index("w_jerk")] * cj * inv_n
+            q1 = q0 + h * v0 + h**2 * (acc @ ca.DM(col.b2))
+            v1 = v0 + h * (acc @ ca.DM(col.b1))
+            ends += [q1 / scale[o:o + 3], v1 / scale[o + 3:o + 6]]
+        gap = xn - ca.vertcat(_cubic(xs[0:9], u, h), *ends)
+        g = ca.vertcat(gap, *residuals, *[r for rows in paths for r in rows])
         return ca.Function("stage", [w, P], [g, cost])
 
+    def _sling_params(self, P, m: int):
+        """Scenario parameters of model m: the nominal ones, the sling length scaled by its error (an NLP parameter)."""
+        if m == 0:
+            return P[0:4]
+        return ca.vertcat(P[0], P[1] * (1 + P[len(_P_NAMES) + m - 1]), P[2], P[3])
+
     def _terminal_function(self, point: ca.Function) -> ca.Function:
-        """The end: (last node: state, z, T; NLP parameters) -> (rest in equilibrium (3), linear objective)."""
-        w = ca.SX.sym("w", NS)
-        P = ca.SX.sym("P", len(_P_NAMES))
-        z, T, ft = w[NX], w[NX + 1], P[4]
-        res = point(w[0:NX] * ca.DM(_X_SCALE), ca.DM.zeros(3), ca.DM.zeros(NU), P[0:4], z, P[_P_CONST:])[1]
+        """The end: (last node, z, T; NLP parameters) -> (rest in equilibrium, 3 per sling length; linear objective)."""
+        nx = self._nx
+        w = ca.SX.sym("w", nx + 2)
+        P = ca.SX.sym("P", self._np)
+        z, T, ft = w[nx], w[nx + 1], P[4]
+        x = w[0:nx] * ca.DM(self._xscale)
+        res = []
+        for m in range(len(self._models)):
+            sp_m = self._sling_params(P, m)
+            x_m = ca.vertcat(x[0:9], x[9 + 6 * m:15 + 6 * m])
+            res.append(point(x_m, ca.DM.zeros(3), ca.DM.zeros(NU), sp_m, z, P[_P_CONST:len(_P_NAMES)])[1])
         obj = (1 - ft) * (-P[_P_NAMES.index("w_stability")] * z) + ft * P[_P_NAMES.index("w_time")] * T
-        return ca.Function("terminal", [w, P], [res, obj])
+        return ca.Function("terminal", [w, P], [ca.vertcat(*res), obj])
 
     def _build(self):
         tr = self.settings.transcription
@@ -465,15 +488,24 @@ class Planner:
         self._tau = self._col.tau
         point = self._point_function()
         self._point = point
+        errors = tuple(float(e) for e in self.settings.robust_sling)
+        if any(e <= -0.9 or e == 0.0 for e in errors) or len(set(errors)) != len(errors):
+            raise SwingfreeError(f"PlannerSettings.robust_sling must hold distinct non-zero relative errors > -0.9; "
+                                 f"got {self.settings.robust_sling}")
+        self._models = (0.0, *errors)  # relative sling-length error of every model, the nominal first
+        self._np = len(_P_NAMES) + len(errors)  # NLP parameters: _P_NAMES, then the sling-length errors
+        mm = len(self._models)
+        self._nx = nx = 9 + 6 * mm     # a node: task state and one passive state per model
+        self._xscale = np.r_[_X_SCALE[:9], np.tile(_X_SCALE[9:15], mm)]
         # variables node after node: node k's state, then interval k's accelerations and jerk;
         # z and T are two variables at the end, shared by every node
-        stride = NX + 3 * d + NU
+        stride = nx + 3 * d * mm + NU
         nodes = np.arange(n + 1)[:, None] * stride
-        self._ix_x = nodes + np.arange(NX)                          # (n + 1, 15)
-        self._ix_ac = nodes[:n] + NX + np.arange(3 * d)              # (n, 3 d)
-        self._ix_u = nodes[:n] + NX + 3 * d + np.arange(NU)          # (n, 3)
-        self._ix_z, self._ix_T = n * stride + NX, n * stride + NX + 1
-        self._nw = n * stride + NX + 2
+        self._ix_x = nodes + np.arange(nx)                          # (n + 1, nx)
+        self._ix_ac = nodes[:n] + nx + np.arange(3 * d * mm)         # (n, 3 d per model)
+        self._ix_u = nodes[:n] + nx + 3 * d * mm + np.arange(NU)     # (n, 3)
+        self._ix_z, self._ix_T = n * stride + nx, n * stride + nx + 1
+        self._nw = n * stride + nx + 2
         node = np.hstack([self._ix_x, np.full((n + 1, 2), [self._ix_z, self._ix_T])])  # (n + 1, 17)
         stage_index = np.hstack([node[:n], self._ix_ac, self._ix_u, self._ix_x[1:]])
         terminal_index = node[n][None, :]
@@ -481,9 +513,10 @@ class Planner:
                         Block(self._terminal_function(point), terminal_index)]
         self._npath = int(point.size1_out(2))
         # kind of every constraint row: -1 dynamics (equalities), else the index of the path constraint
-        n_dyn = NX + 3 * d
-        stage_kind = np.r_[np.full(n_dyn, -1), np.tile(np.arange(self._npath), d)]
-        self._row_kind = np.r_[np.tile(stage_kind, n), np.full(3, -1)]
+        n_dyn = nx + 3 * d * mm
+        point_kind = np.r_[np.arange(self._npath), np.tile(_PASSIVE_ROWS, mm - 1)]
+        stage_kind = np.r_[np.full(n_dyn, -1), np.tile(point_kind, d)]
+        self._row_kind = np.r_[np.tile(stage_kind, n), np.full(3 * mm, -1)]
         self._solvers = {}
         compiled = self.settings.compiled
         if compiled is None:
@@ -496,7 +529,7 @@ class Planner:
         """The IPOPT solver of the NLP whose constraint rows are ``keep``; built once per row set."""
         key = keep.tobytes()
         if key not in self._solvers:
-            nlp, derivs, info = build_nlp(self._blocks, self._nw, len(_P_NAMES), keep, compiled=self._compiled)
+            nlp, derivs, info = build_nlp(self._blocks, self._nw, self._np, keep, compiled=self._compiled)
             self._library = info
             self._solvers[key] = ca.nlpsol("swingfree_ocp", "ipopt", nlp, {**self._solver_options(), **derivs})
         return self._solvers[key]
@@ -616,13 +649,14 @@ class Planner:
         if request.u_min is not None and request.u_min > ceiling:
             return self._unreachable_floor(request, ceiling, t0, model)
         lo, hi, ulo, uhi, end = self._state_bounds(request)
-        # bounds of every scaled decision variable
-        lbx_s = np.tile(lo / _X_SCALE, (n + 1, 1))
-        ubx_s = np.tile(hi / _X_SCALE, (n + 1, 1))
-        lbx_s[0] = ubx_s[0] = x0 / _X_SCALE
+        # bounds of every scaled decision variable; every sling length starts from the same state
+        lbx_s = np.tile(self._expand(lo) / self._xscale, (n + 1, 1))
+        ubx_s = np.tile(self._expand(hi) / self._xscale, (n + 1, 1))
+        lbx_s[0] = ubx_s[0] = self._expand(x0) / self._xscale
         lbx_s[n, :3] = ubx_s[n, :3] = end[:3]
         lbx_s[n, 3:9] = ubx_s[n, 3:9] = 0.0
-        lbx_s[n, 12:15] = ubx_s[n, 12:15] = 0.0
+        rates = 9 + 6 * np.arange(len(self._models))[:, None] + np.arange(3, 6)
+        lbx_s[n, rates.ravel()] = ubx_s[n, rates.ravel()] = 0.0
         lbu, ubu = np.tile(ulo, (n, 1)), np.tile(uhi, (n, 1))
         z_lo = request.u_min if request.u_min is not None else 0.0
         if request.free_time:
@@ -641,7 +675,7 @@ class Planner:
         keep = np.isfinite(lbg) | np.isfinite(ubg)  # rows unbounded for this request are left out
         w0 = self._initial_guess(request, x0, end, warm, t0, model)
         w0 = np.clip(w0, lbx, ubx)
-        pvec = np.concatenate([sp, [1.0 if request.free_time else 0.0, 1.0 / n], self._constants()])
+        pvec = np.concatenate([sp, [1.0 if request.free_time else 0.0, 1.0 / n], self._constants(), self._models[1:]])
         solver = self._solver_for(keep)
         t = time.perf_counter()
         sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg[keep], ubg=ubg[keep], p=pvec)
@@ -685,6 +719,11 @@ class Planner:
         return np.concatenate([np.array(p, float), pd, pdd, np.asarray(xp, float)])
 
     # ------------------------------------------------------------------ internals
+    def _expand(self, x) -> np.ndarray:
+        """A 15-vector [task 9, passive 6] with its passive part repeated for every sling length."""
+        x = np.asarray(x, dtype=float)
+        return np.r_[x[:9], np.tile(x[9:15], len(self._models))]
+
     def _check_geometry(self, model: Excavator):
         a, b = model.params, self.model.params
         diff = [k for k in a.names() if k not in SCENARIO_PARAMS and getattr(a, k) != getattr(b, k)]
@@ -730,8 +769,8 @@ class Planner:
             us = _quintic_guess(x0[:3], end[:3], t_f, tm)[3]
             z0 = 1.0
         w = np.zeros(self._nw)
-        w[self._ix_x] = xs / _X_SCALE
-        w[self._ix_ac] = (ac / _A_SCALE).reshape(n, -1)
+        w[self._ix_x] = np.column_stack([xs[:, :9]] + [xs[:, 9:15]] * len(self._models)) / self._xscale
+        w[self._ix_ac] = np.tile((ac / _A_SCALE).reshape(n, -1), (1, len(self._models)))
         w[self._ix_u] = us
         w[self._ix_z], w[self._ix_T] = z0, t_f
         return w
@@ -740,8 +779,8 @@ class Planner:
 
     def _result(self, req, model, w, sp, ceiling, stats, solve_time, t0, lbg, ubg, g):
         n, d = self.settings.transcription.N, self.settings.transcription.degree
-        xs = w[self._ix_x] * _X_SCALE
-        ac = w[self._ix_ac].reshape(n * d, 3) * _A_SCALE
+        xs = (w[self._ix_x] * self._xscale)[:, :NX]  # the nominal sling length
+        ac = w[self._ix_ac][:, :3 * d].reshape(n * d, 3) * _A_SCALE
         us = w[self._ix_u]
         z, t_f = float(w[self._ix_z]), float(w[self._ix_T])
         h = t_f / n
@@ -809,7 +848,8 @@ class Planner:
         names = ["stability", "support-force-A", "support-force-B", "contact-A", "contact-B",
                  "joint-speed-2", "joint-speed-3", "joint-speed-4", "torque-2", "torque-3", "torque-4", "reach",
                  "x_H", "y_H", "phi", "x_H-rate", "y_H-rate", "phi-rate"]
-        per = path_viol.reshape(-1, self._npath).max(axis=0) if path_viol.size else np.zeros(self._npath)
+        kind = self._row_kind[self._row_kind >= 0]
+        per = np.array([path_viol[kind == k].max(initial=0.0) for k in range(self._npath)])
         k = int(np.argmax(per))
         if per[k] <= 1e-6:
             return "dynamics (the end at rest cannot be reached in t_f)" if defect_viol.max(initial=0) > 1e-6 else "none"
@@ -842,8 +882,23 @@ class Planner:
             result.suggestion = "refine the grid (larger N or degree)"
         else:
             result.message = "solved and verified by re-simulation"
+        robust = []
+        for err in self._models[1:]:  # the other sling lengths the plan was made for
+            other = Excavator.from_params(model.params.replace(L6x=model.params.L6x * (1 + err)))
+            s = summarize(simulate(other, result.trajectory(), result.t0 + result.t_f + st.resim_rest,
+                                   x0=x0[9:15], settings=SimulationSettings(), t0=result.t0))
+            robust.append({"sling_length_error": err, **{k: s[k] for k in _ROBUST_KEYS}})
+            if s["liftoff_intervals"] and result.status is PlanStatus.SUCCESS:
+                result.status = PlanStatus.RESIM_VIOLATION
+                result.message = f"with the sling {err:+.0%} long the re-simulation lifts a support"
+                result.suggestion = "raise u_min or lengthen t_f"
+        if robust:
+            result.resim_summary["robust"] = robust
         return result
 
+
+#: re-simulated metrics reported for each extra sling length of a robust plan
+_ROBUST_KEYS = ("min_us_dyn", "residual_swing_deg", "max_swing_deg", "liftoff_intervals")
 
 _SUGGESTIONS = {
     "stability": "lower u_min, lengthen t_f or widen dphi (the floor cannot be held)",

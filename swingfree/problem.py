@@ -81,6 +81,10 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "t_f_min": (_NUM, lambda v: v > 0, "lower bound of a free duration [s]"),
         "t_f_max": (_NUM, lambda v: v > 0, "upper bound of a free duration [s]"),
         "residual_swing_deg": (_NUM, lambda v: v >= 0, "allowed residual swing with a free duration [deg]"),
+        "robust_sling": (list, lambda v: len(set(v)) == len(v) and all(
+            isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
+            ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
+             "distinct numbers > -0.9, not 0")),
     },
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from .simulate import simulate
 from .trajectories import PLAN_COLUMNS, to_table
 
 PLAN_RATE = 200.0  #: samples per second of plan.csv [Hz]
+ROBUST_SLING = (-0.2, 0.2)  #: sling-length errors of the robust OCP in comparisons (problem [plan] robust_sling overrides)
 
 
 def plan_table(trajectory, t0: float, t1: float, rate: float = PLAN_RATE) -> dict:
@@ -25,6 +27,9 @@ def run_plan(problem, mode: str | None = None, free_time: bool | None = None,
              settings: PlannerSettings | None = None, **changes):
     """Plan ``problem`` (optionally overriding its [plan] mode, free time and request fields)."""
     request = PlanRequest.from_problem(problem, mode=mode, free_time=free_time, **changes)
+    settings = settings or PlannerSettings()
+    if "robust_sling" in problem.plan and not settings.robust_sling:
+        settings = replace(settings, robust_sling=tuple(problem.plan["robust_sling"]))
     planner = planner_for(problem.model, settings)
     return planner.plan(request, model=problem.model)
 
@@ -111,10 +116,13 @@ def _candidates(problem, ocp_settings=None):
         prof = shaping.ShapedProfile.over(problem.y_start, problem.y_end, problem.t_f, shaping.design(name, omega))
         traj = TaskSpaceTrajectory(problem.model.ik_rates, problem.x_h, prof, problem.phi)
         out[name.lower()] = (traj, time.perf_counter() - t, f"tuned to omega = {omega:.3f} rad/s")
-    plan = run_plan(problem, settings=ocp_settings)
-    wall = plan.solver["solve_time"]  # the NLP build (once per machine) is not counted
-    out[f"ocp_{plan.request.mode.value}"] = (plan.trajectory() if plan.success else None, wall,
-                                             plan.message if not plan.success else f"z = {plan.z:.4f}")
+    base = ocp_settings or PlannerSettings()
+    robust = replace(base, robust_sling=tuple(problem.plan.get("robust_sling", ROBUST_SLING)))
+    for suffix, settings in (("", replace(base, robust_sling=())), ("_robust", robust)):
+        plan = run_plan(problem, settings=settings)
+        wall = plan.solver["solve_time"]  # the NLP build (once per machine) is not counted
+        out[f"ocp_{plan.request.mode.value}{suffix}"] = (plan.trajectory() if plan.success else None, wall,
+                                                         plan.message if not plan.success else f"z = {plan.z:.4f}")
     return out
 
 
@@ -169,7 +177,8 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
 def robustness_curves(problem, trajectories: dict, errors) -> dict:
     """Residual swing [deg] of each trajectory, designed for the nominal sling, on slings of length L (1 + e).
 
-    Started without initial swing so the residual measures what the motion itself excites.
+    Each run starts as the scenario does (with its initial swing): a plan that cancels that swing is
+    judged on what it was made for, and a motion that cannot cancel it keeps it.
     """
     from .simulate import simulate as sim
 
@@ -178,7 +187,8 @@ def robustness_curves(problem, trajectories: dict, errors) -> dict:
         vals = []
         for e in errors:
             model = problem.model.__class__.from_params(problem.model.params.replace(L6x=problem.model.params.L6x * (1 + e)))
-            r = sim(model, traj, traj.t_motion + 3.0, settings=problem.simulation)
+            r = sim(model, traj, traj.t_motion + 3.0, initial_swing=problem.initial_swing,
+                    initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation)
             vals.append(metrics.summarize(r)["residual_swing_deg"])
         curves[name] = vals
     return curves

@@ -159,3 +159,36 @@ def test_unavailable_linear_solver_is_a_clear_error(fig5a):
     planner = Planner(fig5a.model, PlannerSettings(transcription=DirectCollocation(N=10), linear_solver="ma27"))
     with pytest.raises(SwingfreeError, match="linear_solver = 'ma27'"):
         planner.plan(fig5a)
+
+
+@pytest.fixture(scope="module")
+def robust_plan(fig5a):
+    from swingfree.ocp import PlannerSettings
+
+    return run_plan(fig5a, mode="line", settings=PlannerSettings(robust_sling=(-0.2, 0.2)))
+
+
+def test_robust_plan_brings_every_sling_length_to_rest(fig5a, robust_plan, line_plan):
+    from swingfree.study import robustness_curves
+
+    assert robust_plan.status is PlanStatus.SUCCESS, robust_plan.message
+    robust = robust_plan.resim_summary["robust"]
+    assert [r["sling_length_error"] for r in robust] == [-0.2, 0.2]
+    for r in robust:  # re-simulated on the model with that sling
+        assert r["residual_swing_deg"] < 0.05 and r["liftoff_intervals"] == []
+    # independently: the nominal plan swings on those slings, the robust one does not
+    curves = robustness_curves(fig5a, {"nominal": line_plan.trajectory(), "robust": robust_plan.trajectory()},
+                               [-0.2, 0.2])
+    assert max(curves["robust"]) < 0.05
+    assert min(curves["nominal"]) > 1.0
+    # a plan with less freedom never does better, and this one stays within 0.5 % of the ceiling
+    assert robust_plan.z <= line_plan.z + 1e-6
+    assert robust_plan.resim_summary["min_us_dyn"] >= 0.995 * robust_plan.ceiling
+
+
+def test_robust_sling_is_checked(fig5a):
+    from swingfree.errors import SwingfreeError
+    from swingfree.ocp import Planner, PlannerSettings
+
+    with pytest.raises(SwingfreeError, match="robust_sling"):
+        Planner(fig5a.model, PlannerSettings(robust_sling=(-0.2, 0.0)))

@@ -115,7 +115,7 @@ def test_compare_writes_one_row_per_planner(tmp_path):
     header = lines[0].split(",")
     assert header[0] == "planner" and "min_us_dyn" in header and "residual_swing_deg" in header
     planners = [line.split(",")[0] for line in lines[1:]]
-    assert planners == ["quintic", "topp_time_optimal", "topp_fixed", "zv", "zvd", "ei", "ocp_line"]
-    for name in ("quintic", "zv", "ocp_line"):
+    assert planners == ["quintic", "topp_time_optimal", "topp_fixed", "zv", "zvd", "ei", "ocp_line", "ocp_line_robust"]
+    for name in ("quintic", "zv", "ocp_line", "ocp_line_robust"):
         assert (out / name / "plan.csv").exists()
     assert (out / "overlay.png").stat().st_size > 10_000

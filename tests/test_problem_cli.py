@@ -106,3 +106,14 @@ def test_python_m_swingfree_runs(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "cannot read problem file missing.toml" in proc.stderr
+
+
+def test_plan_section_checks_robust_sling(tmp_path):
+    from swingfree.errors import SwingfreeError
+
+    text = (ROOT / "problems/paper_fig5a.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "\n[plan]\nrobust_sling = [-0.2, 0.0]\n" if "[plan]" not in text
+                   else text.replace("[plan]", "[plan]\nrobust_sling = [-0.2, 0.0]"))
+    with pytest.raises(SwingfreeError, match="robust_sling"):
+        load_problem(bad)

@@ -44,7 +44,7 @@ def _evaluate(opts, w, p, lam_g, lam_f=0.7):
 
 def test_assembled_derivatives_equal_whole_nlp_ad(small):
     planner, keep, w, p, lam_g = small
-    nlp, opts, _ = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=False)
+    nlp, opts, _ = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=False)
     x, par = nlp["x"], nlp["p"]
     lam = ca.MX.sym("lam", nlp["g"].shape[0])
     lag = 0.7 * nlp["f"] + ca.dot(lam, nlp["g"])
@@ -63,11 +63,11 @@ def test_assembled_derivatives_equal_whole_nlp_ad(small):
 def test_compiled_derivatives_equal_interpreted(small, tmp_path, monkeypatch):
     monkeypatch.setenv("SWINGFREE_CACHE", str(tmp_path))
     planner, keep, w, p, lam_g = small
-    _, interp, _ = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=False)
-    _, comp, info = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=True)
+    _, interp, _ = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=False)
+    _, comp, info = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=True)
     assert info["compiled_now"] and info["library"].startswith(str(tmp_path))
     for a, b in zip(_evaluate(comp, w, p, lam_g), _evaluate(interp, w, p, lam_g)):
         assert np.abs(a - b).max() <= 1e-10 * (1 + np.abs(b).max())
     # a second build loads the cached library
-    _, _, info2 = build_nlp(planner._blocks, planner._nw, len(_P_NAMES), keep, compiled=True)
+    _, _, info2 = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=True)
     assert not info2["compiled_now"] and info2["library"] == info["library"]
