@@ -53,8 +53,20 @@ class Block:
 
 
 def cache_dir() -> Path:
-    """Where compiled derivative libraries are kept: ``$SWINGFREE_CACHE`` or ``~/.cache/swingfree``."""
-    return Path(os.environ.get("SWINGFREE_CACHE", Path.home() / ".cache" / "swingfree"))
+    """Where compiled derivative libraries are kept: ``$SWINGFREE_CACHE`` or ``~/.cache/swingfree``.
+
+    A folder in the system's temporary directory when that one cannot be written.
+    """
+    path = Path(os.environ.get("SWINGFREE_CACHE", Path.home() / ".cache" / "swingfree"))
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if os.access(path, os.W_OK):
+            return path
+    except OSError:
+        pass
+    fallback = Path(tempfile.gettempdir()) / "swingfree-cache"
+    fallback.mkdir(parents=True, exist_ok=True)
+    return fallback
 
 
 def compiler_available() -> bool:
@@ -117,12 +129,20 @@ def block_functions(blocks: list[Block], compiled: bool) -> tuple[list[list[ca.F
     info = {"library": None, "compiled_now": False}
     if compiled:
         lib = cache_dir() / f"blocks_{_library_key(blocks)}.so"
-        if not lib.exists():
-            _compile([f for b, n in zip(blocks, names) for f in _derivatives(b.fn, n)], lib)
-            info["compiled_now"] = True
-        info["library"] = str(lib)
         kinds = ("fg", "jac", "grad", "hess")
-        return [[ca.external(f"{n}_{k}", str(lib)) for k in kinds] for n in names], info
+        for attempt in range(2):
+            if not lib.exists():
+                _compile([f for b, n in zip(blocks, names) for f in _derivatives(b.fn, n)], lib)
+                info["compiled_now"] = True
+            try:
+                fns = [[ca.external(f"{n}_{k}", str(lib)) for k in kinds] for n in names]
+                break
+            except RuntimeError:  # a damaged cached library: compile it again, once
+                if info["compiled_now"] or attempt:
+                    raise
+                lib.unlink()
+        info["library"] = str(lib)
+        return fns, info
     return [_derivatives(b.fn, n) for b, n in zip(blocks, names)], info
 
 

@@ -71,3 +71,16 @@ def test_compiled_derivatives_equal_interpreted(small, tmp_path, monkeypatch):
     # a second build loads the cached library
     _, _, info2 = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=True)
     assert not info2["compiled_now"] and info2["library"] == info["library"]
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_damaged_cached_library_is_compiled_again(small, tmp_path, monkeypatch):
+    from swingfree.stagenlp import _library_key
+
+    monkeypatch.setenv("SWINGFREE_CACHE", str(tmp_path))
+    planner, keep, w, p, lam_g = small
+    lib = tmp_path / f"blocks_{_library_key(planner._blocks)}.so"
+    lib.write_bytes(b"not a shared library")  # e.g. left by an interrupted copy
+    _, opts, info = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=True)
+    assert info["compiled_now"] and info["library"] == str(lib)
+    assert np.isfinite(np.asarray(opts["jac_g"](w, p)[1].nonzeros())).all()
