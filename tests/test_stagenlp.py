@@ -78,7 +78,7 @@ def test_damaged_cached_library_is_compiled_again(small, tmp_path, monkeypatch):
     from swingfree.stagenlp import _library_key
 
     monkeypatch.setenv("SWINGFREE_CACHE", str(tmp_path))
-    planner, keep, w, p, lam_g = small
+    planner, keep, w, p, _ = small
     lib = tmp_path / f"blocks_{_library_key(planner._blocks)}.so"
     lib.write_bytes(b"not a shared library")  # e.g. left by an interrupted copy
     _, opts, info = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=True)
