@@ -37,6 +37,10 @@ length, k and b, 1/N, the weights and the limits are NLP parameters, and the
 start state, end pose, duration, mode widths and floor enter through bounds, so
 re-planning never rebuilds. Its exact derivatives are taken per interval and
 compiled to C once per machine geometry and degree (``stagenlp``).
+
+Robust plans (``PlannerSettings.robust_sling``): every extra sling length is a
+copy of the passive dynamics sharing the actuated motion, z and the end at
+rest, so one motion leaves no swing on each of them; each is re-simulated.
 """
 
 from __future__ import annotations
@@ -61,16 +65,17 @@ from .stagenlp import Block, build_nlp, compiler_available
 from .trajectories import Quintic
 
 NX = 15  #: state: p (3), p_d (3), p_dd (3), passive xp (6)
+NU = 3   #: control: task jerk
 #: path rows that depend on the passive motion (stability, support forces, contact, torques): a robust
 #: plan repeats them for every sling length; the others (joint speeds, reach, task bounds) depend on the
 #: actuated motion alone
 _PASSIVE_ROWS = (0, 1, 2, 3, 4, 8, 9, 10)
-NU = 3   #: control: task jerk
 #: scale of each state (decision variables are state / scale)
 _X_SCALE = np.array([1, 1, 1, 1, 1, 1, 1, 1, 1, 0.01, 0.1, 0.01, 0.05, 0.2, 0.05])
 #: scale of the passive accelerations (algebraic variables)
 _A_SCALE = np.array([0.2, 1.0, 0.2])
-#: the NLP parameter vector: the scenario (SCENARIO_PARAMS), the free-time switch, 1/N, then constants
+#: the NLP parameter vector: the scenario (SCENARIO_PARAMS), the free-time switch, 1/N, the constants;
+#: a robust planner appends its sling-length errors
 _P_NAMES = ("m5", "L6x", "k", "b", "free_time", "inv_n", "w_stability", "w_time", "w_swing", "w_jerk",
             "joint_speed", "torque2", "torque3", "torque4", "task_jerk", "phi_jerk")
 _P_CONST = 6  #: index of the first constant in _P_NAMES
