@@ -45,6 +45,9 @@ def _print_summary(summary: dict) -> None:
     print(f"min u_s^st      {summary['min_us_static']:.4f}")
     print(f"residual swing  {summary['residual_swing_deg']:.3f} deg (max {summary['max_swing_deg']:.2f} deg)")
     print(f"max dy_A        {summary['max_dy_A'] * 1e3:.2f} mm, lift-off {summary['liftoff_time']:.3f} s")
+    for r in summary.get("robust", []):
+        print(f"sling {r['sling_length_error']:+.0%}      residual swing {r['residual_swing_deg']:.3f} deg, "
+              f"min u_s^dyn {r['min_us_dyn']:.4f}")
 
 
 def _cmd_plan(args) -> int:

@@ -192,3 +192,13 @@ def test_robust_sling_is_checked(fig5a):
 
     with pytest.raises(SwingfreeError, match="robust_sling"):
         Planner(fig5a.model, PlannerSettings(robust_sling=(-0.2, 0.0)))
+
+
+def test_cli_robust_plan_reports_every_sling_length(tmp_path, capsys):
+    out = tmp_path / "robust"
+    assert main(["plan", str(ROOT / "problems/paper_fig5a.toml"), "--robust-sling=-0.2,0.2", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["sling_length_error"] for r in summary["robust"]] == [-0.2, 0.2]
+    assert all(r["residual_swing_deg"] < 0.05 for r in summary["robust"])
+    printed = capsys.readouterr().out
+    assert "sling -20%" in printed and "sling +20%" in printed
