@@ -155,6 +155,15 @@ class PlannerSettings:
     robust_sling: tuple = ()          #: relative sling-length errors the plan must also bring to rest, e.g. (-0.2, 0.2)
     print_level: int = 0              #: IPOPT print level
 
+    def __post_init__(self):
+        # a list of errors (from a problem file or a caller) is kept as a tuple: settings are hashable
+        try:
+            errors = tuple(float(e) for e in self.robust_sling)
+        except (TypeError, ValueError):
+            raise SwingfreeError(f"PlannerSettings.robust_sling must be a sequence of numbers; got "
+                                 f"{self.robust_sling!r}") from None
+        object.__setattr__(self, "robust_sling", errors)
+
 
 @dataclass(frozen=True)
 class PlanRequest:
