@@ -84,3 +84,17 @@ def test_damaged_cached_library_is_compiled_again(small, tmp_path, monkeypatch):
     _, opts, info = build_nlp(planner._blocks, planner._nw, planner._np, keep, compiled=True)
     assert info["compiled_now"] and info["library"] == str(lib)
     assert np.isfinite(np.asarray(opts["jac_g"](w, p)[1].nonzeros())).all()
+
+
+@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_plan_without_a_compiler_is_the_same_plan():
+    from swingfree.study import run_plan
+
+    problem = load_problem(ROOT / "problems/paper_fig5a.toml")
+    plans = {c: run_plan(problem, mode="line",
+                         settings=PlannerSettings(transcription=DirectCollocation(N=20), compiled=c))
+             for c in (False, True)}
+    assert plans[False].solver["derivatives"] == "interpreted" and plans[True].solver["derivatives"] == "compiled"
+    assert plans[False].solver["iterations"] == plans[True].solver["iterations"]
+    assert plans[False].z == pytest.approx(plans[True].z, abs=1e-8)
+    assert np.abs(plans[False].xs - plans[True].xs).max() < 1e-6
