@@ -126,6 +126,7 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
     xp = np.r_[sim.q[k, [0, 4, 5]], sim.qd[k, [0, 4, 5]]]
     xp[1] += math.radians(2.0)
     state = planner.state_from_joints(sim.q[k, 1:4], sim.qd[k, 1:4], sim.qdd[k, 1:4], xp)
+    interpreted = Planner(problem.model, PlannerSettings(compiled=False)).plan(request, model=problem.model)
     warm, warm_wall = [], []
     for _ in range(repeat):
         planner.plan(request, model=problem.model)
@@ -141,6 +142,8 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
         "cold_solve_median_s": statistics.median(cold), "cold_solve_min_s": min(cold),
         "cold_plan_median_s": statistics.median(cold_wall), "cold_iterations": plan.solver["iterations"],
         "cold_status": plan.status.value, "cold_min_us_dyn": plan.resim_summary["min_us_dyn"],
+        "cold_solve_interpreted_s": interpreted.solver["solve_time"],
+        "cold_iterations_interpreted": interpreted.solver["iterations"],
         "warm_replan_median_s": statistics.median(warm), "warm_replan_min_s": min(warm),
         "warm_plan_median_s": statistics.median(warm_wall), "warm_iterations": re.solver["iterations"],
         "warm_status": re.status.value, "warm_residual_swing_deg": re.resim_summary["residual_swing_deg"],
