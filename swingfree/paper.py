@@ -26,6 +26,13 @@ def _at_height(result, y: float) -> int:
     return int(np.argmax(ys <= y))
 
 
+def _payload_loss(result, summary) -> str:
+    """What swingfree measures when half of 2500 kg is lost at 6 s (Figs. 9 and 10)."""
+    pitch = 1e3 * np.ptp(result.q[result.ts > 6, 0])
+    return (f"half of 2500 kg lost at 6 s: base pitch oscillates {pitch:.1f} mrad peak-to-peak; "
+            f"no lift-off ({len(summary['liftoff_intervals'])} intervals); min u_s^dyn {summary['min_us_dyn']:.4f}")
+
+
 def findings(results: dict) -> list[dict]:
     """Paper statement vs swingfree measurement, one row per finding."""
     r5a, r5b, r6, r7, r8, r9, r10, rr = (results[k] for k in SCENARIOS)
@@ -68,11 +75,9 @@ def findings(results: dict) -> list[dict]:
                       f"{s8['t_min_us_dyn']:.2f} s; A lifts {1e3 * s8['max_dy_A']:.1f} mm for {s8['liftoff_time']:.2f} s; "
                       f"recovers (dy_A {1e3 * r8.dy[-1, 0]:.1f} mm at the end); {heavy8}"},
         {"figure": "9", "paper": "raising, sudden change of payload weight: oscillation, no extremes, no separation",
-         "swingfree": f"half of 2500 kg lost at 6 s: base pitch oscillates {1e3 * np.ptp(r9.q[r9.ts > 6, 0]):.1f} mrad "
-                      f"peak-to-peak; no lift-off ({len(s9['liftoff_intervals'])} intervals); min u_s^dyn {s9['min_us_dyn']:.4f}"},
+         "swingfree": _payload_loss(r9, s9)},
         {"figure": "10", "paper": "lowering, sudden change of payload weight: oscillation, no extremes, no separation",
-         "swingfree": f"half of 2500 kg lost at 6 s: base pitch oscillates {1e3 * np.ptp(r10.q[r10.ts > 6, 0]):.1f} mrad "
-                      f"peak-to-peak; no lift-off ({len(s10['liftoff_intervals'])} intervals); min u_s^dyn {s10['min_us_dyn']:.4f}"},
+         "swingfree": _payload_loss(r10, s10)},
         {"figure": "-", "paper": "raising along the same line (y_H from -4.5 to 4 m)",
          "swingfree": f"2500 kg: min u_s^dyn {sr['min_us_dyn']:.4f} at y_H = {sr['y_H_at_min_us_dyn']:.2f} m, "
                       f"residual swing {sr['residual_swing_deg']:.2f} deg"},
