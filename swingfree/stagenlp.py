@@ -106,7 +106,6 @@ def _compile(functions: list[ca.Function], target: Path) -> None:
     compiler = _compiler()
     if compiler is None:
         raise SwingfreeError("no C compiler found (set CC or install gcc), or use PlannerSettings(compiled=False)")
-    target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         cg = ca.CodeGenerator("blocks.c", {"with_header": False})
         for f in functions:
@@ -130,7 +129,7 @@ def block_functions(blocks: list[Block], compiled: bool) -> tuple[list[list[ca.F
     if compiled:
         lib = cache_dir() / f"blocks_{_library_key(blocks)}.so"
         kinds = ("fg", "jac", "grad", "hess")
-        for attempt in range(2):
+        while True:
             if not lib.exists():
                 _compile([f for b, n in zip(blocks, names) for f in _derivatives(b.fn, n)], lib)
                 info["compiled_now"] = True
@@ -138,7 +137,7 @@ def block_functions(blocks: list[Block], compiled: bool) -> tuple[list[list[ca.F
                 fns = [[ca.external(f"{n}_{k}", str(lib)) for k in kinds] for n in names]
                 break
             except RuntimeError:  # a damaged cached library: compile it again, once
-                if info["compiled_now"] or attempt:
+                if info["compiled_now"]:
                     raise
                 lib.unlink()
         info["library"] = str(lib)
@@ -180,6 +179,7 @@ def build_nlp(blocks: list[Block], n_w: int, n_p: int, keep: np.ndarray, compile
     lam_all = ca.mtimes(_assembly(n_all, kept), lam_g)  # dropped rows get zero multipliers
 
     gs, f, jac_nz, jac_rows, jac_cols, grads, grad_to, hess = [], 0, [], [], [], [], [], []
+    gs_jac, f_grad = [], 0  # g and f as the Jacobian and gradient kernels return them beside their derivatives
     hess_r, hess_c = [], []
     row0 = 0
     for b, (fg, jac, grad, hs) in zip(blocks, fns):
@@ -190,7 +190,8 @@ def build_nlp(blocks: list[Block], n_w: int, n_p: int, keep: np.ndarray, compile
         gs.append(ca.vec(G))
         f = f + ca.sum2(F)
         # Jacobian: every local entry lands on its own global entry
-        J = jac.map(n_rep, "serial")(W, p)[1]
+        G_jac, J = jac.map(n_rep, "serial")(W, p)
+        gs_jac.append(ca.vec(G_jac))
         jsp = jac.sparsity_out(1)
         r, c = (np.asarray(v) for v in jsp.get_triplet())
         reps = np.repeat(np.arange(n_rep), r.size)
@@ -198,7 +199,9 @@ def build_nlp(blocks: list[Block], n_w: int, n_p: int, keep: np.ndarray, compile
         jac_cols.append(b.index[reps, np.tile(c, n_rep)])
         jac_nz.append(J.nz[:])
         # gradient and Hessian: local entries add up into global ones
-        grads.append(grad.map(n_rep, "serial")(W, p)[1])
+        F_grad, dF = grad.map(n_rep, "serial")(W, p)
+        f_grad = f_grad + ca.sum2(F_grad)
+        grads.append(dF)
         grad_to.append(b.index.ravel())
         L = ca.reshape(lam_all[row0:row0 + ng * n_rep], ng, n_rep)
         H = hs.map(n_rep, "serial")(W, p, lam_f, L)
@@ -212,8 +215,8 @@ def build_nlp(blocks: list[Block], n_w: int, n_p: int, keep: np.ndarray, compile
         row0 += ng * n_rep
     if row0 != n_all:
         raise ValueError(f"the blocks give {row0} rows, keep has {n_all}")
-    g_all = ca.vertcat(*gs)
-    g = g_all[kept.tolist()]
+    g = ca.vertcat(*gs)[kept.tolist()]
+    g_jac = ca.vertcat(*gs_jac)[kept.tolist()]
 
     # Jacobian of the kept rows
     jr, jc, jv = np.concatenate(jac_rows), np.concatenate(jac_cols), ca.vertcat(*jac_nz)
@@ -234,8 +237,8 @@ def build_nlp(blocks: list[Block], n_w: int, n_p: int, keep: np.ndarray, compile
 
     nlp = {"x": w, "p": p, "f": f, "g": g}
     options = {
-        "grad_f": ca.Function("nlp_grad_f", [w, p], [f, gvec], ["x", "p"], ["f", "grad_f_x"]),
-        "jac_g": ca.Function("nlp_jac_g", [w, p], [g, jac_g], ["x", "p"], ["g", "jac_g_x"]),
+        "grad_f": ca.Function("nlp_grad_f", [w, p], [f_grad, gvec], ["x", "p"], ["f", "grad_f_x"]),
+        "jac_g": ca.Function("nlp_jac_g", [w, p], [g_jac, jac_g], ["x", "p"], ["g", "jac_g_x"]),
         "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess_lag],
                                 ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]),
     }
