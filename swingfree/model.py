@@ -187,6 +187,10 @@ class Excavator:
         """The same machine with ``fraction`` of its payload mass (0: an empty hook)."""
         return Excavator.from_params(self.params.replace(m5=max(fraction * self.params.m5, EMPTY_HOOK_MASS)))
 
+    def with_sling_scaled(self, factor: float) -> "Excavator":
+        """The same machine with the sling ``factor`` times as long (1.2: 20 % longer)."""
+        return Excavator.from_params(self.params.replace(L6x=factor * self.params.L6x))
+
     def without_payload(self) -> "Excavator":
         """The same machine with an empty hook (EMPTY_HOOK_MASS)."""
         return Excavator.from_params(self.params.replace(m5=EMPTY_HOOK_MASS))

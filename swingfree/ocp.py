@@ -160,8 +160,10 @@ class PlannerSettings:
         try:
             errors = tuple(float(e) for e in self.robust_sling)
         except (TypeError, ValueError):
-            raise SwingfreeError(f"PlannerSettings.robust_sling must be a sequence of numbers; got "
-                                 f"{self.robust_sling!r}") from None
+            errors = None
+        if errors is None or any(e <= -0.9 or e == 0.0 for e in errors) or len(set(errors)) != len(errors):
+            raise SwingfreeError(f"PlannerSettings.robust_sling must hold distinct non-zero relative errors > -0.9; "
+                                 f"got {self.robust_sling!r}")
         object.__setattr__(self, "robust_sling", errors)
 
 
@@ -376,8 +378,9 @@ class Planner:
     def _point_function(self) -> ca.Function:
         """Per collocation point, in implicit form: the passive accelerations ``a`` are algebraic
         variables and the equations of motion (15) of theta1, theta5, s are residuals, written with
-        the cheap d'Alembert inverse dynamics. Returns the scaled state derivative, the residual,
-        path constraints and running costs. ``c`` is the constants part of the NLP parameters."""
+        the cheap d'Alembert inverse dynamics. Returns the residual, the path constraints, the
+        running costs, and u_s and the sling angle for reporting. ``c`` is the constants part of the
+        NLP parameters."""
         st, m = self.settings, self.model
         fn = m.parametric
         x = ca.SX.sym("x", NX)
@@ -395,7 +398,6 @@ class Planner:
         q_id = fn["inverse_dynamics"](q, qd, qdd, sp)
         f_raw, _, dy, _ = fn["support_forces"](q, qd, sp)
         residual = (q_id + fn["support_jacobian"](q, sp).T @ f_raw)[list(kin.PASSIVE)] * 1e-4
-        f = ca.vertcat(pd, pdd, u, xp[3:6], a)
         us_exact, _, _, moments = fn["stability"](q, qd, qdd, sp)
         res, ov = restoring_overturning(moments, st.smoothing)
         tau = q_id[1:4]
@@ -416,13 +418,13 @@ class Planner:
         )
         cost_swing = psi**2 + psi_d**2 / omega2
         cost_jerk = ca.sumsqr(u / jerk_scale)
-        outs = [f / _X_SCALE, residual, path, cost_swing, cost_jerk, us_exact, psi, tau]
+        outs = [residual, path, cost_swing, cost_jerk, us_exact, psi]
         cse = ca.cse(ca.vertcat(*[ca.vec(o) for o in outs]))
         sizes = np.cumsum([0] + [int(o.numel()) for o in outs])
         outs = [cse[int(sizes[i]):int(sizes[i + 1])] for i in range(len(outs))]
         return ca.Function(
             "point", [x, a, u, sp, z, c], outs,
-            ["x", "a", "u", "sp", "z", "c"], ["f", "residual", "path", "cost_swing", "cost_jerk", "us", "psi", "tau"],
+            ["x", "a", "u", "sp", "z", "c"], ["residual", "path", "cost_swing", "cost_jerk", "us", "psi"],
         )
 
     def _stage_function(self, point: ca.Function) -> ca.Function:
@@ -437,7 +439,7 @@ class Planner:
         each other length).
         """
         d = self.settings.transcription.degree
-        col = _collocation(d, self.settings.transcription.scheme)
+        col = self._col
         nx, errors = self._nx, self._models
         n_acc = 3 * d * len(errors)
         w = ca.SX.sym("w", 2 * nx + 2 + n_acc + NU)
@@ -461,7 +463,7 @@ class Planner:
                 q_i = q0 + h * col.tau[i + 1] * v0 + h**2 * (acc @ ca.DM(col.A2[i]))
                 v_i = v0 + h * (acc @ ca.DM(col.A1[i]))
                 x_i = ca.vertcat(_cubic(xs[0:9], u, col.tau[i + 1] * h), q_i, v_i)
-                res, path, cs, cj = point(x_i, acc[:, i], u, sp_m, z, c)[1:5]
+                res, path, cs, cj = point(x_i, acc[:, i], u, sp_m, z, c)[0:4]
                 residuals.append(res)
                 paths[i].append(path if m == 0 else path[list(_PASSIVE_ROWS)])
                 cost += col.B[i] * P[_P_NAMES.index("w_swing")] * cs * inv_n / len(errors)
@@ -491,7 +493,7 @@ class Planner:
         for m in range(len(self._models)):
             sp_m = self._sling_params(P, m)
             x_m = ca.vertcat(x[0:9], x[9 + 6 * m:15 + 6 * m])
-            res.append(point(x_m, ca.DM.zeros(3), ca.DM.zeros(NU), sp_m, z, P[_P_CONST:len(_P_NAMES)])[1])
+            res.append(point(x_m, ca.DM.zeros(3), ca.DM.zeros(NU), sp_m, z, P[_P_CONST:len(_P_NAMES)])[0])
         obj = (1 - ft) * (-P[_P_NAMES.index("w_stability")] * z) + ft * P[_P_NAMES.index("w_time")] * T
         return ca.Function("terminal", [w, P], [ca.vertcat(*res), obj])
 
@@ -499,18 +501,14 @@ class Planner:
         tr = self.settings.transcription
         n, d = tr.N, tr.degree
         self._col = _collocation(d, tr.scheme)
-        self._tau = self._col.tau
         point = self._point_function()
         self._point = point
-        errors = tuple(float(e) for e in self.settings.robust_sling)
-        if any(e <= -0.9 or e == 0.0 for e in errors) or len(set(errors)) != len(errors):
-            raise SwingfreeError(f"PlannerSettings.robust_sling must hold distinct non-zero relative errors > -0.9; "
-                                 f"got {self.settings.robust_sling}")
+        errors = self.settings.robust_sling
         self._models = (0.0, *errors)  # relative sling-length error of every model, the nominal first
         self._np = len(_P_NAMES) + len(errors)  # NLP parameters: _P_NAMES, then the sling-length errors
         mm = len(self._models)
         self._nx = nx = 9 + 6 * mm     # a node: task state and one passive state per model
-        self._xscale = np.r_[_X_SCALE[:9], np.tile(_X_SCALE[9:15], mm)]
+        self._xscale = self._expand(_X_SCALE)
         # variables node after node: node k's state, then interval k's accelerations and jerk;
         # z and T are two variables at the end, shared by every node
         stride = nx + 3 * d * mm + NU
@@ -525,7 +523,7 @@ class Planner:
         terminal_index = node[n][None, :]
         self._blocks = [Block(self._stage_function(point), stage_index),
                         Block(self._terminal_function(point), terminal_index)]
-        self._npath = int(point.size1_out(2))
+        self._npath = int(point.size1_out(point.index_out("path")))
         # kind of every constraint row: -1 dynamics (equalities), else the index of the path constraint
         n_dyn = nx + 3 * d * mm
         point_kind = np.r_[np.arange(self._npath), np.tile(_PASSIVE_ROWS, mm - 1)]
@@ -652,7 +650,7 @@ class Planner:
             raise SwingfreeError("a free-time plan needs a stability floor: set u_min (CLI --u-min or [plan] u_min)")
         tr = self.settings.transcription
         n = tr.N
-        sp = np.array([getattr(model.params, k) for k in SCENARIO_PARAMS])
+        sp = model.scenario_values
         x0 = self.start_state(request, model)
         for pose, what in ((request.start_pose, "start"), (request.end_pose, "end")):
             try:
@@ -734,9 +732,9 @@ class Planner:
 
     # ------------------------------------------------------------------ internals
     def _expand(self, x) -> np.ndarray:
-        """A 15-vector [task 9, passive 6] with its passive part repeated for every sling length."""
+        """States [task 9, passive 6] (last axis) with the passive part repeated for every sling length."""
         x = np.asarray(x, dtype=float)
-        return np.r_[x[:9], np.tile(x[9:15], len(self._models))]
+        return np.concatenate([x[..., :9]] + [x[..., 9:15]] * len(self._models), axis=-1)
 
     def _check_geometry(self, model: Excavator):
         a, b = model.params, self.model.params
@@ -748,7 +746,7 @@ class Planner:
         n = self.settings.transcription.N
         t_f = req.t_f
         t_nodes = np.arange(n + 1) / n * t_f
-        t_coll = np.concatenate([(k + self._tau[1:]) / n * t_f for k in range(n)])
+        t_coll = np.concatenate([(k + self._col.tau[1:]) / n * t_f for k in range(n)])
         m = model or self.model
 
         def guess(ts):
@@ -783,13 +781,11 @@ class Planner:
             us = _quintic_guess(x0[:3], end[:3], t_f, tm)[3]
             z0 = 1.0
         w = np.zeros(self._nw)
-        w[self._ix_x] = np.column_stack([xs[:, :9]] + [xs[:, 9:15]] * len(self._models)) / self._xscale
+        w[self._ix_x] = self._expand(xs) / self._xscale
         w[self._ix_ac] = np.tile((ac / _A_SCALE).reshape(n, -1), (1, len(self._models)))
         w[self._ix_u] = us
         w[self._ix_z], w[self._ix_T] = z0, t_f
         return w
-
-
 
     def _result(self, req, model, w, sp, ceiling, stats, solve_time, t0, lbg, ubg, g):
         n, d = self.settings.transcription.N, self.settings.transcription.degree
@@ -798,7 +794,7 @@ class Planner:
         us = w[self._ix_u]
         z, t_f = float(w[self._ix_z]), float(w[self._ix_T])
         h = t_f / n
-        s_loc = np.tile(self._tau[1:] * h, n)[:, None]
+        s_loc = np.tile(self._col.tau[1:] * h, n)[:, None]
         xk, uk = np.repeat(xs[:n, 0:9], d, axis=0), np.repeat(us, d, axis=0)
         p, v, acc = xk[:, 0:3], xk[:, 3:6], xk[:, 6:9]
         task = np.hstack([p + v * s_loc + acc * s_loc**2 / 2 + uk * s_loc**3 / 6,
@@ -813,8 +809,8 @@ class Planner:
             raise SwingfreeError(f"IPOPT rejected its options (PlannerSettings.linear_solver = "
                                  f"{self.settings.linear_solver!r}; CasADi bundles 'mumps')")
         pts = self._point.map(n * d)(xc.T, ac.T, np.repeat(us, d, axis=0).T, sp, z, self._constants())
-        us_pred = np.asarray(pts[5]).ravel()
-        psi_pred = np.asarray(pts[6]).ravel()
+        us_pred = np.asarray(pts[4]).ravel()
+        psi_pred = np.asarray(pts[5]).ravel()
         viol = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
         dyn = self._row_kind < 0
         predicted = {
@@ -898,7 +894,7 @@ class Planner:
             result.message = "solved and verified by re-simulation"
         robust = []
         for err in self._models[1:]:  # the other sling lengths the plan was made for
-            other = Excavator.from_params(model.params.replace(L6x=model.params.L6x * (1 + err)))
+            other = model.with_sling_scaled(1 + err)
             s = summarize(simulate(other, result.trajectory(), result.t0 + result.t_f + st.resim_rest,
                                    x0=x0[9:15], settings=SimulationSettings(), t0=result.t0))
             robust.append({"sling_length_error": err, **{k: s[k] for k in _ROBUST_KEYS}})

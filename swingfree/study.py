@@ -186,7 +186,7 @@ def robustness_curves(problem, trajectories: dict, errors) -> dict:
     for name, traj in trajectories.items():
         vals = []
         for e in errors:
-            model = problem.model.__class__.from_params(problem.model.params.replace(L6x=problem.model.params.L6x * (1 + e)))
+            model = problem.model.with_sling_scaled(1 + e)
             r = sim(model, traj, traj.t_motion + 3.0, initial_swing=problem.initial_swing,
                     initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation)
             vals.append(metrics.summarize(r)["residual_swing_deg"])
