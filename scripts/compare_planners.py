@@ -6,7 +6,7 @@ Usage: python scripts/compare_planners.py [scenario ...]   (default: paper_fig5a
 import sys
 from pathlib import Path
 
-from swingfree.ocp import DirectCollocation, PlannerSettings
+from swingfree.plan import DirectCollocation, PlannerSettings
 from swingfree.problem import load_problem
 from swingfree.report import update_readme, write_atomic
 from swingfree.study import compare

@@ -5,7 +5,7 @@ Usage: python scripts/plan_paper_scenarios.py
 
 from pathlib import Path
 
-from swingfree.ocp import DirectCollocation, PlannerSettings
+from swingfree.plan import DirectCollocation, PlannerSettings
 from swingfree.report import update_readme
 from swingfree.study import plan_paper_scenarios
 

@@ -45,7 +45,7 @@ def bench_identify(seeds: int = 20, r2: float = 0.97) -> dict:
     from . import identify as ident
 
     truth = {"k": 4.61e6, "b": 45098.0}
-    geo = dict(mass=22890.0, inertia=154320.0, la=2.5, lb=0.5, x_m=1.0, y_m=0.8)
+    geo = {"mass": 22890.0, "inertia": 154320.0, "la": 2.5, "lb": 0.5, "x_m": 1.0, "y_m": 0.8}
     clean = ident.simulate_decay(truth["k"], truth["b"], **geo)
     sigma = ident.noise_for_r2(*clean, geo["x_m"], geo["y_m"], r2)
     ks, bs, r2s = [], [], []
@@ -59,8 +59,10 @@ def bench_identify(seeds: int = 20, r2: float = 0.97) -> dict:
     wall = (time.perf_counter() - t) / seeds
     return {
         "truth": truth, "geometry": geo, "noise_sigma": sigma, "seeds": seeds,
-        "k_mean": statistics.mean(ks), "k_std": statistics.stdev(ks), "k_max_rel_error": max(abs(k / truth["k"] - 1) for k in ks),
-        "b_mean": statistics.mean(bs), "b_std": statistics.stdev(bs), "b_max_rel_error": max(abs(b / truth["b"] - 1) for b in bs),
+        "k_mean": statistics.mean(ks), "k_std": statistics.stdev(ks),
+        "k_max_rel_error": max(abs(k / truth["k"] - 1) for k in ks),
+        "b_mean": statistics.mean(bs), "b_std": statistics.stdev(bs),
+        "b_max_rel_error": max(abs(b / truth["b"] - 1) for b in bs),
         "r2_mean": statistics.mean(r2s), "wall_per_identification_s": wall, **machine(),
     }
 
@@ -69,13 +71,13 @@ _LOAD_SCRIPT = """
 import json, sys, time
 t0 = time.perf_counter()
 from swingfree import load_problem
-from swingfree.ocp import Planner, PlannerSettings
+from swingfree.plan import Planner, PlannerSettings
 problem = load_problem(sys.argv[1])
 t1 = time.perf_counter()
 planner = Planner(problem.model, PlannerSettings())
 t2 = time.perf_counter()
 print(json.dumps({"imports_and_model_s": t1 - t0, "planner_s": t2 - t1,
-                  "compiled_now": planner._library["compiled_now"]}))
+                  "compiled_now": planner.library["compiled_now"]}))
 """
 
 
@@ -107,7 +109,7 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
 
     import numpy as np
 
-    from .ocp import Planner, PlannerSettings, PlanRequest
+    from .plan import Planner, PlannerSettings, PlanRequest, SolverOptions
 
     with tempfile.TemporaryDirectory() as cache:
         first = _fresh_process(problem_path, cache)
@@ -120,32 +122,32 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
         t = time.perf_counter()
         plan = planner.plan(request, model=problem.model)
         cold_wall.append(time.perf_counter() - t)
-        cold.append(plan.solver["solve_time"])
+        cold.append(plan.solver.solve_time)
     sim = plan.resim
     k = int(np.searchsorted(sim.ts, 4.0))
     xp = np.r_[sim.q[k, [0, 4, 5]], sim.qd[k, [0, 4, 5]]]
     xp[1] += math.radians(2.0)
     state = planner.state_from_joints(sim.q[k, 1:4], sim.qd[k, 1:4], sim.qdd[k, 1:4], xp)
-    interpreted = Planner(problem.model, PlannerSettings(compiled=False)).plan(request, model=problem.model)
+    interpreted_planner = Planner(problem.model, PlannerSettings(solver=SolverOptions(compiled=False)))
+    interpreted = interpreted_planner.plan(request, model=problem.model)
     warm, warm_wall = [], []
     for _ in range(repeat):
-        planner.plan(request, model=problem.model)
         t = time.perf_counter()
-        re = planner.replan(state, 4.0)
+        re = planner.replan(plan, state, 4.0)
         warm_wall.append(time.perf_counter() - t)
-        warm.append(re.solver["solve_time"])
+        warm.append(re.solver.solve_time)
     return {
         "problem": problem.name, "mode": "line", "N": planner.settings.transcription.N,
-        "degree": planner.settings.transcription.degree, "solver": planner.settings.solver,
-        "linear_solver": planner.settings.linear_solver, "derivatives": plan.solver["derivatives"],
+        "degree": planner.settings.transcription.degree, "solver": planner.settings.solver.solver,
+        "linear_solver": planner.settings.solver.linear_solver, "derivatives": plan.solver.derivatives,
         "first_process": first, "second_process": second,
         "cold_solve_median_s": statistics.median(cold), "cold_solve_min_s": min(cold),
-        "cold_plan_median_s": statistics.median(cold_wall), "cold_iterations": plan.solver["iterations"],
-        "cold_status": plan.status.value, "cold_min_us_dyn": plan.resim_summary["min_us_dyn"],
-        "cold_solve_interpreted_s": interpreted.solver["solve_time"],
-        "cold_iterations_interpreted": interpreted.solver["iterations"],
+        "cold_plan_median_s": statistics.median(cold_wall), "cold_iterations": plan.solver.iterations,
+        "cold_status": plan.status.value, "cold_min_us_dyn": plan.resim_summary.min_us_dyn,
+        "cold_solve_interpreted_s": interpreted.solver.solve_time,
+        "cold_iterations_interpreted": interpreted.solver.iterations,
         "warm_replan_median_s": statistics.median(warm), "warm_replan_min_s": min(warm),
-        "warm_plan_median_s": statistics.median(warm_wall), "warm_iterations": re.solver["iterations"],
-        "warm_status": re.status.value, "warm_residual_swing_deg": re.resim_summary["residual_swing_deg"],
+        "warm_plan_median_s": statistics.median(warm_wall), "warm_iterations": re.solver.iterations,
+        "warm_status": re.status.value, "warm_residual_swing_deg": re.resim_summary.residual_swing_deg,
         "repeat": repeat, **machine(),
     }

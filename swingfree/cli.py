@@ -8,6 +8,7 @@ with status 2; no partial result file is left behind.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -29,7 +30,8 @@ def _cmd_simulate(args) -> int:
                           events=problem.events)
     else:
         result = simulate(problem)
-    summary = {"problem": problem.name, "trajectory": args.trajectory or "quintic", **metrics.summarize(result)}
+    summary = {"problem": problem.name, "trajectory": args.trajectory or "quintic",
+               **metrics.summarize(result).as_dict()}
     out = Path(args.out)
     report.write_csv(out / "timeseries.csv", result.columns())
     report.write_json(out / "summary.json", summary)
@@ -51,24 +53,27 @@ def _print_summary(summary: dict) -> None:
 
 
 def _cmd_plan(args) -> int:
-    from .ocp import DirectCollocation, PlannerSettings
+    import math
+
+    from .plan import DirectCollocation, PlannerSettings, SolverOptions
+    from .plan.registry import plan_problem
     from .problem import load_problem
-    from .study import run_plan, write_plan
+    from .study import write_plan
 
     problem = load_problem(args.problem)
     changes = {}
     if args.u_min is not None:
         changes["u_min"] = args.u_min
     if args.dphi_deg is not None:
-        import math
         changes["dphi"] = math.radians(args.dphi_deg)
     robust = () if args.robust_sling is None else tuple(args.robust_sling)
-    settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree), solver=args.solver,
-                               robust_sling=robust)
-    plan = run_plan(problem, mode=args.mode, free_time=args.free_time or None, settings=settings, **changes)
+    settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree),
+                               solver=SolverOptions(solver=args.solver), robust_sling=robust)
+    plan = plan_problem(problem, mode=args.mode, free_time=args.free_time or None, settings=settings, **changes)
     s = plan.solver
     print(f"status          {plan.status.value}: {plan.message}")
-    print(f"solver          {s['return_status']}, {s['iterations']} iterations, build {s['build_time']:.1f} s, solve {s['solve_time']:.2f} s")
+    print(f"solver          {s.return_status}, {s.iterations} iterations, build {s.build_time:.1f} s, "
+          f"solve {s.solve_time:.2f} s")
     if not plan.success:
         raise PlanFailed(f"plan failed ({plan.status.value}): {plan.message}; suggestion: {plan.suggestion}")
     summary = write_plan(args.out, problem, plan)
@@ -129,32 +134,101 @@ class PlanFailed(SwingfreeError):
 def _error_list(text: str) -> list[float]:
     """Comma-separated relative errors, e.g. "-0.2,0.2"."""
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
+        values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers such as -0.2,0.2, got {text!r}") from None
+        values = []
+    if not values or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers such as -0.2,0.2, got {text!r}")
+    return values
+
+
+def _number(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False, what: str = "a number"):
+    """An argparse type: a finite float in [lo, hi] (or (lo, hi] with ``lo_open``)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+        return v
+    return parse
+
+
+def _whole(lo: int, hi: int):
+    """An argparse type: a whole number in [lo, hi]."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = lo - 1
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"expected a whole number in [{lo}, {hi}], got {text!r}")
+        return v
+    return parse
+
+
+def _folder(text: str) -> str:
+    """An argparse type: a folder to write into (created if missing), not an existing file."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is an existing file: expected a folder to write into")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(f"{str(parent)!r} is a file: cannot create the folder {text!r}")
+            break
+    return text
+
+
+def _existing_file(text: str) -> str:
+    """An argparse type: a readable file."""
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"no such file {text!r}")
+    return text
+
+
+def _png(text: str) -> str:
+    """An argparse type: a PNG path to write (its folder must exist)."""
+    path = Path(text)
+    if path.suffix.lower() != ".png" or path.is_dir() or not path.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"expected a .png file in an existing folder, got {text!r}")
+    return text
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line naming the option (exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="swingfree", description="Swing-free, tip-safe lifting motions for hydraulic excavators used as cranes.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("simulate", help="simulate a problem's quintic (or a given trajectory) on the full model")
-    p.add_argument("problem", help="problem file (TOML), e.g. problems/paper_fig5b.toml")
-    p.add_argument("--out", required=True, help="folder for summary.json and timeseries.csv")
-    p.add_argument("--trajectory", help="CSV with columns t, theta2..4, theta2_d.., theta2_dd.. (rad) instead of the quintic")
+    p.add_argument("problem", type=_existing_file, help="problem file (TOML), e.g. problems/paper_fig5b.toml")
+    p.add_argument("--out", required=True, type=_folder, help="folder for summary.json and timeseries.csv")
+    p.add_argument("--trajectory", type=_existing_file,
+                   help="CSV with columns t, theta2..4, theta2_d.., theta2_dd.. (rad) instead of the quintic")
     p.add_argument("--plots", action="store_true", help="also draw the paper-style figures")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("plan", help="plan a swing-free, tip-safe motion by optimal control and verify it")
-    p.add_argument("problem", help="problem file (TOML)")
-    p.add_argument("--out", required=True, help="folder for plan.csv, summary.json and the comparison plots")
-    p.add_argument("--mode", choices=["paper", "line", "corridor", "free"], help="path freedom (default: the problem's [plan] mode)")
+    p.add_argument("problem", type=_existing_file, help="problem file (TOML)")
+    p.add_argument("--out", required=True, type=_folder,
+                   help="folder for plan.csv, summary.json and the comparison plots")
+    p.add_argument("--mode", choices=["paper", "line", "corridor", "free"],
+                   help="path freedom (default: the problem's [plan] mode)")
     p.add_argument("--free-time", action="store_true", help="minimise the duration (needs u_min)")
-    p.add_argument("--u-min", type=float, help="floor on u_s^dyn (default: the problem's [plan] u_min)")
-    p.add_argument("--dphi-deg", type=float, help="bucket angle freedom +- [deg]")
-    p.add_argument("--N", type=int, default=60, help="collocation intervals (default 60)")
-    p.add_argument("--degree", type=int, default=3, help="collocation degree (default 3)")
+    p.add_argument("--u-min", type=_number(0.0, 10.0, lo_open=True, what="a floor in (0, 10]"),
+                   help="floor on u_s^dyn (default: the problem's [plan] u_min)")
+    p.add_argument("--dphi-deg", type=_number(0.0, 90.0, what="an angle in [0, 90] deg"),
+                   help="bucket angle freedom +- [deg]")
+    p.add_argument("--N", type=_whole(2, 2000), default=60, help="collocation intervals (default 60)")
+    p.add_argument("--degree", type=_whole(3, 9), default=3, help="collocation degree (default 3)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt"], help="NLP solver")
     p.add_argument("--robust-sling", type=_error_list, metavar="E1,E2",
                    help="relative sling-length errors the plan must also bring to rest, e.g. -0.2,0.2 "
@@ -162,21 +236,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("compare", help="run every planner on a problem and compare them on the full model")
-    p.add_argument("problem", help="problem file (TOML)")
-    p.add_argument("--out", help="folder (default results/compare/<scenario>)")
+    p.add_argument("problem", type=_existing_file, help="problem file (TOML)")
+    p.add_argument("--out", type=_folder, help="folder (default results/compare/<scenario>)")
     p.add_argument("--no-robustness", action="store_true", help="skip the sling-length robustness study")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
-    p.add_argument("data", help="CSV with columns t, a_x, a_y (s, m/s^2)")
-    p.add_argument("--mass", type=float, required=True, help="mass of machine and fixed arm m [kg]")
-    p.add_argument("--inertia", type=float, required=True, help="inertia about the mass centre J [kg m^2]")
-    p.add_argument("--la", type=float, required=True, help="distance from the mass centre to support A [m]")
-    p.add_argument("--lb", type=float, required=True, help="distance from the mass centre to support B [m]")
-    p.add_argument("--xm", type=float, required=True, help="accelerometer x_M relative to the mass centre [m]")
-    p.add_argument("--ym", type=float, required=True, help="accelerometer y_M relative to the mass centre [m]")
+    positive = _number(0.0, lo_open=True, what="a finite number > 0")
+    p.add_argument("data", type=_existing_file, help="CSV with columns t, a_x, a_y (s, m/s^2)")
+    p.add_argument("--mass", type=positive, required=True, help="mass of machine and fixed arm m [kg]")
+    p.add_argument("--inertia", type=positive, required=True, help="inertia about the mass centre J [kg m^2]")
+    p.add_argument("--la", type=positive, required=True, help="distance from the mass centre to support A [m]")
+    p.add_argument("--lb", type=positive, required=True, help="distance from the mass centre to support B [m]")
+    p.add_argument("--xm", type=_number(what="a finite number"), required=True,
+                   help="accelerometer x_M relative to the mass centre [m]")
+    p.add_argument("--ym", type=_number(what="a finite number"), required=True,
+                   help="accelerometer y_M relative to the mass centre [m], not 0")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", help="PNG of measured vs fitted s_dd")
+    p.add_argument("--plot", type=_png, help="PNG of measured vs fitted s_dd")
     p.set_defaults(func=_cmd_identify)
     return parser
 

@@ -125,6 +125,9 @@ def fit_free_decay(ts, sdd, n_modes: int = 2, guess: tuple | None = None) -> Mod
     """
     ts = np.asarray(ts, float) - float(ts[0])
     y = np.asarray(sdd, float)
+    if not np.ptp(y) > 0:
+        raise IdentificationError("the heave acceleration s_dd is constant: no free decay to fit "
+                                  "(is the accelerometer record flat?)")
     starts = []
     if guess is not None:
         starts.append(np.r_[guess[0], guess[1]])

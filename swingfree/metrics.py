@@ -1,13 +1,15 @@
 """Small pure metrics of a simulated motion, each building on the time series.
 
 Every function takes plain arrays (time-major) so planners, tests and the
-comparison use the same definitions; ``summarize`` assembles them into the
-JSON summary written by the command line.
+comparison use the same definitions; ``summarize`` assembles them into a
+frozen ``RunSummary`` whose ``as_dict()`` is the JSON summary written by the command line.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -63,31 +65,83 @@ def peak_abs(values) -> np.ndarray:
     return np.max(np.abs(np.asarray(values)), axis=0)
 
 
-def summarize(result) -> dict:
-    """JSON-ready summary of a ``SimulationResult`` (SI units, angles in degrees)."""
+@dataclass(frozen=True)
+class RunSummary(Mapping):
+    """Metrics of one simulated run (SI units, angles in degrees), frozen.
+
+    ``as_dict()`` gives the JSON summary; the summary is also a read-only
+    mapping with the same keys (``summary["min_us_dyn"]``).
+    """
+
+    min_us_dyn: float              #: smallest u_s^dyn
+    t_min_us_dyn: float            #: its time [s]
+    y_H_at_min_us_dyn: float       #: commanded height of H then [m]
+    min_us_static: float           #: smallest u_s^st during the motion
+    residual_swing_deg: float      #: largest |swing| after the motion [deg] (NaN if the run ended before)
+    max_swing_deg: float           #: largest |swing| [deg]
+    rms_swing_deg: float           #: root mean square swing [deg]
+    max_dy_A: float                #: largest deflection of support A [m] (> 0: lifted)
+    max_dy_B: float                #: largest deflection of support B [m]
+    min_N_A: float                 #: smallest normal force at A [N]
+    liftoff_intervals: tuple       #: ({"support", "start", "end"} [s], ...)
+    liftoff_time: float            #: total time off the ground [s]
+    peak_torques: dict             #: {"tau2": ..} largest |tau| [N m]
+    peak_joint_speeds: dict        #: {"theta2_d": ..} largest |rate| [rad/s]
+    overturned: bool               #: the run stopped because the machine tipped over
+    events: tuple                  #: ({"t", "what", "kind"}, ...) contact and payload events
+    duration: float                #: end of the prescribed motion [s]
+    t_end: float                   #: end of the run [s]
+
+    def as_dict(self) -> dict:
+        """JSON-ready dictionary (lists for the sequences)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["liftoff_intervals"] = [dict(iv) for iv in self.liftoff_intervals]
+        out["events"] = [dict(e) for e in self.events]
+        out["peak_torques"] = dict(self.peak_torques)
+        out["peak_joint_speeds"] = dict(self.peak_joint_speeds)
+        return out
+
+    def __getitem__(self, key: str):
+        if key not in self._keys():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self):
+        return iter(self._keys())
+
+    def __len__(self) -> int:
+        return len(self._keys())
+
+    @classmethod
+    def _keys(cls) -> tuple:
+        return tuple(f.name for f in fields(cls))
+
+
+def summarize(result) -> RunSummary:
+    """Summary of a ``SimulationResult`` (SI units, angles in degrees)."""
     ts = result.ts
     us_min, t_us = min_with_time(ts, result.us_dyn)
     motion = ts <= result.t_motion + 1e-12
     y_h_at_min = float(result.h_cmd[int(np.argmin(result.us_dyn)), 1])
     torques = peak_abs(result.tau)
     intervals = liftoff_intervals(result.events, float(ts[-1]))
-    return {
-        "min_us_dyn": us_min,
-        "t_min_us_dyn": t_us,
-        "y_H_at_min_us_dyn": y_h_at_min,
-        "min_us_static": float(np.min(result.us_static[motion])),
-        "residual_swing_deg": math.degrees(residual_swing(ts, result.swing, result.t_motion)),
-        "max_swing_deg": math.degrees(max_swing(result.swing)),
-        "rms_swing_deg": math.degrees(rms(result.swing)),
-        "max_dy_A": float(np.max(result.dy[:, 0])),
-        "max_dy_B": float(np.max(result.dy[:, 1])),
-        "min_N_A": float(np.min(result.normal_forces[:, 0])),
-        "liftoff_intervals": intervals,
-        "liftoff_time": float(sum(iv["end"] - iv["start"] for iv in intervals)),
-        "peak_torques": {f"tau{j + 2}": float(v) for j, v in enumerate(torques)},
-        "peak_joint_speeds": {f"theta{j + 2}_d": float(v) for j, v in enumerate(peak_abs(result.qd[:, 1:4]))},
-        "overturned": any(e.kind == "overturned" for e in result.events),
-        "events": [{"t": e.t, "what": e.support, "kind": e.kind} for e in result.events],
-        "duration": float(result.t_motion),
-        "t_end": float(ts[-1]),
-    }
+    return RunSummary(
+        min_us_dyn=us_min,
+        t_min_us_dyn=t_us,
+        y_H_at_min_us_dyn=y_h_at_min,
+        min_us_static=float(np.min(result.us_static[motion])),
+        residual_swing_deg=math.degrees(residual_swing(ts, result.swing, result.t_motion)),
+        max_swing_deg=math.degrees(max_swing(result.swing)),
+        rms_swing_deg=math.degrees(rms(result.swing)),
+        max_dy_A=float(np.max(result.dy[:, 0])),
+        max_dy_B=float(np.max(result.dy[:, 1])),
+        min_N_A=float(np.min(result.normal_forces[:, 0])),
+        liftoff_intervals=tuple(intervals),
+        liftoff_time=float(sum(iv["end"] - iv["start"] for iv in intervals)),
+        peak_torques={f"tau{j + 2}": float(v) for j, v in enumerate(torques)},
+        peak_joint_speeds={f"theta{j + 2}_d": float(v) for j, v in enumerate(peak_abs(result.qd[:, 1:4]))},
+        overturned=any(e.kind == "overturned" for e in result.events),
+        events=tuple({"t": e.t, "what": e.support, "kind": e.kind} for e in result.events),
+        duration=float(result.t_motion),
+        t_end=float(ts[-1]),
+    )

@@ -95,7 +95,7 @@ def reproduce(problems_dir: str | Path, out_dir: str | Path) -> dict:
                                 model=heavy.model.__class__.from_params(heavy.model.params.replace(m5=4300.0)))
     results["paper_fig8_4300kg"] = simulate(heavy)
     for name, r in results.items():
-        report.write_json(out_dir / name / "summary.json", {"problem": name, **metrics.summarize(r)})
+        report.write_json(out_dir / name / "summary.json", {"problem": name, **metrics.summarize(r).as_dict()})
         report.write_csv(out_dir / name / "timeseries.csv", r.columns())
     pb5a, pb5b = problems["paper_fig5a"], problems["paper_fig5b"]
     plots.stability_vs_height({"no swing": results["paper_fig5a"]}, out_dir / "fig5a_stability_vs_height.png",

@@ -17,7 +17,7 @@ Layout (all sections but [motion] optional)::
     [parameters]  any other ExcavatorParams field, SI (e.g. m1 = 18000.0)
     [events]      sling_slack [m] or sling_slack_time [s] (payload on the ground, loose slings),
                   mass_change_time [s] and mass_fraction (sudden loss of payload)
-    [plan]        options of the optimal-control planner (see swingfree.ocp)
+    [plan]        options of the planners (``PlanOptions``; see swingfree.plan)
 """
 
 from __future__ import annotations
@@ -64,11 +64,13 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "rtol": (_NUM, lambda v: 0 < v < 1e-2, "relative tolerance, in (0, 1e-2)"),
         "atol": (_NUM, lambda v: 0 < v < 1e-2, "absolute tolerance, in (0, 1e-2)"),
         "output_rate": (_NUM, lambda v: 1 <= v <= 1e4, "output samples per second [Hz], in [1, 1e4]"),
-        "method": (str, lambda v: v in ("DOP853", "RK45", "Radau", "BDF", "LSODA"), "solve_ivp method: DOP853, RK45, Radau, BDF or LSODA"),
+        "method": (str, lambda v: v in ("DOP853", "RK45", "Radau", "BDF", "LSODA"),
+                   "solve_ivp method: DOP853, RK45, Radau, BDF or LSODA"),
     },
     "events": {
         "sling_slack": (_NUM, lambda v: v > 0, "slack of the sling with the payload on the ground [m], > 0"),
-        "sling_slack_time": (_NUM, lambda v: v > 0, "the sling tightens when H has risen as much as in this time of the motion [s], > 0"),
+        "sling_slack_time": (_NUM, lambda v: v > 0,
+                             "the sling tightens when H has risen as much as in this time of the motion [s], > 0"),
         "mass_change_time": (_NUM, lambda v: v >= 0, "time of a sudden payload mass change [s], >= 0"),
         "mass_fraction": (_NUM, lambda v: 0 <= v <= 1, "payload mass fraction left after the change, in [0, 1]"),
     },
@@ -80,7 +82,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "free_time": (bool, lambda v: True, "minimise the duration instead of fixing it"),
         "t_f_min": (_NUM, lambda v: v > 0, "lower bound of a free duration [s]"),
         "t_f_max": (_NUM, lambda v: v > 0, "upper bound of a free duration [s]"),
-        "residual_swing_deg": (_NUM, lambda v: v >= 0, "allowed residual swing with a free duration [deg]"),
+        "residual_swing_deg": (_NUM, lambda v: v >= 0,
+                               "largest re-simulated swing allowed after the motion [deg], >= 0 (default: none)"),
         "robust_sling": (list, lambda v: len(set(v)) == len(v) and all(
             isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
             ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
@@ -88,6 +91,36 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
     },
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """The [plan] section, parsed once (SI, radians): the defaults of ``swingfree plan``."""
+
+    mode: str = "line"                     #: path mode: paper, line, corridor or free
+    dphi: float = math.radians(20.0)       #: bucket angle freedom +-dphi [rad]
+    corridor_width: float = 0.5            #: half width of the corridor around x_H [m]
+    u_min: float | None = None             #: floor on u_s^dyn (None: no floor)
+    free_time: bool = False                #: minimise the duration instead of fixing it
+    t_f_min: float = 1.0                   #: lower bound of a free duration [s]
+    t_f_max: float = 60.0                  #: upper bound of a free duration [s]
+    residual_swing: float | None = None    #: largest re-simulated swing allowed after the motion [rad]
+    robust_sling: tuple = ()               #: relative sling-length errors the plan must also bring to rest
+
+    @classmethod
+    def from_section(cls, section: dict, where: str = "") -> "PlanOptions":
+        """From a validated [plan] table (degrees converted here)."""
+        values = dict(section)
+        if "dphi_deg" in values:
+            values["dphi"] = math.radians(values.pop("dphi_deg"))
+        if "residual_swing_deg" in values:
+            values["residual_swing"] = math.radians(values.pop("residual_swing_deg"))
+        if "robust_sling" in values:
+            values["robust_sling"] = tuple(float(e) for e in values["robust_sling"])
+        opts = cls(**values)
+        if opts.t_f_min >= opts.t_f_max:
+            raise ProblemError(f"{where}[plan] t_f_min = {opts.t_f_min} must be below t_f_max = {opts.t_f_max}")
+        return opts
 
 
 @dataclass(frozen=True)
@@ -106,7 +139,7 @@ class Problem:
     initial_swing: float = 0.0     #: sling angle from the vertical at t = 0 [rad]
     initial_swing_rate: float = 0.0  #: its rate [rad/s]
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
-    plan: dict = field(default_factory=dict)  #: raw [plan] options (SI, rad), read by the planners
+    plan: PlanOptions = field(default_factory=PlanOptions)  #: the [plan] options (SI, rad)
     events: tuple = ()             #: hybrid events of the payload (simulate.MassChange, simulate.SlackSling)
     source: str | None = None      #: file the problem came from
 
@@ -157,7 +190,8 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         if key not in ExcavatorParams.names():
             raise ProblemError(f"{where0}unknown key [parameters] {key!r}; allowed: {list(ExcavatorParams.names())}")
         if isinstance(value, bool) or not isinstance(value, _NUM):
-            raise ProblemError(f"{where0}[parameters] {key} = {value!r}: expected a number ({ExcavatorParams.doc(key)})")
+            raise ProblemError(f"{where0}[parameters] {key} = {value!r}: "
+                               f"expected a number ({ExcavatorParams.doc(key)})")
     payload, supports = sections["payload"], sections["supports"]
     for src, dst in (("mass", "m5"), ("sling_length", "L6x")):
         if src in payload:
@@ -182,11 +216,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         output_rate=float(sim.get("output_rate", SimulationSettings.output_rate)),
         unilateral=bool(supports.get("unilateral", True)),
     )
-    plan = dict(sections["plan"])
-    if "dphi_deg" in plan:
-        plan["dphi"] = math.radians(plan.pop("dphi_deg"))
-    if "residual_swing_deg" in plan:
-        plan["residual_swing"] = math.radians(plan.pop("residual_swing_deg"))
+    plan = PlanOptions.from_section(sections["plan"], where0)
     model = Excavator.from_params(params)
     events = _events(sections["events"], motion, where0)
     problem = Problem(
@@ -218,7 +248,8 @@ def _events(ev: dict, motion: dict, where: str) -> tuple:
             raise ProblemError(f"{where}[events] sling_slack_time needs a raising motion (y_H_end > y_H_start)")
         t = float(ev["sling_slack_time"])
         if t >= motion["duration"]:
-            raise ProblemError(f"{where}[events] sling_slack_time = {t} must be shorter than the motion ({motion['duration']} s)")
+            raise ProblemError(f"{where}[events] sling_slack_time = {t} must be shorter than the motion "
+                               f"({motion['duration']} s)")
         y, _, _ = Quintic(motion["y_H_start"], motion["y_H_end"], float(motion["duration"])).values(np.array([t]))
         out.append(SlackSling(float(y[0] - motion["y_H_start"])))
     elif "sling_slack" in ev:

@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from . import metrics, plots, report
-from .ocp import PlannerSettings, PlanRequest, planner_for
+from .plan.registry import plan_problem, run_all
 from .problem import load_problem
 from .simulate import simulate
 from .trajectories import PLAN_COLUMNS, to_table
 
 PLAN_RATE = 200.0  #: samples per second of plan.csv [Hz]
-ROBUST_SLING = (-0.2, 0.2)  #: sling-length errors of the robust OCP in comparisons (problem [plan] robust_sling overrides)
 
 
 def plan_table(trajectory, t0: float, t1: float, rate: float = PLAN_RATE) -> dict:
@@ -23,23 +21,13 @@ def plan_table(trajectory, t0: float, t1: float, rate: float = PLAN_RATE) -> dic
     return dict(zip(PLAN_COLUMNS, to_table(trajectory, ts).T))
 
 
-def run_plan(problem, mode: str | None = None, free_time: bool | None = None,
-             settings: PlannerSettings | None = None, **changes):
-    """Plan ``problem`` (optionally overriding its [plan] mode, free time and request fields)."""
-    request = PlanRequest.from_problem(problem, mode=mode, free_time=free_time, **changes)
-    settings = settings or PlannerSettings()
-    if "robust_sling" in problem.plan and not settings.robust_sling:
-        settings = replace(settings, robust_sling=tuple(problem.plan["robust_sling"]))
-    planner = planner_for(problem.model, settings)
-    return planner.plan(request, model=problem.model)
-
-
 def write_plan(out_dir, problem, plan, quintic=None) -> dict:
     """Write plan.csv, summary.json and the comparison figures against the quintic into ``out_dir``."""
     out = Path(out_dir)
     quintic = quintic or simulate(problem)
+    quintic_summary = metrics.summarize(quintic).as_dict()
     summary = {"problem": problem.name, **plan.summary(),
-               "quintic": {k: v for k, v in metrics.summarize(quintic).items() if k not in ("liftoff_intervals", "events")}}
+               "quintic": {k: v for k, v in quintic_summary.items() if k not in ("liftoff_intervals", "events")}}
     report.write_csv(out / "plan.csv", plan_table(plan.trajectory(), plan.t0, plan.t0 + plan.t_f))
     report.write_json(out / "summary.json", summary)
     label = f"OCP {plan.request.mode.value}" + (" free time" if plan.request.free_time else "")
@@ -61,16 +49,16 @@ def plan_paper_scenarios(problems_dir, out_dir, modes=("paper", "line"), setting
         quintic = simulate(problem)
         qs = metrics.summarize(quintic)
         for mode in modes:
-            plan = run_plan(problem, mode=mode, settings=settings)
+            plan = plan_problem(problem, mode=mode, settings=settings)
             row = {"scenario": name, "mode": mode, "status": plan.status.value,
-                   "quintic_min_us": qs["min_us_dyn"], "quintic_residual_deg": qs["residual_swing_deg"],
-                   "quintic_max_dy_A": qs["max_dy_A"], "ceiling": plan.ceiling,
-                   "solve_s": plan.solver["solve_time"], "iterations": plan.solver["iterations"]}
+                   "quintic_min_us": qs.min_us_dyn, "quintic_residual_deg": qs.residual_swing_deg,
+                   "quintic_max_dy_A": qs.max_dy_A, "ceiling": plan.ceiling,
+                   "solve_s": plan.solver.solve_time, "iterations": plan.solver.iterations}
             if plan.resim is not None:
                 s = plan.resim_summary
-                row.update({"plan_min_us": s["min_us_dyn"], "predicted_min_us": plan.predicted["min_us_dyn"],
-                            "plan_residual_deg": s["residual_swing_deg"], "plan_max_swing_deg": s["max_swing_deg"],
-                            "plan_max_dy_A": s["max_dy_A"], "liftoff": bool(s["liftoff_intervals"])})
+                row.update({"plan_min_us": s.min_us_dyn, "predicted_min_us": plan.predicted.min_us_dyn,
+                            "plan_residual_deg": s.residual_swing_deg, "plan_max_swing_deg": s.max_swing_deg,
+                            "plan_max_dy_A": s.max_dy_A, "liftoff": bool(s.liftoff_intervals)})
                 write_plan(Path(out_dir) / name / mode, problem, plan, quintic)
             rows.append(row)
     table = report.markdown_table(rows, [
@@ -90,59 +78,24 @@ COMPARE_KEYS = ("duration", "min_us_dyn", "t_min_us_dyn", "y_H_at_min_us_dyn", "
                 "max_swing_deg", "max_dy_A", "liftoff_time", "overturned")
 
 
-def _candidates(problem, ocp_settings=None):
-    """Planner name -> (trajectory or None, planning wall time [s], note). Each planner runs once."""
-    import time
-
-    from . import shaping, topp
-    from .trajectories import TaskSpaceTrajectory
-
-    out = {}
-    t = time.perf_counter()
-    out["quintic"] = (problem.trajectory, time.perf_counter() - t, "the paper's equation (1)")
-    u_min = problem.plan.get("u_min", 1.15)
-    limits = topp.ToppLimits(u_min=u_min if u_min >= 1.0 else None)
-    for name, duration in (("topp_time_optimal", None), ("topp_fixed", problem.t_f)):
-        try:
-            res = topp.plan_topp(problem.model, problem.x_h, problem.y_start, problem.y_end, problem.phi,
-                                 limits, duration=duration)
-            note = f"accel jump {res.accel_jump['start']:.2f} / {res.accel_jump['end']:.2f} rad/s^2 at the ends"
-            out[name] = (res.trajectory, res.wall_time, note)
-        except topp.ToppError as exc:
-            out[name] = (None, 0.0, str(exc))
-    omega = shaping.pendulum_frequency(problem.model.params.g, problem.model.params.L6x)
-    for name in shaping.SHAPERS:
-        t = time.perf_counter()
-        prof = shaping.ShapedProfile.over(problem.y_start, problem.y_end, problem.t_f, shaping.design(name, omega))
-        traj = TaskSpaceTrajectory(problem.model.ik_rates, problem.x_h, prof, problem.phi)
-        out[name.lower()] = (traj, time.perf_counter() - t, f"tuned to omega = {omega:.3f} rad/s")
-    base = ocp_settings or PlannerSettings()
-    robust = replace(base, robust_sling=tuple(problem.plan.get("robust_sling", ROBUST_SLING)))
-    for suffix, settings in (("", replace(base, robust_sling=())), ("_robust", robust)):
-        plan = run_plan(problem, settings=settings)
-        wall = plan.solver["solve_time"]  # the NLP build (once per machine) is not counted
-        out[f"ocp_{plan.request.mode.value}{suffix}"] = (plan.trajectory() if plan.success else None, wall,
-                                                         plan.message if not plan.success else f"z = {plan.z:.4f}")
-    return out
-
-
 def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> list[dict]:
     """Run every planner on ``problem``, simulate each on the full model, write table and figures."""
     from .simulate import simulate as sim
 
     out = Path(out_dir)
     rows, runs = [], {}
-    for name, (traj, wall, note) in _candidates(problem, ocp_settings).items():
-        row = {"planner": name, "planning_wall_s": wall, "note": note}
-        if traj is not None:
+    for outcome in run_all(problem, ocp_settings):
+        name, traj = outcome.planner, outcome.trajectory
+        row = {"planner": name, "planning_wall_s": outcome.wall_time, "note": outcome.message}
+        if outcome.success:
             t_end = max(problem.t_end, traj.t_motion + 3.0)
             r = sim(problem.model, traj, t_end, initial_swing=problem.initial_swing,
                     initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation, events=problem.events)
             s = metrics.summarize(r)
             row.update({k: s[k] for k in COMPARE_KEYS})
-            row.update({f"peak_{k}": v for k, v in s["peak_torques"].items()})
-            row.update({f"peak_{k}": v for k, v in s["peak_joint_speeds"].items()})
-            row["status"] = "overturned" if s["overturned"] else "ok"
+            row.update({f"peak_{k}": v for k, v in s.peak_torques.items()})
+            row.update({f"peak_{k}": v for k, v in s.peak_joint_speeds.items()})
+            row["status"] = "overturned" if s.overturned else "ok"
             report.write_csv(out / name / "plan.csv", plan_table(traj, 0.0, traj.t_motion))
             runs[name] = (r, traj)
         else:
@@ -170,7 +123,8 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
                                              if n in ("zv", "zvd", "ei", "quintic") or n.startswith("ocp")}, errors)
         report.write_json(out / "robustness.json", {"sling_length_error": errors, "residual_swing_deg": curves})
         plots.robustness(errors, curves, out / "robustness.png",
-                         f"{problem.name}: residual swing vs sling-length error (designed for L = {problem.model.params.L6x} m)")
+                         f"{problem.name}: residual swing vs sling-length error "
+                         f"(designed for L = {problem.model.params.L6x} m)")
     return rows
 
 
@@ -189,6 +143,6 @@ def robustness_curves(problem, trajectories: dict, errors) -> dict:
             model = problem.model.with_sling_scaled(1 + e)
             r = sim(model, traj, traj.t_motion + 3.0, initial_swing=problem.initial_swing,
                     initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation)
-            vals.append(metrics.summarize(r)["residual_swing_deg"])
+            vals.append(metrics.summarize(r).residual_swing_deg)
         curves[name] = vals
     return curves

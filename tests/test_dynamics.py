@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swingfree import Excavator, kinematics as kin
+from swingfree import Excavator
+from swingfree import kinematics as kin
 from swingfree.simulate import SimulationSettings, simulate
 from swingfree.trajectories import Quintic, TaskSpaceTrajectory
 

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from swingfree import Excavator, kinematics as kin, load_problem, metrics
+from swingfree import Excavator, load_problem, metrics
+from swingfree import kinematics as kin
 from swingfree.simulate import MassChange, simulate, sling_tightening
 from swingfree.trajectories import Quintic, TaskSpaceTrajectory
 
@@ -85,6 +86,7 @@ def test_loose_sling_pickup_fig8():
 
 def test_rigid_pickup_of_4300_kg_overturns_and_the_run_stops():
     import tomllib
+
     from swingfree.problem import problem_from_dict
 
     data = tomllib.loads((ROOT / "problems/paper_fig8.toml").read_text())
@@ -110,7 +112,7 @@ def test_sudden_loss_of_half_the_load(name):
     assert np.ptp(r.q[later, 0]) > np.ptp(full.q[later, 0])
     # ... but with half the load the machine is more stable from then on, and no tyre lifts
     assert np.mean(r.us_dyn[later]) > np.mean(full.us_dyn[later]) + 0.1
-    assert s["liftoff_intervals"] == [] and not s["overturned"]
+    assert s["liftoff_intervals"] == () and not s["overturned"]
 
 
 def test_losing_the_whole_load_leaves_an_empty_hook(model):
@@ -131,4 +133,4 @@ def test_raising_runs_the_quintic_upwards():
     pb = load_problem(ROOT / "problems/paper_raise.toml")
     r = simulate(pb)
     assert r.h_cmd[0, 1] == pytest.approx(-4.5) and r.h_cmd[-1, 1] == pytest.approx(4.0)
-    assert metrics.summarize(r)["liftoff_intervals"] == []
+    assert metrics.summarize(r).liftoff_intervals == ()

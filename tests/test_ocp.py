@@ -8,9 +8,9 @@ import pytest
 
 from swingfree import load_problem
 from swingfree.cli import main
-from swingfree.ocp import PlanStatus, planner_for
+from swingfree.plan import PlanStatus, planner_for
+from swingfree.plan.registry import plan_problem as run_plan
 from swingfree.simulate import simulate
-from swingfree.study import run_plan
 
 from .test_problem_cli import ROOT
 
@@ -36,14 +36,14 @@ def test_line_plan_reaches_the_ceiling_without_swing(line_plan):
     s = plan.resim_summary
     assert s["min_us_dyn"] >= 0.995 * plan.ceiling
     assert s["residual_swing_deg"] <= 0.05
-    assert s["liftoff_intervals"] == []
+    assert s["liftoff_intervals"] == ()
     assert plan.z <= plan.ceiling + 1e-9
 
 
 def test_prediction_agrees_with_resimulation(line_plan):
-    assert line_plan.predicted["max_defect"] < 1e-5
-    assert line_plan.predicted["max_path_violation"] < 1e-6
-    assert abs(line_plan.predicted["min_us_dyn"] - line_plan.resim_summary["min_us_dyn"]) <= 0.005
+    assert line_plan.predicted.max_defect < 1e-5
+    assert line_plan.predicted.max_path_violation < 1e-6
+    assert abs(line_plan.predicted.min_us_dyn - line_plan.resim_summary["min_us_dyn"]) <= 0.005
 
 
 def test_plan_beats_the_quintic(fig5a, line_plan):
@@ -95,14 +95,13 @@ def test_infeasible_floor_below_the_ceiling(fig6):
 
 def test_replan_from_a_perturbed_state(fig5a, line_plan):
     planner = planner_for(fig5a.model)
-    planner.plan(line_plan.request, model=fig5a.model)
     t_now = 4.0
     k = int(np.searchsorted(line_plan.resim.ts, t_now))
     sim = line_plan.resim
     xp = np.r_[sim.q[k, [0, 4, 5]], sim.qd[k, [0, 4, 5]]]
     xp[1] += math.radians(2.0)  # the payload was pushed
     state = planner.state_from_joints(sim.q[k, 1:4], sim.qd[k, 1:4], sim.qdd[k, 1:4], xp)
-    re = planner.replan(state, t_now)
+    re = planner.replan(line_plan, state, t_now)
     assert re.status is PlanStatus.SUCCESS, re.message
     assert re.t0 == t_now and re.t0 + re.t_f == pytest.approx(line_plan.t_f)
     assert re.resim_summary["residual_swing_deg"] < 0.05
@@ -154,16 +153,17 @@ def test_free_time_needs_a_floor(fig5a):
 
 def test_unavailable_linear_solver_is_a_clear_error(fig5a):
     from swingfree.errors import SwingfreeError
-    from swingfree.ocp import DirectCollocation, Planner, PlannerSettings
+    from swingfree.plan import DirectCollocation, Planner, PlannerSettings, SolverOptions
 
-    planner = Planner(fig5a.model, PlannerSettings(transcription=DirectCollocation(N=10), linear_solver="ma27"))
+    planner = Planner(fig5a.model, PlannerSettings(transcription=DirectCollocation(N=10),
+                                                   solver=SolverOptions(linear_solver="ma27")))
     with pytest.raises(SwingfreeError, match="linear_solver = 'ma27'"):
         planner.plan(fig5a)
 
 
 @pytest.fixture(scope="module")
 def robust_plan(fig5a):
-    from swingfree.ocp import PlannerSettings
+    from swingfree.plan import PlannerSettings
 
     return run_plan(fig5a, mode="line", settings=PlannerSettings(robust_sling=(-0.2, 0.2)))
 
@@ -172,10 +172,10 @@ def test_robust_plan_brings_every_sling_length_to_rest(fig5a, robust_plan, line_
     from swingfree.study import robustness_curves
 
     assert robust_plan.status is PlanStatus.SUCCESS, robust_plan.message
-    robust = robust_plan.resim_summary["robust"]
-    assert [r["sling_length_error"] for r in robust] == [-0.2, 0.2]
+    robust = robust_plan.robust
+    assert [r.sling_length_error for r in robust] == [-0.2, 0.2]
     for r in robust:  # re-simulated on the model with that sling
-        assert r["residual_swing_deg"] < 0.05 and r["liftoff_intervals"] == []
+        assert r.residual_swing_deg < 0.05 and r.liftoff_intervals == ()
     # independently: the nominal plan swings on those slings, the robust one does not
     curves = robustness_curves(fig5a, {"nominal": line_plan.trajectory(), "robust": robust_plan.trajectory()},
                                [-0.2, 0.2])
@@ -188,7 +188,7 @@ def test_robust_plan_brings_every_sling_length_to_rest(fig5a, robust_plan, line_
 
 def test_robust_sling_is_checked(fig5a):
     from swingfree.errors import SwingfreeError
-    from swingfree.ocp import Planner, PlannerSettings
+    from swingfree.plan import Planner, PlannerSettings
 
     with pytest.raises(SwingfreeError, match="robust_sling"):
         Planner(fig5a.model, PlannerSettings(robust_sling=(-0.2, 0.0)))
@@ -202,3 +202,13 @@ def test_cli_robust_plan_reports_every_sling_length(tmp_path, capsys):
     assert all(r["residual_swing_deg"] < 0.05 for r in summary["robust"])
     printed = capsys.readouterr().out
     assert "sling -20%" in printed and "sling +20%" in printed
+
+
+def test_cli_free_time_plan_is_shorter_and_verified(tmp_path, capsys):
+    out = tmp_path / "fast"
+    assert main(["plan", str(ROOT / "problems/paper_fig5a.toml"), "--free-time", "--u-min", "1.2",
+                 "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "success" and summary["free_time"] is True
+    assert summary["t_f"] < 0.6 * 12.0 and summary["min_us_dyn"] >= 1.2 - 0.005
+    assert "t_f " in capsys.readouterr().out

@@ -1,13 +1,14 @@
 """TOPP-RA and input shaping: their own oracles, and the comparison command."""
 
 import math
+import re
 
 import numpy as np
 import pytest
 import scipy.integrate
 
-from swingfree import shaping, topp
 from swingfree.cli import main
+from swingfree.plan import PlanStatus, shaping, topp
 from swingfree.trajectories import Quintic
 
 from .test_problem_cli import ROOT
@@ -24,7 +25,8 @@ def test_shaped_profile_leaves_a_rigid_base_pendulum_at_rest(name):
     def rhs(t, x):  # theta_dd = -(g theta + x_P_dd) / L
         return [x[1], -(g * x[0] + float(prof.values(np.array([t]))[2][0])) / length]
 
-    breaks = sorted({0.0, 6.0, *(ti for ti in prof.shaper.times), *(ti + prof.reference.t_f for ti in prof.shaper.times)})
+    shifts = prof.shaper.times
+    breaks = sorted({0.0, 6.0, *shifts, *(ti + prof.reference.t_f for ti in shifts)})
     x = [0.0, 0.0]
     for a, b in zip(breaks[:-1], breaks[1:]):
         x = scipy.integrate.solve_ivp(rhs, (a, b), x, rtol=1e-11, atol=1e-13, method="DOP853").y[:, -1]
@@ -67,9 +69,10 @@ def test_stability_floor_rows_reproduce_the_ratio():
 
 @pytest.fixture(scope="module")
 def topp_pair(model):
-    limits = topp.ToppLimits()
-    fast = topp.plan_topp(model, 4.0, 4.0, -4.5, math.pi, limits)
-    fixed = topp.plan_topp(model, 4.0, 4.0, -4.5, math.pi, limits, duration=12.0)
+    settings = topp.ToppSettings()
+    fast = topp.plan_topp(model, 4.0, 4.0, -4.5, math.pi, settings)
+    fixed = topp.plan_topp(model, 4.0, 4.0, -4.5, math.pi, settings, duration=12.0)
+    assert fast.success and fixed.success, (fast.message, fixed.message)
     return fast, fixed
 
 
@@ -79,7 +82,7 @@ def test_fixed_duration_topp_meets_the_duration(topp_pair):
 
 def test_time_optimal_topp_is_the_fastest_under_its_limits(model, topp_pair):
     fast, _ = topp_pair
-    lim = topp.ToppLimits()
+    lim = topp.ToppSettings().limits
     assert fast.t_f < 12.0
     ts = np.linspace(0, fast.t_f, 2000)
     q, qd, qdd = fast.trajectory.evaluate(ts)
@@ -103,9 +106,16 @@ def test_topp_path_is_the_paper_line(model, topp_pair):
         assert row.sum() == pytest.approx(math.pi, abs=1e-6)
 
 
-def test_topp_infeasible_floor_names_the_height_and_constraint(model):
-    with pytest.raises(topp.ToppError, match=r"y_H = .* m .*binding: stability floor"):
-        topp.plan_topp(model, 4.0, 4.0, -4.5, math.pi, topp.ToppLimits(u_min=1.45))
+def test_topp_infeasible_floor_is_a_status_naming_the_height_and_constraint(model):
+    res = topp.plan_topp(model, 4.0, 4.0, -4.5, math.pi, topp.ToppSettings(u_min=1.45))
+    assert res.status is PlanStatus.INFEASIBLE and res.trajectory is None
+    assert re.search(r"y_H = .* m .*binding: stability floor", res.message)
+    assert res.binding == ("stability floor",) and "lower u_min" in res.suggestion
+
+
+def test_topp_floor_below_one_is_refused():
+    with pytest.raises(topp.ToppError, match="u_min >= 1"):
+        topp.ToppSettings(u_min=0.9)
 
 
 def test_compare_writes_one_row_per_planner(tmp_path):

@@ -44,9 +44,11 @@ duration = 12.0
 
 
 @pytest.mark.parametrize("edit, message", [
-    (("mass = 2500.0", "mass = -3.0"), r"\[payload\] mass = -3.0 is out of range: expected payload mass m5 \[kg\], >= 0"),
+    (("mass = 2500.0", "mass = -3.0"),
+     r"\[payload\] mass = -3.0 is out of range: expected payload mass m5 \[kg\], >= 0"),
     (("duration = 12.0", "duration = 0.0"), r"\[motion\] duration = 0.0 is out of range"),
-    (("duration = 12.0", "duration = 12.0\ncolour = 1"), r"unknown key \[motion\] 'colour'; allowed: \['duration', 'phi_deg'"),
+    (("duration = 12.0", "duration = 12.0\ncolour = 1"),
+     r"unknown key \[motion\] 'colour'; allowed: \['duration', 'phi_deg'"),
     (("x_H = 4.0", "x_H = 14.0"), r"unreachable.*reach of boom and stick is 1.500 to 7.500 m"),
     (("duration = 12.0", 'duration = "long"'), r"\[motion\] duration = 'long': wrong type"),
     (("[payload]", "[payloads]"), r"unknown key or section 'payloads'"),
@@ -85,8 +87,8 @@ def test_cli_simulate_writes_summary_and_timeseries(tmp_path):
 
 
 def test_cli_simulates_a_trajectory_file_like_the_quintic(tmp_path):
-    from swingfree.trajectories import PLAN_COLUMNS, to_table
     from swingfree import report
+    from swingfree.trajectories import PLAN_COLUMNS, to_table
 
     path = tmp_path / "ok.toml"
     path.write_text(BASE.replace("duration = 12.0", "duration = 4.0"))
@@ -105,7 +107,7 @@ def test_python_m_swingfree_runs(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "swingfree", "simulate", "missing.toml", "--out", str(tmp_path)],
                           capture_output=True, text=True)
     assert proc.returncode == 2
-    assert "cannot read problem file missing.toml" in proc.stderr
+    assert proc.stderr == "swingfree simulate: error: argument problem: no such file 'missing.toml'\n"
 
 
 def test_plan_section_checks_robust_sling(tmp_path):

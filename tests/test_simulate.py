@@ -11,7 +11,7 @@ from .conftest import paper_trajectory
 
 def test_paper_fig5a_dynamic_below_static_and_no_liftoff(fig5a):
     s = metrics.summarize(fig5a)
-    assert s["liftoff_intervals"] == []
+    assert s["liftoff_intervals"] == ()
     assert np.all(fig5a.normal_forces >= 0)
     # below static at rest (tilted base) and while braking the descent; while the descent
     # accelerates (t < t_f / 2) the payload and links weigh less and u_s^dyn can exceed u_s^st

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from swingfree import Excavator, kinematics as kin
+from swingfree import Excavator
+from swingfree import kinematics as kin
 from swingfree.dynamics import build_symbolic
 
 from .conftest import random_state

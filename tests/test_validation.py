@@ -1,6 +1,5 @@
 import math
 
-
 from swingfree import Excavator
 from swingfree.simulate import simulate
 from swingfree.validation import torque_comparison

@@ -32,7 +32,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .errors import SwingfreeError
+from ..errors import SwingfreeError
 
 #: compiler flags of the derivative libraries
 CFLAGS = ("-O1", "-fPIC", "-shared")

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SwingfreeError
-from .trajectories import Quintic
+from ..errors import SwingfreeError
+from ..trajectories import Quintic
 
 SHAPERS = ("ZV", "ZVD", "EI")
 

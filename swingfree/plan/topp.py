@@ -25,34 +25,46 @@ from __future__ import annotations
 
 import itertools
 import logging
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import toppra
 import toppra.algorithm
 import toppra.constraint
 
-from . import kinematics as kin
-from .errors import SwingfreeError
-from .model import Excavator
-from .trajectories import SampledTrajectory
+from .. import kinematics as kin
+from ..errors import SwingfreeError
+from ..model import Excavator
+from ..trajectories import SampledTrajectory
+from .result import PlanStatus
+from .settings import Limits
 
-logging.getLogger("toppra").setLevel(logging.ERROR)
+# toppra logs through the standard logging module; the caller decides what to show
+logging.getLogger("toppra").addHandler(logging.NullHandler())
+
+#: the stability floor of TOPP-RA when a problem names none
+DEFAULT_FLOOR = 1.15
 
 
-class ToppError(SwingfreeError, RuntimeError):
-    """toppra could not parametrise the path; the message names the grid point and the constraint."""
+class ToppError(SwingfreeError, ValueError):
+    """A TOPP-RA setting that cannot be used (e.g. a floor below 1 for the linear form)."""
 
 
 @dataclass(frozen=True)
-class ToppLimits:
-    """Joint-space limits for TOPP-RA."""
+class ToppSettings:
+    """What TOPP-RA is given beside the shared ``Limits`` (of which it uses the joint limits)."""
 
-    joint_speed: float = 0.8                      #: |theta2..4_d| [rad/s]
-    joint_accel: float = 1.0                      #: |theta2..4_dd| [rad/s^2]
-    torque: tuple = (1.5e6, 6.0e5, 2.0e5)         #: |tau2|, |tau3|, |tau4| [N m]
-    u_min: float | None = 1.15                    #: stability floor (None: none)
-    gridpoints: int = 201                         #: path grid
+    limits: Limits = field(default_factory=Limits)  #: joint speed, joint acceleration, torque
+    u_min: float | None = DEFAULT_FLOOR             #: stability floor on the rigid model, >= 1 (None: none)
+    gridpoints: int = 201                           #: path grid points
+
+    def __post_init__(self):
+        if self.u_min is not None and not (isinstance(self.u_min, (int, float)) and self.u_min >= 1.0):
+            raise ToppError(f"ToppSettings.u_min = {self.u_min!r}: the linear form of the floor needs u_min >= 1 "
+                            "(or None)")
+        if not (isinstance(self.gridpoints, int) and self.gridpoints >= 3):
+            raise ToppError(f"ToppSettings.gridpoints = {self.gridpoints!r}: expected a whole number >= 3")
 
 
 class IKPath(toppra.interpolator.AbstractGeometricPath):
@@ -120,19 +132,28 @@ def stability_rows(u_min: float) -> np.ndarray:
     return -np.array(list(itertools.product((1.0, u_min), repeat=5)))
 
 
-@dataclass
+@dataclass(frozen=True)
 class ToppResult:
-    """A TOPP-RA profile as a joint trajectory, with its duration and end-acceleration jumps."""
+    """A TOPP-RA profile as a joint trajectory, or why there is none."""
 
-    trajectory: SampledTrajectory  #: joints on a 200 Hz grid, holding still afterwards
-    t_f: float                     #: duration [s]
-    accel_jump: dict               #: max |theta_dd| at t = 0 and t_f [rad/s^2]
-    mode: str                      #: "time-optimal" or "fixed-duration"
-    wall_time: float               #: planning wall time [s]
+    status: PlanStatus                       #: SUCCESS or INFEASIBLE
+    message: str                             #: what happened; on failure the height and the binding constraints
+    suggestion: str                          #: what to relax ("" on success)
+    mode: str                                #: "time-optimal" or "fixed-duration"
+    wall_time: float                         #: planning wall time [s]
+    trajectory: SampledTrajectory | None = None  #: joints on a 200 Hz grid, holding still afterwards
+    t_f: float = float("nan")                #: duration [s]
+    accel_jump: tuple = (float("nan"), float("nan"))  #: max |theta_dd| at t = 0 and at t_f [rad/s^2]
+    binding: tuple = ()                      #: constraints infeasible alone at the failing grid point
+
+    @property
+    def success(self) -> bool:
+        return self.status is PlanStatus.SUCCESS
 
 
-def _constraints(model: Excavator, phi: float, lim: ToppLimits, which=None):
+def _constraints(model: Excavator, phi: float, st: ToppSettings, which=None):
     arm = RigidArm(model, phi)
+    lim = st.limits
     v = np.tile([-lim.joint_speed, lim.joint_speed], (3, 1))
     a = np.tile([-lim.joint_accel, lim.joint_accel], (3, 1))
     tau = np.column_stack([-np.asarray(lim.torque), np.asarray(lim.torque)])
@@ -141,8 +162,8 @@ def _constraints(model: Excavator, phi: float, lim: ToppLimits, which=None):
         "joint acceleration": toppra.constraint.JointAccelerationConstraint(a),
         "torque": toppra.constraint.JointTorqueConstraint(arm.torques, tau, np.zeros(3)),
     }
-    if lim.u_min is not None:
-        f = stability_rows(lim.u_min)
+    if st.u_min is not None:
+        f = stability_rows(st.u_min)
         cons["stability floor"] = toppra.constraint.SecondOrderConstraint(
             arm.moments, lambda q: f, lambda q: np.zeros(f.shape[0]), dof=3)
     if which is not None:
@@ -151,43 +172,37 @@ def _constraints(model: Excavator, phi: float, lim: ToppLimits, which=None):
 
 
 def plan_topp(model: Excavator, x_h: float, y_s: float, y_f: float, phi: float,
-              limits: ToppLimits | None = None, duration: float | None = None) -> ToppResult:
+              settings: ToppSettings | None = None, duration: float | None = None) -> ToppResult:
     """Parametrise the paper's path: time-optimal, or with the given ``duration`` [s] (TOPPRAsd).
 
-    Raises
-    ------
-    ToppError
-        Naming the height y_H of the first grid point where no feasible path
-        velocity exists and the constraints that are infeasible alone there.
+    No feasible parametrisation is a result with status INFEASIBLE whose message
+    names the height y_H of the first grid point where no feasible path velocity
+    exists and the constraints that are infeasible alone there.
     """
-    import time
-
-    lim = limits or ToppLimits()
+    st = settings or ToppSettings()
     path = IKPath(model, x_h, y_s, y_f, phi)
-    grid = np.linspace(0.0, 1.0, lim.gridpoints)
-    cons = _constraints(model, phi, lim)
+    grid = np.linspace(0.0, 1.0, st.gridpoints)
+    cons = _constraints(model, phi, st)
+    mode = "time-optimal" if duration is None else "fixed-duration"
     t = time.perf_counter()
-    if duration is None:
-        algo = toppra.algorithm.TOPPRA(list(cons.values()), path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
-    else:
-        algo = toppra.algorithm.TOPPRAsd(list(cons.values()), path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+    kind = toppra.algorithm.TOPPRA if duration is None else toppra.algorithm.TOPPRAsd
+    algo = kind(list(cons.values()), path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+    if duration is not None:
         algo.set_desired_duration(float(duration))
     traj = algo.compute_trajectory(0.0, 0.0)
     wall = time.perf_counter() - t
     if traj is None:
-        raise _diagnose(model, path, grid, phi, lim, algo, duration)
+        return _diagnose(model, path, grid, phi, st, algo, duration, mode, wall)
     t_f = float(traj.duration)
     ts = np.linspace(0.0, t_f, max(int(t_f * 200.0), 50) + 1)
     q, qd, qdd = traj(ts), traj(ts, 1), traj(ts, 2)
     qd[[0, -1]] = 0.0
-    return ToppResult(
-        trajectory=SampledTrajectory(ts, q, qd, qdd), t_f=t_f,
-        accel_jump={"start": float(np.abs(qdd[0]).max()), "end": float(np.abs(qdd[-1]).max())},
-        mode="time-optimal" if duration is None else "fixed-duration", wall_time=wall,
-    )
+    return ToppResult(PlanStatus.SUCCESS, f"{mode} profile of {t_f:.3f} s", "", mode, wall,
+                      SampledTrajectory(ts, q, qd, qdd), t_f,
+                      (float(np.abs(qdd[0]).max()), float(np.abs(qdd[-1]).max())))
 
 
-def _diagnose(model, path, grid, phi, lim, algo, duration) -> ToppError:
+def _diagnose(model, path, grid, phi, st, algo, duration, mode, wall) -> ToppResult:
     what = f"a duration of {duration} s" if duration is not None else "a time-optimal profile"
     try:
         k = algo.problem_data.K
@@ -197,10 +212,14 @@ def _diagnose(model, path, grid, phi, lim, algo, duration) -> ToppError:
         i = 0
     y = float(path.height(grid[i]))
     binding = []
-    for name in _constraints(model, phi, lim):
-        alone = toppra.algorithm.TOPPRA(list(_constraints(model, phi, lim, {name}).values()), path, gridpoints=grid)
+    for name in _constraints(model, phi, st):
+        alone = toppra.algorithm.TOPPRA(list(_constraints(model, phi, st, {name}).values()), path, gridpoints=grid)
         if alone.compute_trajectory(0.0, 0.0) is None:
             binding.append(name)
     names = ", ".join(binding) or "the combination of the constraints"
-    return ToppError(f"TOPP-RA found no feasible parametrisation for {what}: infeasible at y_H = {y:.3f} m "
-                     f"(grid point {i}); binding: {names}")
+    hint = {"stability floor": "lower u_min", "torque": "raise Limits.torque",
+            "joint speed": "raise Limits.joint_speed", "joint acceleration": "raise Limits.joint_accel"}
+    suggestion = " or ".join(hint[b] for b in binding) if binding else "lengthen the duration or relax the limits"
+    return ToppResult(PlanStatus.INFEASIBLE, f"TOPP-RA found no feasible parametrisation for {what}: infeasible at "
+                      f"y_H = {y:.3f} m (grid point {i}); binding: {names}", suggestion, mode, wall,
+                      binding=tuple(binding))

@@ -1,0 +1,275 @@
+"""Swing-free, tip-safe motion planning by direct collocation on the full 6-DOF model.
+
+Problem, transcription and solution are separate, as in rockit:
+
+- ``PlanRequest`` (``request``) says what is wanted: start state, end pose,
+  duration, path mode, floor; ``PlanRequest.from_problem`` reads a scenario.
+- ``Transcription`` (``transcription``) is the NLP: collocation blocks and one
+  index layout, built once per machine geometry and ``PlannerSettings``.
+- ``Planner.plan(request) -> PlanResult`` solves it, and ``verify`` re-simulates
+  the plan on the unilateral model before it is called a success.
+
+The objective is lexicographic in spirit:
+
+1. maximise z, the minimum of u_s^dyn (M_res - z M_ov >= 0 at every collocation
+   point, with a smooth max splitting each body's moment), capped at the
+   *stability ceiling* (u_s at rest in the end pose, which no motion can beat);
+2. minimise the swing: the mean of psi^2 + (psi_d / omega)^2, psi the sling
+   angle from the vertical, omega = sqrt(g / L);
+3. a small jerk term.
+
+The end requires the whole machine at rest in equilibrium (task rates zero,
+passive rates and accelerations zero), so no residual swing or rocking is left.
+The payload mass, sling length, k and b, 1/N, the weights and the limits are
+NLP parameters (``rows.ParameterLayout``), and the start state, end pose,
+duration, mode widths and floor enter through bounds, so re-planning never
+rebuilds. The exact derivatives are taken per interval and compiled to C once
+per machine geometry and degree (``stagenlp``).
+
+Robust plans (``PlannerSettings.robust_sling``): every extra sling length is a
+copy of the passive dynamics sharing the actuated motion, z and the end at
+rest, so one motion leaves no swing on each of them; each is re-simulated.
+
+A ``Planner`` keeps no state between plans: ``replan(previous, state, t_now)``
+takes the plan it continues, so callers sharing a planner never cross.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import casadi as ca
+import numpy as np
+
+from .. import kinematics as kin
+from ..errors import SwingfreeError
+from ..model import SCENARIO_PARAMS, Excavator
+from ..params import ExcavatorParams
+from ..simulate import initial_state
+from .guess import initial_guess
+from .request import PlanRequest
+from .result import PlanResult, PlanStatus, PlanTrajectory, Prediction, SolverStats
+from .rows import CONSTANTS, constant_values
+from .settings import PlannerSettings
+from .stagenlp import build_nlp, compiler_available
+from .transcription import NU, NX, Transcription
+from .verify import SOLVED, Verdict, binding, check_return_status, classify_failure, verify
+
+
+class Planner:
+    """Builds the collocation NLP once for a model geometry and settings, then plans and re-plans.
+
+    Parameters
+    ----------
+    model : Excavator
+        The machine; its scenario parameters (payload mass, sling length, k, b)
+        are NLP parameters, so one planner serves every payload.
+    settings : PlannerSettings
+    """
+
+    def __init__(self, model: Excavator, settings: PlannerSettings | None = None):
+        self.model = model
+        self.settings = settings or PlannerSettings()
+        t = time.perf_counter()
+        tr = self.settings.transcription
+        self.transcription = Transcription.build(model, tr.N, tr.degree, tr.scheme, tr.smoothing,
+                                                 self.settings.robust_sling)
+        compiled = self.settings.solver.compiled
+        self.compiled = bool(compiler_available() if compiled is None else compiled)
+        self._solvers = {}
+        # compile (or load) the derivatives now, so that the first plan does not pay for it
+        self._solver_for(np.ones(self.transcription.layout.row_kind.size, dtype=bool))
+        self.build_time = time.perf_counter() - t
+        qa, qad = ca.SX.sym("qa", 3), ca.SX.sym("qad", 3)
+        jac = ca.jacobian(ca.vertcat(*kin.task_pose(model.params, qa, kin.CA)), qa)
+        self._task_rates = ca.Function("task_rates", [qa, qad], [jac, ca.jtimes(jac @ qad, qa, qad)])
+
+    # ------------------------------------------------------------------ API
+    def ceiling(self, req: PlanRequest, model: Excavator | None = None) -> float:
+        """Stability ceiling: u_s at rest in the end pose (and the start, when it starts at rest)."""
+        m = model or self.model
+        at_rest = req.x0 is None and req.initial_swing == 0 and req.initial_swing_rate == 0
+        values = []
+        for pose in [req.end_pose] + ([req.start_pose] if at_rest else []):
+            q = m.equilibrium(m.inverse_kinematics(*pose))
+            values.append(m.stability(q, np.zeros(6), np.zeros(6)))
+        return float(min(values))
+
+    def start_state(self, req: PlanRequest, model: Excavator | None = None) -> np.ndarray:
+        """Start state (15,): the request's measured x0, or rest at the start pose with its swing."""
+        if req.x0 is not None:
+            return np.asarray(req.x0, dtype=float)
+        m = model or self.model
+        qa0 = m.inverse_kinematics(*req.start_pose)
+        xp0 = initial_state(m, qa0, req.initial_swing, req.initial_swing_rate)
+        return np.concatenate([req.start_pose, np.zeros(6), xp0])
+
+    def plan(self, request, model: Excavator | None = None, previous: PlanResult | None = None,
+             t0: float = 0.0) -> PlanResult:
+        """Plan a motion for ``request`` (a PlanRequest or a problem) on ``model`` (default: the planner's).
+
+        The payload mass, sling length, k and b are taken from ``model``; it must
+        share the planner model's geometry. ``previous`` warm-starts the solve
+        from a plan, from its time ``t0`` [s] on.
+        """
+        if not isinstance(request, PlanRequest):
+            model = model or request.model
+            request = PlanRequest.from_problem(request)
+        model = model or self.model
+        self._check_geometry(model)
+        if request.free_time and request.u_min is None:
+            raise SwingfreeError("a free-time plan needs a stability floor: set u_min (CLI --u-min or [plan] u_min)")
+        for pose, what in ((request.start_pose, "start"), (request.end_pose, "end")):
+            try:
+                model.inverse_kinematics(*pose)
+            except SwingfreeError as exc:
+                raise type(exc)(f"{what} pose: {exc}") from exc
+        x0 = self.start_state(request, model)
+        ceiling = self.ceiling(request, model)
+        if request.u_min is not None and request.u_min > ceiling:
+            return self._unreachable_floor(request, ceiling, t0, model)
+        return self._solve(request, model, x0, ceiling, previous, t0)
+
+    def replan(self, previous: PlanResult, state, t_now: float, request: PlanRequest | None = None) -> PlanResult:
+        """Re-plan from a measured ``state`` at time ``t_now`` [s] of ``previous``, to the same end.
+
+        ``state`` is the 15-vector [p, p_d, p_dd, xp] (see ``state_from_joints``).
+        The remaining duration is the previous plan's end time minus ``t_now``;
+        the solve is warm-started from it. ``request`` replaces its request
+        (e.g. a new floor); the planner keeps nothing between calls.
+        """
+        if previous is None:
+            raise SwingfreeError("replan needs the plan it continues (previous); call plan() first")
+        t_end = previous.t0 + previous.t_f
+        if t_end - t_now <= 0.1:
+            raise SwingfreeError(f"nothing left to re-plan: t_now = {t_now:.3f} s is within 0.1 s of the plan's "
+                                 f"end {t_end:.3f} s or past it")
+        state = np.asarray(state, dtype=float)
+        req = PlanRequest(**{**vars(request or previous.request), "x0": tuple(state), "t_f": t_end - t_now,
+                             "start_pose": tuple(state[:3])})
+        model = previous.model if previous.model is not None else self.model
+        return self.plan(req, model=model, previous=previous, t0=t_now)
+
+    def state_from_joints(self, qa, qad, qadd, xp) -> np.ndarray:
+        """Planner state (15,) from measured actuated joints (q, q_d, q_dd) and passive state xp (6,)."""
+        qa, qad, qadd = (np.asarray(v, float) for v in (qa, qad, qadd))
+        p = kin.task_pose(self.model.params, qa)
+        j, jdq = (np.asarray(v) for v in self._task_rates(qa, qad))
+        return np.concatenate([np.array(p, float), j @ qad, j @ qadd + jdq.ravel(), np.asarray(xp, float)])
+
+    # ------------------------------------------------------------------ internals
+    def _solve(self, req, model, x0, ceiling, previous, t0) -> PlanResult:
+        tr, lay = self.transcription, self.transcription.layout
+        b = tr.bounds(req, self.settings.limits, x0, ceiling)
+        guess = initial_guess(model, tr.collocation.tau, lay.n, req.t_f, x0, b["end"], previous, t0)
+        w0 = np.clip(lay.pack(**guess), b["lbx"], b["ubx"])
+        pvec = tr.params.values(**dict(zip(SCENARIO_PARAMS, model.scenario_values)),
+                                free_time=1.0 if req.free_time else 0.0, inv_n=1.0 / lay.n,
+                                **constant_values(self.settings.weights, self.settings.limits),
+                                sling_errors=tr.errors[1:])
+        keep = b["keep"]
+        _check_bounds(b, keep)
+        solver = self._solver_for(keep)
+        t = time.perf_counter()
+        sol = solver(x0=w0, lbx=b["lbx"], ubx=b["ubx"], lbg=b["lbg"][keep], ubg=b["ubg"][keep], p=pvec)
+        solve_time = time.perf_counter() - t
+        stats = solver.stats()
+        ret = stats.get("return_status", "")
+        check_return_status(ret, self.settings.solver.linear_solver)
+        w = np.asarray(sol["x"]).ravel()
+        fixed = b["lbx"] == b["ubx"]
+        w[fixed] = b["lbx"][fixed]  # IPOPT may relax fixed bounds by ~1e-8; the start and end are exact
+        g = np.zeros(keep.size)
+        g[keep] = np.asarray(sol["g"]).ravel()
+        lbg, ubg = np.where(keep, b["lbg"], -np.inf), np.where(keep, b["ubg"], np.inf)
+        violation = np.maximum(lbg - g, 0) + np.maximum(g - ubg, 0)
+        solution = lay.unpack(w)
+        stats_ = SolverStats(ret, int(stats.get("iter_count", -1)), self.build_time, solve_time,
+                             "compiled" if self.compiled else "interpreted")
+        traj = PlanTrajectory(t0, solution["t_f"], solution["xs"], solution["us"], model.ik_rates)
+        predicted = self._prediction(solution, model.scenario_values, violation)
+        if ret in SOLVED:
+            verdict = verify(traj, model, req, predicted.min_us_dyn, tr.errors[1:], self.settings.verification)
+            predicted = Prediction(**{**vars(predicted), "resim_min_us_gap": verdict.gap})
+        else:
+            verdict = classify_failure(ret, stats_.iterations, binding(lay.row_kind, violation))
+        return self._result(verdict, req, t0, solution, ceiling, predicted, stats_, model)
+
+    def _prediction(self, solution, sp, violation) -> Prediction:
+        """u_s and the swing at the collocation points, and the largest row violations."""
+        tr = self.transcription
+        xc, ac, uc = tr.collocation_states(solution)
+        pts = tr.point.map(xc.shape[0])(xc.T, ac.T, uc.T, sp, solution["z"], self._constants())
+        dyn = tr.layout.row_kind < 0
+        return Prediction(min_us_dyn=float(np.min(np.asarray(pts[4]))),
+                          max_swing_deg=float(np.degrees(np.max(np.abs(np.asarray(pts[5]))))),
+                          max_defect=float(np.max(violation[dyn])),
+                          max_path_violation=float(np.max(violation[~dyn])))
+
+    def _constants(self) -> np.ndarray:
+        """The constants part of the NLP parameters (``rows.CONSTANTS``)."""
+        values = constant_values(self.settings.weights, self.settings.limits)
+        return np.array([values[name] for name in CONSTANTS])
+
+    def _result(self, verdict: Verdict, req, t0, solution, ceiling, predicted, stats, model) -> PlanResult:
+        return PlanResult(status=verdict.status, message=verdict.message, suggestion=verdict.suggestion,
+                          binding=verdict.binding, request=req, t0=t0, t_f=solution["t_f"], xs=solution["xs"],
+                          us=solution["us"], z=solution["z"], ceiling=ceiling, predicted=predicted, solver=stats,
+                          ik_rates=model.ik_rates, model=model, resim=verdict.resim, resim_summary=verdict.summary,
+                          robust=verdict.robust)
+
+    def _unreachable_floor(self, req, ceiling, t0, model) -> PlanResult:
+        n = self.transcription.layout.n
+        verdict = Verdict(PlanStatus.INFEASIBLE,
+                          f"the floor u_min = {req.u_min} is above the stability ceiling {ceiling:.4f} "
+                          "(u_s at rest in the end pose): no motion can hold it",
+                          f"lower u_min below {ceiling:.4f}, or choose an end pose closer to the machine", "stability")
+        solution = {"t_f": req.t_f, "xs": np.zeros((n + 1, NX)), "us": np.zeros((n, NU)), "z": float("nan")}
+        return self._result(verdict, req, t0, solution, ceiling, Prediction(), SolverStats(build_time=self.build_time),
+                            model)
+
+    def _check_geometry(self, model: Excavator):
+        a, b = model.params, self.model.params
+        diff = [k for k in a.names() if k not in SCENARIO_PARAMS and getattr(a, k) != getattr(b, k)]
+        if diff:
+            raise SwingfreeError(f"the planner was built for another machine geometry (differs in {diff}); "
+                                 "build a Planner for this model")
+
+    def _solver_for(self, keep: np.ndarray):
+        """The IPOPT solver of the NLP whose constraint rows are ``keep``; built once per row set."""
+        key = keep.tobytes()
+        if key not in self._solvers:
+            tr = self.transcription
+            nlp, derivs, self.library = build_nlp(list(tr.blocks), tr.layout.nw, tr.params.size, keep,
+                                                  compiled=self.compiled)
+            options = {"print_time": False, "calc_lam_p": False, "no_nlp_grad": True,
+                       # the bounds are checked in _check_bounds; CasADi's own check counts the fixed variables
+                       # as equality constraints and warns "NLP is overconstrained" on every solve
+                       "inputs_check": False, **self.settings.solver.ipopt_options(), **derivs}
+            self._solvers[key] = ca.nlpsol("swingfree_ocp", self.settings.solver.solver, nlp, options)
+        return self._solvers[key]
+
+
+def _check_bounds(b: dict, keep: np.ndarray) -> None:
+    """Well-posed bounds (what CasADi's disabled input check would have asserted)."""
+    bad_x = ~(b["lbx"] <= b["ubx"]) | (b["lbx"] == np.inf) | (b["ubx"] == -np.inf)
+    bad_g = ~(b["lbg"][keep] <= b["ubg"][keep])
+    if bad_x.any() or bad_g.any():
+        raise SwingfreeError(f"ill-posed plan request: {int(bad_x.sum())} variable and {int(bad_g.sum())} row "
+                             "bounds have lower > upper (check the poses, the floor and the duration bounds)")
+
+
+@functools.lru_cache(maxsize=8)
+def _planner_for(geometry: ExcavatorParams, settings: PlannerSettings) -> Planner:
+    return Planner(Excavator.from_params(geometry), settings)
+
+
+def planner_for(model: Excavator, settings: PlannerSettings | None = None) -> Planner:
+    """A planner for ``model``'s geometry, built once per geometry and settings in this process.
+
+    Planners keep no state between plans, so sharing one is safe (within one thread:
+    CasADi solvers are not thread-safe).
+    """
+    geometry = model.params.replace(**{k: getattr(ExcavatorParams.paper(), k) for k in SCENARIO_PARAMS})
+    return _planner_for(geometry, settings or PlannerSettings())
