@@ -34,16 +34,22 @@ def test_line_plan_reaches_the_ceiling_without_swing(line_plan):
     plan = line_plan
     assert plan.status is PlanStatus.SUCCESS, plan.message
     s = plan.resim_summary
-    assert s["min_us_dyn"] >= 0.995 * plan.ceiling
-    assert s["residual_swing_deg"] <= 0.05
-    assert s["liftoff_intervals"] == ()
-    assert plan.z <= plan.ceiling + 1e-9
+    # the floor z sits at the ceiling (IPOPT's constr_viol_tol 1e-6 on the scaled z), and the re-simulated
+    # minimum within 3e-4 of it (measured: 1.2e-4 relative at N = 60; the README's 0.01 % is at N = 80)
+    assert plan.z == pytest.approx(plan.ceiling, abs=1e-5)
+    assert s.min_us_dyn >= (1 - 3e-4) * plan.ceiling
+    assert s.residual_swing_deg <= 0.01  # measured 0.0001 deg
+    assert s.liftoff_intervals == ()
 
 
 def test_prediction_agrees_with_resimulation(line_plan):
-    assert line_plan.predicted.max_defect < 1e-5
-    assert line_plan.predicted.max_path_violation < 1e-6
-    assert abs(line_plan.predicted.min_us_dyn - line_plan.resim_summary["min_us_dyn"]) <= 0.005
+    """The collocation's own account against the independent re-simulation on the unilateral model:
+    defects at IPOPT's constr_viol_tol, min u_s within 5e-4 (measured 1.7e-4), the largest swing within
+    0.05 deg (collocation points against the 200 Hz re-simulation)."""
+    pred, s = line_plan.predicted, line_plan.resim_summary
+    assert pred.max_defect < 1e-6 and pred.max_path_violation < 1e-6
+    assert abs(pred.min_us_dyn - s.min_us_dyn) < 5e-4
+    assert abs(pred.max_swing_deg - s.max_swing_deg) < 0.05
 
 
 def test_plan_beats_the_quintic(fig5a, line_plan):
