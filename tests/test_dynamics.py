@@ -75,12 +75,31 @@ def test_equilibrium_has_zero_generalized_force(model):
 
 
 def test_simulation_from_equilibrium_stays_at_rest(model):
+    """Started at model.equilibrium with the arm held, every passive coordinate stays put.
+
+    Two sources of drift, each bounded from what sets it:
+    - the integrator: the deviation (largest in s, 1.9e-10 m, and at mid-step samples of the
+      dense output: it vanishes at the step ends) measured 1.5 times DOP853's per-step
+      allowance atol + rtol |q|; allowed 5 times;
+    - the root finder: Excavator.equilibrium accepts a residual force of 1e-9 of the weight W,
+      which displaces the rest state by up to 1e-9 W / K (K the stiffness of the coordinate:
+      2k for the heave, k (xA^2 + xB^2) for the pitch, m5 g L6x for the pendulum), and a
+      start that far off oscillates within twice that. Measured residual here: 1e-16 of W.
+    """
     qa = model.inverse_kinematics(4.0, 0.0, math.pi)
     hold = TaskSpaceTrajectory(model.ik_rates, 4.0, Quintic(0.0, 0.0, 1.0), math.pi)
-    r = simulate(model, hold, 5.0)
+    settings = SimulationSettings()
+    r = simulate(model, hold, 5.0, settings=settings)
     q_eq = model.equilibrium(qa)
-    assert np.abs(r.q - q_eq).max() < 1e-9
-    assert np.abs(r.swing).max() < 1e-9
+    p = model.params
+    weight = p.g * (p.m1 + p.m2 + p.m3 + p.m4 + p.m5)
+    stiffness = {0: p.k * (p.xA**2 + p.xB**2), 4: p.m5 * p.g * p.L6x, 5: 2 * p.k}
+    tol = {i: 5 * (settings.atol + settings.rtol * abs(q_eq[i])) + 2 * 1e-9 * weight / k_i
+           for i, k_i in stiffness.items()}  # theta1 6.1e-10 rad, theta5 1.6e-8 rad, s 6.7e-10 m
+    for i in stiffness:
+        assert np.abs(r.q[:, i] - q_eq[i]).max() < tol[i], kin.Q_NAMES[i]
+    assert np.all(r.q[:, 1:4] == q_eq[1:4])  # the arm is held exactly
+    assert np.abs(r.swing).max() < tol[0] + tol[4]  # the sling's angle from the vertical is theta1 + theta5 + ...
 
 
 def test_passive_actuated_split_reproduces_equation_15(model):

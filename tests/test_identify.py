@@ -38,18 +38,44 @@ def test_accelerometer_equation_19_recovers_the_heave():
     assert fit.r2 > 0.999999
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_end_to_end_recovery_with_paper_like_noise(tmp_path, seed):
+# Spread of the estimator with noise giving R^2 ~ 0.97, from the 20 seeds of scripts/bench_identify.py
+# (results/bench/identify.json): relative errors of k with std 0.60 % (max 1.10 %), of b with std
+# 2.32 % (max 5.04 %); R^2 between 0.9685 and 0.9735. Seeds 0-2 give k 0.16-0.64 %, b 0.9-2.5 %.
+K_STD, B_STD, N_BENCH = 0.0060, 0.0232, 20
+
+
+def _noisy_decay(seed):
     ts, ax, ay = ident.simulate_decay(4.61e6, 45098.0, **GEO)
     sigma = ident.noise_for_r2(ts, ax, ay, GEO["x_m"], GEO["y_m"], 0.97)
-    ts, ax, ay = ident.simulate_decay(4.61e6, 45098.0, **GEO, noise=sigma, seed=seed)
+    return ident.simulate_decay(4.61e6, 45098.0, **GEO, noise=sigma, seed=seed)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_end_to_end_recovery_with_paper_like_noise(tmp_path, seed):
+    ts, ax, ay = _noisy_decay(seed)
     path = tmp_path / "decay.csv"
     write_csv(path, {"t": ts, "a_x": ax, "a_y": ay})
     ts2, ax2, ay2 = ident.read_accelerometer_csv(path)
     res = ident.identify(ts2, ax2, ay2, **GEO)
-    assert res.fit.r2 == pytest.approx(0.97, abs=0.01)
-    assert res.k == pytest.approx(4.61e6, rel=0.03)
-    assert res.b == pytest.approx(45098.0, rel=0.08)
+    assert res.fit.r2 == pytest.approx(0.97, abs=0.005)   # bench range 0.9685-0.9735
+    assert res.k == pytest.approx(4.61e6, rel=3 * K_STD)   # 3 standard deviations: 1.8 %
+    assert res.b == pytest.approx(45098.0, rel=3 * B_STD)  # 7.0 %
+
+
+def test_noisy_identification_is_unbiased_over_the_bench_seeds():
+    """Mean error over the benchmark's 20 seeds within 3 standard errors (k 0.40 %, b 1.56 %), spread as measured.
+
+    One seed cannot see a bias smaller than the noise; 20 can: a 1 % bias of k or 2 % of b fails.
+    Measured: mean errors +0.06 % (k) and +0.92 % (b).
+    """
+    errors = []
+    for seed in range(N_BENCH):
+        res = ident.identify(*_noisy_decay(seed), **GEO)
+        errors.append((res.k / 4.61e6 - 1, res.b / 45098.0 - 1))
+    ek, eb = np.array(errors).T
+    assert abs(ek.mean()) < 3 * K_STD / np.sqrt(N_BENCH)
+    assert abs(eb.mean()) < 3 * B_STD / np.sqrt(N_BENCH)
+    assert ek.std(ddof=1) < 1.5 * K_STD and eb.std(ddof=1) < 1.5 * B_STD
 
 
 def test_fit_does_not_need_a_good_start():
