@@ -113,7 +113,8 @@ def test_release_and_engage_without_liftoff():
 
     At rtol 1e-12: with the default 1e-9 the integrator steps over this 13 ms excursion of the
     gap and the support pulls the ground (up to 0.4 kN) with no event at all, or misses the engage
-    and lets A sink through the ground (see the issue notes); here the contact logic itself is tested.
+    and lets A sink through the ground (a simulator bug, reported on issue #13); here the contact
+    logic itself is tested.
     """
     model = Excavator.paper()
     qa = model.inverse_kinematics(4.0, 0.0, math.pi)
