@@ -171,7 +171,8 @@ def test_findings_rows_print_the_pinned_numbers(reproduced):
     assert list(rows) == ["5a", "5b", "5", "6", "7", "8", "9", "10", "-"]
     p5a, p5b, p6, p7, p8 = (PINS[k] for k in ("paper_fig5a", "paper_fig5b", "paper_fig6", "paper_fig7", "paper_fig8"))
 
-    rest, us, ust = _numbers(r"at rest ([+-][\d.]+)% \(tilt\); min u_s\^dyn ([\d.]+) vs min u_s\^st ([\d.]+)", rows["5a"])
+    rest, us, ust = _numbers(r"at rest ([+-][\d.]+)% \(tilt\); min u_s\^dyn ([\d.]+) vs min u_s\^st ([\d.]+)",
+                             rows["5a"])
     _agrees(rest, EXTRA["rest_gap_5a_pct"], TOL_PCT)
     _agrees(us, p5a["min_us"], TOL_US)
     _agrees(ust, p5a["min_us_static"], TOL_US)
@@ -182,7 +183,8 @@ def test_findings_rows_print_the_pinned_numbers(reproduced):
     _agrees(worst, EXTRA["worst_upper_5b_pct"], TOL_PCT)
     _agrees(us, p5b["min_us"], TOL_US)
 
-    top, low, y = _numbers(r"u_s\^st ([\d.]+) at y_H = 4 m, ([\d.]+) at its minimum \(y_H = ([+-]?[\d.]+) m\)", rows["5"])
+    top, low, y = _numbers(r"u_s\^st ([\d.]+) at y_H = 4 m, ([\d.]+) at its minimum \(y_H = ([+-]?[\d.]+) m\)",
+                           rows["5"])
     _agrees(top, EXTRA["us_static_top"], TOL_US)
     _agrees(low, p5a["min_us_static"], TOL_US)
     _agrees(y, EXTRA["y_static_min"], 0.0)
@@ -205,7 +207,8 @@ def test_findings_rows_print_the_pinned_numbers(reproduced):
 
     taut, before, us, t_us, dy, lift, end, over = _numbers(
         r"3500 kg: sling taut at ([\d.]+) s; u_s\^dyn ([\d.]+) before, min ([\d.]+) at ([\d.]+) s; A lifts ([\d.]+) mm "
-        r"for ([\d.]+) s; recovers \(dy_A ([+-]?[\d.]+) mm at the end\); with 4300 kg the machine overturns at ([\d.]+) s",
+        r"for ([\d.]+) s; recovers \(dy_A ([+-]?[\d.]+) mm at the end\); "
+        r"with 4300 kg the machine overturns at ([\d.]+) s",
         rows["8"])
     _agrees(taut, EXTRA["t_taut_8"], TOL_T_EVENT)
     _agrees(before, EXTRA["us_before_taut_8"], TOL_US)

@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swingfree import Excavator, load_problem, metrics
 from swingfree import kinematics as kin
-from swingfree import load_problem, metrics
 from swingfree.cli import main
 from swingfree.errors import SimulationError
 from swingfree.problem import problem_from_dict
-from swingfree import Excavator
 from swingfree.simulate import SimulationSettings, simulate
 from swingfree.trajectories import Quintic, TaskSpaceTrajectory
 

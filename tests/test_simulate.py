@@ -49,7 +49,8 @@ def test_liftoff_events_are_located_on_dy_zero(fig7):
 def test_result_converges_with_tolerance(heavy_model):
     tr = paper_trajectory(heavy_model)
     a = simulate(heavy_model, tr, 17.0, initial_swing=math.radians(-7.0))
-    b = simulate(heavy_model, tr, 17.0, initial_swing=math.radians(-7.0), settings=SimulationSettings(rtol=1e-11, atol=1e-12))
+    fine = SimulationSettings(rtol=1e-11, atol=1e-12)
+    b = simulate(heavy_model, tr, 17.0, initial_swing=math.radians(-7.0), settings=fine)
     assert abs(a.us_dyn.min() - b.us_dyn.min()) < 1e-6
     assert np.abs(a.dy - b.dy).max() < 1e-6
 

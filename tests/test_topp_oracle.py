@@ -2,7 +2,7 @@
 
 (a) Durations against optima known in closed form:
     - a straight joint-space line with only a speed and an acceleration limit
-      (bang-coast-bang), solved by toppra as ``swingfree.topp.plan_topp`` calls it
+      (bang-coast-bang), solved by toppra as ``swingfree.plan.topp.plan_topp`` calls it
       (``TOPPRA``, ``ParametrizeConstAccel``, the grid of ``ToppLimits``);
     - ``plan_topp`` itself on the paper's path with only the joint speed binding:
       the optimum is the speed-limit curve, sdot(s) = v / max_i |dtheta_i/ds|.
@@ -12,6 +12,7 @@
 """
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,31 @@ import toppra.constraint
 import toppra.interpolator
 
 from swingfree import load_problem
-from swingfree.topp import RigidArm, ToppLimits, plan_topp
+from swingfree.plan.settings import Limits
+from swingfree.plan.topp import RigidArm, ToppSettings
+from swingfree.plan.topp import plan_topp as _plan_topp
+
+
+@dataclass(frozen=True)
+class ToppLimits:
+    """The limits these tests vary, in one flat object (the planner takes them as ``ToppSettings``)."""
+
+    joint_speed: float = 0.8                # [rad/s]
+    joint_accel: float = 1.0                # [rad/s^2]
+    torque: tuple = (1.5e6, 6.0e5, 2.0e5)   # [N m]
+    u_min: float | None = 1.15
+    gridpoints: int = 201
+
+    def settings(self) -> ToppSettings:
+        limits = Limits(joint_speed=self.joint_speed, joint_accel=self.joint_accel, torque=self.torque)
+        return ToppSettings(limits=limits, u_min=self.u_min, gridpoints=self.gridpoints)
+
+
+def plan_topp(model, x_h, y_s, y_f, phi, lim: ToppLimits, duration=None):
+    """``swingfree.plan.topp.plan_topp`` with these limits; it must find a profile."""
+    res = _plan_topp(model, x_h, y_s, y_f, phi, lim.settings(), duration)
+    assert res.success, res.message
+    return res
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -218,7 +243,7 @@ def _violated(r: dict, lim: ToppLimits) -> list[str]:
 @pytest.fixture(scope="module")
 def optimal_5a(fig5a):
     """Time-optimal TOPP profile of Fig. 5a with the limits `swingfree compare` uses (u_min from the problem)."""
-    lim = ToppLimits(u_min=fig5a.plan["u_min"])
+    lim = ToppLimits(u_min=fig5a.plan.u_min)
     return lim, plan_topp(fig5a.model, fig5a.x_h, fig5a.y_start, fig5a.y_end, fig5a.phi, lim)
 
 
@@ -239,7 +264,7 @@ def test_time_optimal_profile_rides_the_floor_and_the_joint_limits(fig5a, optima
 
 def test_torque_limit_binds_when_it_is_the_tightest(fig5a, optimal_5a):
     """tau2 limited to 3e5 N m (static need along the path: 2.68e5): active, respected, and it costs time."""
-    lim = ToppLimits(u_min=fig5a.plan["u_min"], torque=(3.0e5, 6.0e5, 2.0e5))
+    lim = ToppLimits(u_min=fig5a.plan.u_min, torque=(3.0e5, 6.0e5, 2.0e5))
     res = plan_topp(fig5a.model, fig5a.x_h, fig5a.y_start, fig5a.y_end, fig5a.phi, lim)
     r = _along(fig5a, res, lim)
     assert _violated(r, lim) == []
