@@ -43,6 +43,8 @@ def _cmd_simulate(args) -> int:
 
 
 def _print_summary(summary: dict) -> None:
+    if summary.get("overturned"):
+        print(f"OVERTURNED      the machine tipped over: the run stopped at t = {summary['t_end']:.2f} s")
     print(f"min u_s^dyn     {summary['min_us_dyn']:.4f} at t = {summary['t_min_us_dyn']:.2f} s")
     print(f"min u_s^st      {summary['min_us_static']:.4f}")
     print(f"residual swing  {summary['residual_swing_deg']:.3f} deg (max {summary['max_swing_deg']:.2f} deg)")

@@ -119,3 +119,13 @@ def test_plan_section_checks_robust_sling(tmp_path):
                    else text.replace("[plan]", "[plan]\nrobust_sling = [-0.2, 0.0]"))
     with pytest.raises(SwingfreeError, match="robust_sling"):
         load_problem(bad)
+
+
+def test_cli_says_when_the_machine_overturns(tmp_path, capsys):
+    """Fig. 8's rigid pick-up with 4300 kg tips the machine over (the paper findings say so at 4.77 s)."""
+    text = (ROOT / "problems/paper_fig8.toml").read_text().replace("mass = 3500.0", "mass = 4300.0")
+    path = tmp_path / "heavy.toml"
+    path.write_text(text)
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out")]) == 0
+    printed = capsys.readouterr().out
+    assert "OVERTURNED      the machine tipped over: the run stopped at t = 4.77 s" in printed

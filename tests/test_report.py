@@ -27,3 +27,15 @@ def test_update_readme_replaces_only_its_section(tmp_path):
 def test_json_writes_non_finite_values_as_null(tmp_path):
     path = write_json(tmp_path / "a" / "s.json", {"x": math.inf, "y": (1, 2.5), "z": float("nan")})
     assert json.loads(path.read_text()) == {"x": None, "y": [1, 2.5], "z": None}
+
+
+def test_written_files_are_readable_by_everyone(tmp_path):
+    import os
+    import stat
+
+    from swingfree.report import write_atomic
+
+    path = write_atomic(tmp_path / "x.txt", "data")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
