@@ -19,6 +19,7 @@ def _cmd_simulate(args) -> int:
     from . import metrics, plots, report
     from .problem import load_problem
     from .simulate import simulate
+    from .study import clearance_of
     from .trajectories import SampledTrajectory
 
     problem = load_problem(args.problem)
@@ -30,8 +31,8 @@ def _cmd_simulate(args) -> int:
                           events=problem.events)
     else:
         result = simulate(problem)
-    summary = {"problem": problem.name, "trajectory": args.trajectory or "quintic",
-               **metrics.summarize(result).as_dict()}
+    summary = {"problem": problem.name, "source": problem.source, "trajectory": args.trajectory or "quintic",
+               **metrics.summarize(result).as_dict(), **clearance_of(problem, result)}
     out = Path(args.out)
     report.write_csv(out / "timeseries.csv", result.columns())
     report.write_json(out / "summary.json", summary)
@@ -49,6 +50,9 @@ def _print_summary(summary: dict) -> None:
     print(f"min u_s^st      {summary['min_us_static']:.4f}")
     print(f"residual swing  {summary['residual_swing_deg']:.3f} deg (max {summary['max_swing_deg']:.2f} deg)")
     print(f"max dy_A        {summary['max_dy_A'] * 1e3:.2f} mm, lift-off {summary['liftoff_time']:.3f} s")
+    if "min_clearance_m" in summary:
+        print(f"min clearance   {summary['min_clearance_m']:.3f} m ({summary['clearance_at']}, "
+              f"t = {summary['t_min_clearance']:.2f} s)")
     for r in summary.get("robust", []):
         print(f"sling {r['sling_length_error']:+.0%}      residual swing {r['residual_swing_deg']:.3f} deg, "
               f"min u_s^dyn {r['min_us_dyn']:.4f}")
@@ -82,7 +86,8 @@ def _cmd_plan(args) -> int:
     print(f"t_f             {plan.t_f:.3f} s; z = {plan.z:.4f}, ceiling {plan.ceiling:.4f}")
     _print_summary(summary)
     q = summary["quintic"]
-    print(f"quintic         min u_s^dyn {q['min_us_dyn']:.4f}, residual swing {q['residual_swing_deg']:.3f} deg")
+    print(f"quintic         min u_s^dyn {q['min_us_dyn']:.4f}, residual swing {q['residual_swing_deg']:.3f} deg"
+          + (f", min clearance {q['min_clearance_m']:.3f} m ({q['clearance_at']})" if "min_clearance_m" in q else ""))
     return 0
 
 

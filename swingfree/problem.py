@@ -32,16 +32,30 @@ import numpy as np
 from .errors import ParameterError, ProblemError, SwingfreeError
 from .model import EMPTY_HOOK_MASS, Excavator
 from .params import ExcavatorParams
+from .scene import FACES, SLOTS, Scene, check_pose
 from .simulate import MassChange, SimulationSettings, SlackSling
-from .trajectories import Quintic, TaskSpaceTrajectory
+from .trajectories import LineTrajectory, Quintic, TaskSpaceTrajectory
 
 _NUM = (int, float)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, _NUM) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_pose(v) -> bool:
+    return len(v) == 3 and all(_is_number(x) for x in v)
+
+
+def _is_points(v) -> bool:
+    return len(v) >= 2 and all(isinstance(p, list) and len(p) == 2 and all(_is_number(x) for x in p) for p in v)
 
 # section -> key -> (types, check, description)
 _SCHEMA: dict[str, dict[str, tuple]] = {
     "payload": {
         "mass": (_NUM, lambda v: v >= 0, "payload mass m5 [kg], >= 0"),
         "sling_length": (_NUM, lambda v: v > 0, "sling length L6x [m], > 0"),
+        "radius": (_NUM, lambda v: 0 <= v <= 10, "bounding circle of the payload for clearance [m], in [0, 10]"),
     },
     "supports": {
         "stiffness": (_NUM, lambda v: v > 0, "support stiffness k [N/m], > 0"),
@@ -54,6 +68,14 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "y_H_end": (_NUM, math.isfinite, "end height of H [m]"),
         "phi_deg": (_NUM, math.isfinite, "absolute bucket angle [deg]"),
         "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0"),
+    },
+    "task": {
+        "start": (list, _is_pose, "start pose [x_H, y_H, phi_deg] [m, m, deg]"),
+        "end": (list, _is_pose, "end pose [x_H, y_H, phi_deg] [m, m, deg]"),
+        "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0 (the guess when free_time)"),
+    },
+    "terrain": {
+        "profile": (list, _is_points, "ground polyline [[x, y], ...] [m], at least 2 points, x non-decreasing"),
     },
     "initial": {
         "swing_deg": (_NUM, lambda v: -90 < v < 90, "initial sling angle from the vertical [deg], in (-90, 90)"),
@@ -84,6 +106,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "t_f_max": (_NUM, lambda v: v > 0, "upper bound of a free duration [s]"),
         "residual_swing_deg": (_NUM, lambda v: v >= 0,
                                "largest re-simulated swing allowed after the motion [deg], >= 0 (default: none)"),
+        "clearance": (_NUM, lambda v: 0 <= v <= 5,
+                      "min distance of payload circle, sling and bucket from terrain and obstacles [m], in [0, 5]"),
         "robust_sling": (list, lambda v: len(set(v)) == len(v) and all(
             isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
             ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
@@ -105,6 +129,7 @@ class PlanOptions:
     t_f_min: float = 1.0                   #: lower bound of a free duration [s]
     t_f_max: float = 60.0                  #: upper bound of a free duration [s]
     residual_swing: float | None = None    #: largest re-simulated swing allowed after the motion [rad]
+    clearance: float = 0.0                 #: min distance of payload, sling and bucket from terrain and obstacles [m]
     robust_sling: tuple = ()               #: relative sling-length errors the plan must also bring to rest
 
     @classmethod
@@ -130,10 +155,10 @@ class Problem:
     name: str                      #: scenario name
     description: str               #: free text
     model: Excavator               #: machine with this scenario's payload and supports
-    x_h: float                     #: abscissa of the vertical line of H [m]
-    y_start: float                 #: start height of H [m]
-    y_end: float                   #: end height of H [m]
-    phi: float                     #: absolute bucket angle [rad]
+    x_h: float | None              #: abscissa of the vertical line of H [m] (None for a [task])
+    y_start: float | None          #: start height of H [m] (None for a [task])
+    y_end: float | None            #: end height of H [m] (None for a [task])
+    phi: float | None              #: absolute bucket angle [rad] (None for a [task])
     t_f: float                     #: motion duration [s]
     t_end: float                   #: simulated time [s]
     initial_swing: float = 0.0     #: sling angle from the vertical at t = 0 [rad]
@@ -142,11 +167,28 @@ class Problem:
     plan: PlanOptions = field(default_factory=PlanOptions)  #: the [plan] options (SI, rad)
     events: tuple = ()             #: hybrid events of the payload (simulate.MassChange, simulate.SlackSling)
     source: str | None = None      #: file the problem came from
+    task: tuple | None = None      #: a [task]: (start, end) poses (x_H, y_H, phi) [m, m, rad]; None for a [motion]
+    scene: Scene | None = None     #: ground and obstacles to keep clear of (a [task] without [terrain]: flat ground)
+    payload_radius: float = 0.0    #: bounding circle of the payload [m]
 
     @property
-    def trajectory(self) -> TaskSpaceTrajectory:
-        """The paper's motion: H on x = x_H, y_H by the quintic (1), phi constant."""
-        return TaskSpaceTrajectory(self.model.ik_rates, self.x_h, Quintic(self.y_start, self.y_end, self.t_f), self.phi)
+    def start_pose(self) -> tuple:
+        """(x_H, y_H, phi) at t = 0 [m, m, rad]."""
+        return self.task[0] if self.task else (self.x_h, self.y_start, self.phi)
+
+    @property
+    def end_pose(self) -> tuple:
+        """(x_H, y_H, phi) at the end of the motion [m, m, rad]."""
+        return self.task[1] if self.task else (self.x_h, self.y_end, self.phi)
+
+    @property
+    def trajectory(self):
+        """The baseline motion: the paper's quintic (1) on the vertical line for a [motion]; for a [task]
+        H on the straight line between the poses (x, y and phi together) with the same quintic timing."""
+        if self.task:
+            return LineTrajectory(self.model.ik_rates, *self.task, Quintic(0.0, 1.0, self.t_f))
+        return TaskSpaceTrajectory(self.model.ik_rates, self.x_h, Quintic(self.y_start, self.y_end, self.t_f),
+                                   self.phi)
 
 
 def _check(where: str, key: str, value, spec) -> None:
@@ -159,38 +201,36 @@ def _check(where: str, key: str, value, spec) -> None:
         raise ProblemError(f"{where}{key} = {value!r} is out of range: expected {doc}")
 
 
-def problem_from_dict(data: dict, source: str | None = None) -> Problem:
-    """Validate a problem given as a dictionary (the parsed TOML) and build it."""
-    where0 = f"{source}: " if source else ""
+def _sections(data: dict, where: str) -> dict:
+    """Every known section of ``data``, each key checked against the schema."""
     for key in data:
-        if key not in _TOP and key not in _SCHEMA and key != "parameters":
-            raise ProblemError(
-                f"{where0}unknown key or section {key!r}; allowed: {sorted(_TOP) + sorted(_SCHEMA) + ['parameters']}"
-            )
+        if key not in _TOP and key not in _SCHEMA and key not in ("parameters", "obstacles"):
+            allowed = sorted(_TOP) + sorted(_SCHEMA) + ["obstacles", "parameters"]
+            raise ProblemError(f"{where}unknown key or section {key!r}; allowed: {allowed}")
     for key, spec in _TOP.items():
         if key in data:
-            _check(where0, key, data[key], spec)
+            _check(where, key, data[key], spec)
     sections = {}
     for section, schema in _SCHEMA.items():
         values = data.get(section, {})
         if not isinstance(values, dict):
-            raise ProblemError(f"{where0}[{section}] must be a table")
+            raise ProblemError(f"{where}[{section}] must be a table")
         for key, value in values.items():
             if key not in schema:
-                raise ProblemError(f"{where0}unknown key [{section}] {key!r}; allowed: {sorted(schema)}")
-            _check(f"{where0}[{section}] ", key, value, schema[key])
+                raise ProblemError(f"{where}unknown key [{section}] {key!r}; allowed: {sorted(schema)}")
+            _check(f"{where}[{section}] ", key, value, schema[key])
         sections[section] = values
-    motion = sections["motion"]
-    missing = [k for k in ("x_H", "y_H_start", "y_H_end", "phi_deg", "duration") if k not in motion]
-    if missing:
-        raise ProblemError(f"{where0}[motion] lacks {missing}; required: x_H, y_H_start, y_H_end, phi_deg, duration")
+    return sections
 
+
+def _machine(data: dict, sections: dict, where: str) -> ExcavatorParams:
+    """Table 1 with the [parameters], [payload] and [supports] overrides."""
     overrides = dict(data.get("parameters", {}))
     for key, value in overrides.items():
         if key not in ExcavatorParams.names():
-            raise ProblemError(f"{where0}unknown key [parameters] {key!r}; allowed: {list(ExcavatorParams.names())}")
+            raise ProblemError(f"{where}unknown key [parameters] {key!r}; allowed: {list(ExcavatorParams.names())}")
         if isinstance(value, bool) or not isinstance(value, _NUM):
-            raise ProblemError(f"{where0}[parameters] {key} = {value!r}: "
+            raise ProblemError(f"{where}[parameters] {key} = {value!r}: "
                                f"expected a number ({ExcavatorParams.doc(key)})")
     payload, supports = sections["payload"], sections["supports"]
     for src, dst in (("mass", "m5"), ("sling_length", "L6x")):
@@ -202,40 +242,108 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     if overrides.get("m5", 1.0) == 0.0:
         overrides["m5"] = EMPTY_HOOK_MASS
     try:
-        params = ExcavatorParams.paper(**{k: float(v) for k, v in overrides.items()})
+        return ExcavatorParams.paper(**{k: float(v) for k, v in overrides.items()})
     except ParameterError as exc:
-        raise ProblemError(f"{where0}{exc}") from exc
+        raise ProblemError(f"{where}{exc}") from exc
 
+
+def _motion(sections: dict, where: str) -> dict:
+    """The motion of a [motion] (the paper's vertical line) or of a [task] (a transfer between poses)."""
+    motion, task = sections["motion"], sections["task"]
+    if motion and task:
+        raise ProblemError(f"{where}give [motion] (the paper's vertical line) or [task] (a transfer), not both")
+    if task:
+        missing = [k for k in ("start", "end", "duration") if k not in task]
+        if missing:
+            raise ProblemError(f"{where}[task] lacks {missing}; required: start, end, duration")
+        poses = tuple((float(x), float(y), math.radians(phi)) for x, y, phi in (task["start"], task["end"]))
+        return {"x_h": None, "y_start": None, "y_end": None, "phi": None, "t_f": float(task["duration"]),
+                "task": poses}
+    missing = [k for k in ("x_H", "y_H_start", "y_H_end", "phi_deg", "duration") if k not in motion]
+    if missing:
+        raise ProblemError(f"{where}[motion] lacks {missing}; required: x_H, y_H_start, y_H_end, phi_deg, duration "
+                           "(or give a [task] instead)")
+    return {"x_h": float(motion["x_H"]), "y_start": float(motion["y_H_start"]), "y_end": float(motion["y_H_end"]),
+            "phi": math.radians(motion["phi_deg"]), "t_f": float(motion["duration"]), "task": None}
+
+
+def _scene(data: dict, sections: dict, task, where: str) -> Scene | None:
+    """The work site; None for the paper's line with no [terrain] and no [[obstacles]] (its pit is implied)."""
+    obstacles = data.get("obstacles", [])
+    if not task and not obstacles and not sections["terrain"]:
+        return None
+    if not isinstance(obstacles, list) or not all(isinstance(o, dict) for o in obstacles):
+        raise ProblemError(f"{where}[[obstacles]] must be an array of tables, each with a polygon")
+    polygons = []
+    for i, obstacle in enumerate(obstacles, 1):
+        if set(obstacle) != {"polygon"}:
+            raise ProblemError(f"{where}[[obstacles]] {i}: expected exactly the key 'polygon', got {sorted(obstacle)}")
+        polygons.append(obstacle["polygon"])
+    scene = Scene.of(sections["terrain"].get("profile"), polygons, where)
+    if len(scene.polygons) > SLOTS:
+        raise ProblemError(f"{where}the terrain and obstacles make {len(scene.polygons)} convex pieces; "
+                           f"at most {SLOTS} are allowed")
+    for poly in scene.obstacles:
+        if len(poly.offsets) > FACES:
+            raise ProblemError(f"{where}{poly.name} has {len(poly.offsets)} vertices; at most {FACES} are allowed")
+    return scene
+
+
+def problem_from_dict(data: dict, source: str | None = None) -> Problem:
+    """Validate a problem given as a dictionary (the parsed TOML) and build it."""
+    where0 = f"{source}: " if source else ""
+    sections = _sections(data, where0)
+    motion = _motion(sections, where0)
+    params = _machine(data, sections, where0)
     sim = sections["simulation"]
-    t_f = float(motion["duration"])
-    t_end = float(sim.get("t_end", t_f + 3.0))
+    t_end = float(sim.get("t_end", motion["t_f"] + 3.0))
     settings = SimulationSettings(
         method=sim.get("method", "DOP853"),
         rtol=float(sim.get("rtol", SimulationSettings.rtol)),
         atol=float(sim.get("atol", SimulationSettings.atol)),
         output_rate=float(sim.get("output_rate", SimulationSettings.output_rate)),
-        unilateral=bool(supports.get("unilateral", True)),
+        unilateral=bool(sections["supports"].get("unilateral", True)),
     )
-    plan = PlanOptions.from_section(sections["plan"], where0)
+    plan_section = dict(sections["plan"])
+    if motion["task"]:
+        plan_section.setdefault("mode", "free")
+    plan = PlanOptions.from_section(plan_section, where0)
     model = Excavator.from_params(params)
-    events = _events(sections["events"], motion, where0)
+    if motion["task"] and "sling_slack_time" in sections["events"]:
+        raise ProblemError(f"{where0}[events] sling_slack_time needs a [motion]; give sling_slack [m] for a [task]")
+    events = _events(sections["events"], sections["motion"], where0)
     problem = Problem(
         name=data.get("name", Path(source).stem if source else "problem"),
         description=data.get("description", ""),
-        model=model,
-        x_h=float(motion["x_H"]), y_start=float(motion["y_H_start"]), y_end=float(motion["y_H_end"]),
-        phi=math.radians(motion["phi_deg"]), t_f=t_f, t_end=t_end,
+        model=model, **motion, t_end=t_end,
         initial_swing=math.radians(sections["initial"].get("swing_deg", 0.0)),
         initial_swing_rate=math.radians(sections["initial"].get("swing_rate_deg_s", 0.0)),
         simulation=settings, plan=plan, events=events, source=source,
+        scene=_scene(data, sections, motion["task"], where0),
+        payload_radius=float(sections["payload"].get("radius", 0.0)),
     )
-    # reachability of both ends and of the path between them: fail now, with the point named
-    ys = np.linspace(problem.y_start, problem.y_end, 41)
-    try:
-        model.inverse_kinematics(problem.x_h, ys, problem.phi)
-    except SwingfreeError as exc:
-        raise ProblemError(f"{where0}[motion] {exc}") from exc
+    _check_reach_and_clearance(problem, where0)
     return problem
+
+
+def _check_reach_and_clearance(problem: Problem, where: str) -> None:
+    """Both ends and the straight path between them reachable, both ends clear: fail now, naming the point."""
+    section = "[task]" if problem.task else "[motion]"
+    start, end = np.asarray(problem.start_pose), np.asarray(problem.end_pose)
+    path = start[:, None] + np.linspace(0.0, 1.0, 41)[None, :] * (end - start)[:, None]
+    try:
+        problem.model.inverse_kinematics(*path)
+    except SwingfreeError as exc:
+        raise ProblemError(f"{where}{section} {exc}") from exc
+    if problem.scene is None:
+        return
+    m = problem.model
+    for pose, what, swing in ((problem.start_pose, "start", problem.initial_swing), (problem.end_pose, "end", 0.0)):
+        q = m.equilibrium(m.inverse_kinematics(*pose))
+        q[4] += swing
+        points = {k: np.array(v) for k, v in m.points(q).items()}
+        check_pose(problem.scene, points, problem.payload_radius, problem.plan.clearance,
+                   f"{where}{section} {what} pose")
 
 
 def _events(ev: dict, motion: dict, where: str) -> tuple:

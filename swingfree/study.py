@@ -9,6 +9,7 @@ import numpy as np
 from . import metrics, plots, report
 from .plan.registry import plan_problem, run_all
 from .problem import load_problem
+from .scene import motion_clearance
 from .simulate import simulate
 from .trajectories import PLAN_COLUMNS, to_table
 
@@ -21,12 +22,19 @@ def plan_table(trajectory, t0: float, t1: float, rate: float = PLAN_RATE) -> dic
     return dict(zip(PLAN_COLUMNS, to_table(trajectory, ts).T))
 
 
+def clearance_of(problem, result) -> dict:
+    """The smallest clearance of a run of the problem's machine from its scene (empty without a scene)."""
+    if problem.scene is None:
+        return {}
+    return motion_clearance(problem.scene, problem.model.params, result.ts, result.q, problem.payload_radius)
+
+
 def write_plan(out_dir, problem, plan, quintic=None) -> dict:
     """Write plan.csv, summary.json and the comparison figures against the quintic into ``out_dir``."""
     out = Path(out_dir)
     quintic = quintic or simulate(problem)
-    quintic_summary = metrics.summarize(quintic).as_dict()
-    summary = {"problem": problem.name, **plan.summary(),
+    quintic_summary = {**metrics.summarize(quintic).as_dict(), **clearance_of(problem, quintic)}
+    summary = {"problem": problem.name, "source": problem.source, **plan.summary(),
                "quintic": {k: v for k, v in quintic_summary.items() if k not in ("liftoff_intervals", "events")}}
     report.write_csv(out / "plan.csv", plan_table(plan.trajectory(), plan.t0, plan.t0 + plan.t_f))
     report.write_json(out / "summary.json", summary)

@@ -109,6 +109,44 @@ class TaskSpaceTrajectory:
         return self.profile.values(np.asarray(ts, dtype=float))
 
 
+class LineTrajectory:
+    """H moves on the straight line between two poses (x_H, y_H, phi together) by a unit profile.
+
+    p(t) = start + s(t) (end - start), with s(t) from 0 to 1 a ``Quintic(0, 1, t_f)`` (the
+    paper's timing (1)) or any profile with ``values(t, lib)`` and ``t_f``; joints from the
+    analytic IK as in ``TaskSpaceTrajectory``.
+
+    Parameters
+    ----------
+    ik_rates : casadi.Function
+        ``model.ik_rates`` of the machine.
+    start, end : (3,) sequence
+        Poses (x_H [m], y_H [m], phi [rad]).
+    profile : Quintic
+        s(t), from 0 to 1.
+    """
+
+    def __init__(self, ik_rates: ca.Function, start, end, profile):
+        self.start, self.end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+        self.profile = profile
+        self.t_motion = profile.t_f
+        self.breakpoints = (0.0, profile.t_f)
+        t = ca.SX.sym("t")
+        u, ud, udd = profile.values(t, ca)
+        d = ca.DM(self.end - self.start)
+        qa, qad, qadd = ik_rates(ca.DM(self.start) + u * d, ud * d, udd * d)
+        self._fn = ca.Function("trajectory", [t], [qa, qad, qadd])
+
+    def symbolic(self, t):
+        """(qa, qad, qadd) as CasADi expressions of a scalar symbol ``t``."""
+        return self._fn(t)
+
+    def evaluate(self, ts):
+        """Joint samples (qa, qad, qadd), each shape (N, 3), at times ``ts`` (N,) [s]."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        return tuple(np.asarray(v, dtype=float).T for v in self._fn(ts[None, :]))
+
+
 class SampledTrajectory:
     """Joint trajectory from samples of q, qd, qdd, interpolated by quintic Hermite pieces.
 

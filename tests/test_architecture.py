@@ -22,7 +22,7 @@ LAYERS = (
     ("model",),
     ("trajectories",),
     ("simulate",),
-    ("metrics", "identify", "validation"),
+    ("metrics", "identify", "validation", "scene"),
     ("problem",),
     ("report",),
     ("plots",),

@@ -46,14 +46,24 @@ def test_success_is_verified_by_its_own_resimulation(line_plan):
 def test_mismatch_on_a_grid_too_coarse_for_the_paper_mode(fig5a):
     """Paper mode at N = 60 rides its floor between the collocation points: the re-simulation dips
     0.009 below the prediction (measured), more than the 0.005 allowed, so it is not a success."""
-    plan = plan_problem(fig5a, mode="paper")
+    plan = plan_problem(fig5a, mode="paper", settings=PlannerSettings(refine=0))
     assert plan.status is PlanStatus.RESIM_MISMATCH, plan.message
     assert "differs from the prediction" in plan.message and "refine the grid" in plan.suggestion
     assert plan.predicted.resim_min_us_gap > Verification().us_tol
-    assert not plan.success and plan.resim is not None
+    assert not plan.success and plan.resim is not None and plan.refined_from == ()
     # the same request on a finer grid verifies (the scripts plan the paper mode at N = 80)
     fine = plan_problem(fig5a, mode="paper", settings=PlannerSettings(transcription=DirectCollocation(N=80)))
     assert fine.status is PlanStatus.SUCCESS, fine.message
+
+
+def test_refinement_turns_the_mismatch_into_a_verified_plan(fig5a):
+    """By default a mismatch is re-solved on a 1.5x finer grid, warm-started from the coarse plan."""
+    plan = plan_problem(fig5a, mode="paper")
+    assert plan.status is PlanStatus.SUCCESS, plan.message
+    assert plan.refined_from == (60,) and plan.N == 90
+    assert plan.predicted.resim_min_us_gap < Verification().us_tol
+    summary = plan.summary()
+    assert summary["N"] == 90 and summary["refined_from"] == [60]
 
 
 def test_violation_when_the_plan_lifts_a_tyre_on_the_machine_it_runs_on(fig5a, line_plan):

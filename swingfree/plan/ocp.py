@@ -37,7 +37,9 @@ takes the plan it continues, so callers sharing a planner never cross.
 from __future__ import annotations
 
 import functools
+import math
 import time
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -46,8 +48,9 @@ from .. import kinematics as kin
 from ..errors import SwingfreeError
 from ..model import SCENARIO_PARAMS, Excavator
 from ..params import ExcavatorParams
+from ..scene import FACES, face_table
 from ..simulate import initial_state
-from .guess import initial_guess
+from .guess import clear_waypoints, initial_guess
 from .request import PlanRequest
 from .result import PlanResult, PlanStatus, PlanTrajectory, Prediction, SolverStats
 from .rows import CONSTANTS, constant_values
@@ -74,7 +77,7 @@ class Planner:
         t = time.perf_counter()
         tr = self.settings.transcription
         self.transcription = Transcription.build(model, tr.N, tr.degree, tr.scheme, tr.smoothing,
-                                                 self.settings.robust_sling)
+                                                 self.settings.robust_sling, self.settings.scene_slots)
         compiled = self.settings.solver.compiled
         self.compiled = bool(compiler_available() if compiled is None else compiled)
         self._solvers = {}
@@ -125,11 +128,27 @@ class Planner:
                 model.inverse_kinematics(*pose)
             except SwingfreeError as exc:
                 raise type(exc)(f"{what} pose: {exc}") from exc
+        if request.scene is not None and len(request.scene.polygons) > self.transcription.slots:
+            raise SwingfreeError(f"the request's scene has {len(request.scene.polygons)} convex pieces; this planner "
+                                 f"has room for {self.transcription.slots}: build it with "
+                                 f"PlannerSettings(scene_slots >= {len(request.scene.polygons)})")
         x0 = self.start_state(request, model)
         ceiling = self.ceiling(request, model)
         if request.u_min is not None and request.u_min > ceiling:
             return self._unreachable_floor(request, ceiling, t0, model)
-        return self._solve(request, model, x0, ceiling, previous, t0)
+        result = self._solve(request, model, x0, ceiling, previous, t0)
+        if result.status is PlanStatus.RESIM_MISMATCH and self.settings.refine > 0:
+            return self._refined(result, request, model, t0)
+        return result
+
+    def _refined(self, coarse: PlanResult, request, model, t0) -> PlanResult:
+        """The plan re-solved on a 1.5x finer grid, warm-started from the coarse one (which disagreed with
+        its re-simulation); the result lists the grids it was refined from."""
+        st = self.settings
+        finer = replace(st, transcription=replace(st.transcription, N=math.ceil(1.5 * st.transcription.N)),
+                        refine=st.refine - 1)
+        fine = planner_for(model, finer).plan(request, model=model, previous=coarse, t0=t0)
+        return replace(fine, refined_from=(coarse.N, *fine.refined_from))
 
     def replan(self, previous: PlanResult, state, t_now: float, request: PlanRequest | None = None) -> PlanResult:
         """Re-plan from a measured ``state`` at time ``t_now`` [s] of ``previous``, to the same end.
@@ -162,12 +181,13 @@ class Planner:
     def _solve(self, req, model, x0, ceiling, previous, t0) -> PlanResult:
         tr, lay = self.transcription, self.transcription.layout
         b = tr.bounds(req, self.settings.limits, x0, ceiling)
-        guess = initial_guess(model, tr.collocation.tau, lay.n, req.t_f, x0, b["end"], previous, t0)
+        waypoints = clear_waypoints(model, req) if req.scene is not None and previous is None else None
+        guess = initial_guess(model, tr.collocation.tau, lay.n, req.t_f, x0, b["end"], previous, t0, waypoints)
         w0 = np.clip(lay.pack(**guess), b["lbx"], b["ubx"])
         pvec = tr.params.values(**dict(zip(SCENARIO_PARAMS, model.scenario_values)),
                                 free_time=1.0 if req.free_time else 0.0, inv_n=1.0 / lay.n,
                                 **constant_values(self.settings.weights, self.settings.limits),
-                                sling_errors=tr.errors[1:])
+                                sling_errors=tr.errors[1:], scene=self._scene_values(req))
         keep = b["keep"]
         _check_bounds(b, keep)
         solver = self._solver_for(keep)
@@ -188,19 +208,27 @@ class Planner:
         stats_ = SolverStats(ret, int(stats.get("iter_count", -1)), self.build_time, solve_time,
                              "compiled" if self.compiled else "interpreted")
         traj = PlanTrajectory(t0, solution["t_f"], solution["xs"], solution["us"], model.ik_rates)
-        predicted = self._prediction(solution, model.scenario_values, violation)
+        predicted = self._prediction(solution, model.scenario_values, violation, tr.params.scene(pvec))
         if ret in SOLVED:
             verdict = verify(traj, model, req, predicted.min_us_dyn, tr.errors[1:], self.settings.verification)
             predicted = Prediction(**{**vars(predicted), "resim_min_us_gap": verdict.gap})
         else:
-            verdict = classify_failure(ret, stats_.iterations, binding(lay.row_kind, violation))
+            verdict = classify_failure(ret, stats_.iterations, binding(lay.row_kind, violation, tr.rows), tr.rows)
         return self._result(verdict, req, t0, solution, ceiling, predicted, stats_, model)
 
-    def _prediction(self, solution, sp, violation) -> Prediction:
+    def _scene_values(self, req) -> np.ndarray:
+        """The scene part of the NLP parameters: the faces of the request's polygons and the payload radius."""
+        if not self.transcription.slots:
+            return np.zeros(0)
+        polygons = req.scene.polygons if req.scene is not None else ()
+        faces = face_table(polygons, self.transcription.slots, FACES)
+        return np.r_[faces.ravel(), req.payload_radius]
+
+    def _prediction(self, solution, sp, violation, scene) -> Prediction:
         """u_s and the swing at the collocation points, and the largest row violations."""
         tr = self.transcription
         xc, ac, uc = tr.collocation_states(solution)
-        pts = tr.point.map(xc.shape[0])(xc.T, ac.T, uc.T, sp, solution["z"], self._constants())
+        pts = tr.point.map(xc.shape[0])(xc.T, ac.T, uc.T, sp, solution["z"], self._constants(), scene)
         dyn = tr.layout.row_kind < 0
         return Prediction(min_us_dyn=float(np.min(np.asarray(pts[4]))),
                           max_swing_deg=float(np.degrees(np.max(np.abs(np.asarray(pts[5]))))),
@@ -217,7 +245,7 @@ class Planner:
                           binding=verdict.binding, request=req, t0=t0, t_f=solution["t_f"], xs=solution["xs"],
                           us=solution["us"], z=solution["z"], ceiling=ceiling, predicted=predicted, solver=stats,
                           ik_rates=model.ik_rates, model=model, resim=verdict.resim, resim_summary=verdict.summary,
-                          robust=verdict.robust)
+                          robust=verdict.robust, clearance=verdict.clearance)
 
     def _unreachable_floor(self, req, ceiling, t0, model) -> PlanResult:
         n = self.transcription.layout.n

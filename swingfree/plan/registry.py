@@ -14,7 +14,8 @@ from dataclasses import dataclass, replace
 from typing import Protocol
 
 from ..errors import SwingfreeError
-from ..trajectories import TaskSpaceTrajectory
+from ..scene import SLOTS
+from ..trajectories import LineTrajectory, TaskSpaceTrajectory
 from . import shaping, topp
 from .ocp import planner_for
 from .request import PlanRequest
@@ -59,7 +60,14 @@ def plan_problem(problem, mode: str | None = None, free_time: bool | None = None
     settings = settings or PlannerSettings()
     if problem.plan.robust_sling and not settings.robust_sling:
         settings = replace(settings, robust_sling=problem.plan.robust_sling)
-    return planner_for(problem.model, settings).plan(request, model=problem.model)
+    return planner_for(problem.model, _with_scene(settings, problem)).plan(request, model=problem.model)
+
+
+def _with_scene(settings: PlannerSettings, problem) -> PlannerSettings:
+    """Settings with room for the problem's scene (clearance rows), if it has one."""
+    if problem.scene is None or settings.scene_slots >= len(problem.scene.polygons):
+        return settings
+    return replace(settings, scene_slots=SLOTS)
 
 
 def quintic(problem, settings: PlannerSettings) -> Outcome:
@@ -74,13 +82,14 @@ def _topp(name: str, fixed: bool):
     def run(problem, settings: PlannerSettings) -> Outcome:
         floor = problem.plan.u_min if problem.plan.u_min is not None else topp.DEFAULT_FLOOR
         st = topp.ToppSettings(limits=settings.limits, u_min=floor if floor >= 1.0 else None)
-        res = topp.plan_topp(problem.model, problem.x_h, problem.y_start, problem.y_end, problem.phi, st,
-                             duration=problem.t_f if fixed else None)
+        res = topp.plan_topp_line(problem.model, problem.start_pose, problem.end_pose, st,
+                                  duration=problem.t_f if fixed else None)
         if not res.success:
             return Outcome(name, res.status, res.message, res.suggestion, None, float("nan"), res.wall_time)
         note = f"accel jump {res.accel_jump[0]:.2f} / {res.accel_jump[1]:.2f} rad/s^2 at the ends"
         return Outcome(name, PlanStatus.SUCCESS, note, "", res.trajectory, res.t_f, res.wall_time)
-    run.__doc__ = f"TOPP-RA on the paper's path, {'with the quintic duration' if fixed else 'time-optimal'}."
+    run.__doc__ = (f"TOPP-RA on the quintic's path (the straight line between the poses), "
+                   f"{'with the quintic duration' if fixed else 'time-optimal'}.")
     return run
 
 
@@ -89,11 +98,16 @@ def _shaper(name: str):
         t = time.perf_counter()
         omega = shaping.pendulum_frequency(problem.model.params.g, problem.model.params.L6x)
         try:
-            prof = shaping.ShapedProfile.over(problem.y_start, problem.y_end, problem.t_f, shaping.design(name, omega))
+            if problem.task:
+                prof = shaping.ShapedProfile.over(0.0, 1.0, problem.t_f, shaping.design(name, omega))
+            else:
+                prof = shaping.ShapedProfile.over(problem.y_start, problem.y_end, problem.t_f,
+                                                  shaping.design(name, omega))
         except SwingfreeError as exc:
             return Outcome(name.lower(), PlanStatus.INFEASIBLE, str(exc), "lengthen the duration",
                            None, float("nan"), time.perf_counter() - t)
-        traj = TaskSpaceTrajectory(problem.model.ik_rates, problem.x_h, prof, problem.phi)
+        traj = LineTrajectory(problem.model.ik_rates, *problem.task, prof) if problem.task else \
+            TaskSpaceTrajectory(problem.model.ik_rates, problem.x_h, prof, problem.phi)
         return Outcome(name.lower(), PlanStatus.SUCCESS, f"tuned to omega = {omega:.3f} rad/s", "", traj, prof.t_f,
                        time.perf_counter() - t)
     run.__doc__ = f"The quintic convolved with a {name} shaper tuned to the sling pendulum."
@@ -103,7 +117,7 @@ def _shaper(name: str):
 def _ocp(robust: bool):
     def run(problem, settings: PlannerSettings) -> Outcome:
         errors = (problem.plan.robust_sling or ROBUST_SLING) if robust else ()
-        planner = planner_for(problem.model, replace(settings, robust_sling=errors))
+        planner = planner_for(problem.model, _with_scene(replace(settings, robust_sling=errors), problem))
         plan = planner.plan(PlanRequest.from_problem(problem), model=problem.model)
         name = f"ocp_{plan.request.mode.value}" + ("_robust" if robust else "")
         message = f"z = {plan.z:.4f}" if plan.success else plan.message

@@ -50,6 +50,9 @@ class PlanRequest:
     initial_swing_rate: float = 0.0   #: its rate [rad/s]
     residual_swing: float | None = None  #: largest re-simulated swing allowed after t_f [rad] (None: not checked)
     x0: tuple | None = None           #: measured start state (15,) [p, p_d, p_dd, xp]; overrides the above
+    scene: object = None              #: ``scene.Scene`` to keep clear of (None: no clearance rows)
+    clearance: float = 0.0            #: min distance of payload circle, sling and bucket from the scene [m]
+    payload_radius: float = 0.0       #: bounding circle of the payload [m]
     name: str = "plan"                #: label
 
     def __post_init__(self):
@@ -71,6 +74,8 @@ class PlanRequest:
             ("initial_swing", _finite(self.initial_swing) and abs(self.initial_swing) < math.pi / 2,
              "an angle in (-pi/2, pi/2) rad"),
             ("initial_swing_rate", _finite(self.initial_swing_rate), "a finite rate [rad/s]"),
+            ("clearance", _finite(self.clearance) and self.clearance >= 0, "a distance >= 0 m"),
+            ("payload_radius", _finite(self.payload_radius) and self.payload_radius >= 0, "a radius >= 0 m"),
         )
         for name, ok, allowed in checks:
             if not ok:
@@ -86,8 +91,8 @@ class PlanRequest:
         """The request of a problem file: its quintic's start and end, duration and [plan] options."""
         opts = problem.plan
         req = cls(
-            start_pose=(problem.x_h, problem.y_start, problem.phi),
-            end_pose=(problem.x_h, problem.y_end, problem.phi),
+            start_pose=problem.start_pose,
+            end_pose=problem.end_pose,
             t_f=problem.t_f,
             mode=mode or opts.mode,
             dphi=opts.dphi,
@@ -98,6 +103,9 @@ class PlanRequest:
             initial_swing=problem.initial_swing,
             initial_swing_rate=problem.initial_swing_rate,
             residual_swing=opts.residual_swing,
+            scene=problem.scene,
+            clearance=opts.clearance,
+            payload_radius=problem.payload_radius,
             name=problem.name,
         )
         return replace(req, **changes)

@@ -109,6 +109,8 @@ class PlanResult:
     resim: object = None          #: ``SimulationResult`` of the verifying re-simulation (None if not solved)
     resim_summary: RunSummary | None = None  #: its metrics
     robust: tuple = ()            #: ``RobustCheck`` per extra sling length
+    clearance: dict | None = None  #: smallest clearance of the re-simulation from the scene: value [m], where, when
+    refined_from: tuple = ()      #: the coarser grids (N) whose plans disagreed with their re-simulation
 
     def __post_init__(self):
         object.__setattr__(self, "xs", _frozen(self.xs))
@@ -141,9 +143,11 @@ class PlanResult:
         out = {
             "status": self.status.value, "message": self.message, "suggestion": self.suggestion,
             "binding": self.binding, "mode": self.request.mode.value, "free_time": self.request.free_time,
-            "t_f": self.t_f, "z": self.z, "ceiling": self.ceiling, "solver": self.solver.as_dict(),
-            "predicted": self.predicted.as_dict(),
+            "t_f": self.t_f, "z": self.z, "ceiling": self.ceiling, "N": self.N, "refined_from": list(self.refined_from),
+            "solver": self.solver.as_dict(), "predicted": self.predicted.as_dict(),
         }
+        if self.clearance is not None:
+            out.update(self.clearance)
         if self.resim_summary is not None:
             out.update(self.resim_summary.as_dict())
         if self.robust:

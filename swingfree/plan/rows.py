@@ -41,6 +41,8 @@ class PointValues:
     tau: ca.SX      #: driving torques tau2..4 (3,) [N m]
     reach2: ca.SX   #: squared distance |EG|^2 of the stick joint from the boom joint [m^2]
     c: "NamedVector"  #: the constants of the NLP parameter vector
+    points: dict = None  #: world positions (2,) of H, P and R (the payload) [m]
+    scene: ca.SX = None  #: the scene part of the NLP parameters: faces (slots, FACES, 3) then the payload radius
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,8 @@ class BoundsContext:
     reach: tuple            #: (inner, outer) radius of the boom+stick annulus [m]
     state_lo: np.ndarray    #: lower bounds of the state (15,)
     state_hi: np.ndarray    #: upper bounds of the state (15,)
+    clearance: float | None = None  #: required clearance [m] (None: no clearance rows)
+    used_slots: int = 0     #: scene polygons in use (the other slots' rows are left out)
 
 
 @dataclass(frozen=True)
@@ -114,6 +118,76 @@ PATH_ROWS: tuple[PathRow, ...] = (
       for i, (name, hint) in enumerate(zip(_TASK, _TASK_SUGGESTIONS))),
 )
 
+#: smoothing width of the clearance rows [m]: each smooth max or min below is a bound on the true one
+#: that is off by at most CLEARANCE_WIDTH log(number of terms) - see ``clearance_margin``
+CLEARANCE_WIDTH = 0.02
+#: the bodies that keep clear: (name, first point, second point, with the payload radius)
+BODIES = (("payload", "R", "R", True), ("sling", "P", "R", False), ("bucket", "H", "P", False))
+
+
+def clearance_margin(slots: int, faces: int) -> float:
+    """How much the clearance rows may understate the true clearance [m] (the price of smoothness)."""
+    return CLEARANCE_WIDTH * (np.log(faces) + np.log(2) + np.log(max(slots, 1)))
+
+
+def _smooth_max(v, w: float):
+    """w log sum exp(v / w), computed stably: between max(v) and max(v) + w log(len(v))."""
+    m = ca.mmax(v)
+    return m + w * ca.log(ca.sum1(ca.exp((v - m) / w)))
+
+
+def _soft_min(v, w: float):
+    """-w log sum exp(-v / w) of a vector: between min(v) - w log(len(v)) and min(v)."""
+    return -_smooth_max(-v, w)
+
+
+def _soft_min_pairs(a, b, w: float):
+    """Elementwise -w log(exp(-a / w) + exp(-b / w)): between min(a, b) - w log 2 and min(a, b)."""
+    m = ca.fmin(a, b)
+    return m - w * ca.log(ca.exp((m - a) / w) + ca.exp((m - b) / w))
+
+
+def clearance_expression(values: PointValues, body: tuple, slots: int, faces: int) -> ca.SX:
+    """A lower bound of the clearance [m] of ``body`` from every polygon of the scene.
+
+    With a polygon's faces n_i . x <= b_i and g_i(x) = n_i . x - b_i, a segment a-b is at
+    least d from the polygon if some face has g_i(a) >= d and g_i(b) >= d (the segment lies
+    beyond that face). Smoothly: the soft min over the two ends (below the min), the soft max
+    over the faces less w log(faces) (below the max), and the soft min over the polygons - so
+    the row never overstates the clearance and understates it by at most ``clearance_margin``.
+    Unused slots hold a far-away half-plane and do not count.
+    """
+    _, first, second, with_radius = body
+    w = CLEARANCE_WIDTH
+    a, b = values.points[first], values.points[second]
+    per_polygon = []
+    for slot in range(slots):
+        table = ca.reshape(values.scene[slot * faces * 3:(slot + 1) * faces * 3], 3, faces)  # columns [nx, ny, b]
+        g = (table[0, :] * a[0] + table[1, :] * a[1] - table[2, :]).T
+        if first != second:
+            gb = (table[0, :] * b[0] + table[1, :] * b[1] - table[2, :]).T
+            g = _soft_min_pairs(g, gb, w)
+        per_polygon.append(_smooth_max(g, w) - w * np.log(faces))
+    d = _soft_min(ca.vertcat(*per_polygon), w)
+    return d - values.scene[-1] if with_radius else d
+
+
+def _clearance_bounds(ctx: BoundsContext) -> tuple:
+    return (-INF, INF) if ctx.clearance is None or ctx.used_slots == 0 else (float(ctx.clearance), INF)
+
+
+def path_rows(slots: int = 0, faces: int = 4) -> tuple:
+    """The path rows of a planner with room for ``slots`` scene polygons of ``faces`` faces each:
+    ``PATH_ROWS``, then one clearance row per body (they depend on the passive motion)."""
+    if not slots:
+        return PATH_ROWS
+    extra = tuple(PathRow(f"clearance-{body[0]}", (lambda v, body=body: clearance_expression(v, body, slots, faces)),
+                          _clearance_bounds, True,
+                          "lower [plan] clearance, move the poses away from the obstacle or lengthen t_f")
+                  for body in BODIES)
+    return PATH_ROWS + extra
+
+
 #: what to relax when no path row binds but the dynamics (the end at rest) cannot be met
 DYNAMICS_SUGGESTION = "lengthen t_f or relax the rate limits"
 #: the indices of the rows that depend on the passive motion
@@ -125,14 +199,14 @@ def row_index(name: str) -> int:
     return [row.name for row in PATH_ROWS].index(name)
 
 
-def path_expressions(values: PointValues) -> ca.SX:
+def path_expressions(values: PointValues, rows: tuple = PATH_ROWS) -> ca.SX:
     """The path rows of one point, stacked in table order."""
-    return ca.vertcat(*[row.expression(values) for row in PATH_ROWS])
+    return ca.vertcat(*[row.expression(values) for row in rows])
 
 
-def path_bounds(ctx: BoundsContext) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds (lo, hi) of the path rows of one collocation point, each shape (len(PATH_ROWS),)."""
-    lo, hi = zip(*(row.bounds(ctx) for row in PATH_ROWS))
+def path_bounds(ctx: BoundsContext, rows: tuple = PATH_ROWS) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (lo, hi) of the path rows of one collocation point, each shape (len(rows),)."""
+    lo, hi = zip(*(row.bounds(ctx) for row in rows))
     return np.array(lo, dtype=float), np.array(hi, dtype=float)
 
 
@@ -152,16 +226,20 @@ class ParameterLayout:
     """Named layout of the NLP parameter vector.
 
     Order: the scenario (``SCENARIO_PARAMS``: m5, L6x, k, b), the switches
-    (``SWITCHES``), the constants (``CONSTANTS``), then one relative error per
-    extra sling length of a robust plan.
+    (``SWITCHES``), the constants (``CONSTANTS``), one relative error per
+    extra sling length of a robust plan, then the scene: the faces of every
+    polygon slot (``scene.face_table`` flattened: slot, face, [n_x, n_y, b])
+    and the payload radius.
     """
 
-    n_errors: int = 0  #: number of extra sling lengths
+    n_errors: int = 0    #: number of extra sling lengths
+    scene_size: int = 0  #: entries of the scene (0: a planner without clearance rows)
 
     @property
     def names(self) -> tuple:
         errors = tuple(f"sling_error_{i + 1}" for i in range(self.n_errors))
-        return (*SCENARIO_PARAMS, *SWITCHES, *CONSTANTS, *errors)
+        scene = (*(f"scene_{i}" for i in range(self.scene_size - 1)), "payload_radius") if self.scene_size else ()
+        return (*SCENARIO_PARAMS, *SWITCHES, *CONSTANTS, *errors, *scene)
 
     @property
     def size(self) -> int:
@@ -184,6 +262,10 @@ class ParameterLayout:
         start = self.index(CONSTANTS[0])
         return P[start:start + len(CONSTANTS)]
 
+    def scene(self, P):
+        """The scene part of ``P`` (empty for a planner without clearance rows)."""
+        return P[self.size - self.scene_size:self.size]
+
     def sling_error(self, P, m: int):
         """The relative error of extra sling length m (1-based)."""
         return P[self.index(f"sling_error_{m}")]
@@ -194,6 +276,10 @@ class ParameterLayout:
         if len(errors) != self.n_errors:
             raise ValueError(f"expected {self.n_errors} sling errors, got {len(errors)}")
         named.update({f"sling_error_{i + 1}": e for i, e in enumerate(errors)})
+        scene = np.asarray(named.pop("scene", ()), dtype=float).ravel()
+        if scene.size != self.scene_size:
+            raise ValueError(f"expected {self.scene_size} scene entries, got {scene.size}")
+        named.update(zip(self.names[self.size - self.scene_size:], scene))
         missing = set(self.names) - set(named)
         extra = set(named) - set(self.names)
         if missing or extra:

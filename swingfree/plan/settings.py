@@ -175,6 +175,8 @@ class PlannerSettings:
     solver: SolverOptions = field(default_factory=SolverOptions)                 #: NLP solver and its options
     limits: Limits = field(default_factory=Limits)                               #: motion limits
     robust_sling: tuple = ()  #: relative sling-length errors the plan must also bring to rest, e.g. (-0.2, 0.2)
+    scene_slots: int = 0      #: convex scene pieces the clearance rows have room for (0: no clearance rows)
+    refine: int = 1           #: re-solves on a 1.5x finer grid after a resimulation_mismatch, warm-started
 
     def __post_init__(self):
         for name, kind in (("transcription", DirectCollocation), ("weights", Weights),
@@ -182,3 +184,7 @@ class PlannerSettings:
             _require(isinstance(getattr(self, name), kind), "PlannerSettings", name, getattr(self, name),
                      f"a {kind.__name__}")
         object.__setattr__(self, "robust_sling", _sling_errors(self.robust_sling))
+        for name, hi in (("scene_slots", 32), ("refine", 5)):
+            value = getattr(self, name)
+            _require(isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= hi, "PlannerSettings",
+                     name, value, f"a whole number in [0, {hi}]")

@@ -68,11 +68,20 @@ class ToppSettings:
 
 
 class IKPath(toppra.interpolator.AbstractGeometricPath):
-    """theta2..4(s) for H = (x_H, y_s + s (y_f - y_s)) and constant phi, with exact derivatives."""
+    """theta2..4(s) for the pose p(s) = start + s (end - start), s in [0, 1], with exact derivatives.
 
-    def __init__(self, model: Excavator, x_h: float, y_s: float, y_f: float, phi: float):
-        self.model, self.x_h, self.y_s, self.y_f, self.phi = model, x_h, y_s, y_f, phi
-        model.inverse_kinematics(x_h, np.array([y_s, y_f]), phi)  # raises if unreachable
+    The paper's path is ``IKPath.vertical``: H on x = x_H from y_s to y_f, phi constant.
+    """
+
+    def __init__(self, model: Excavator, start, end):
+        self.model = model
+        self.start, self.end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+        model.inverse_kinematics(*np.column_stack([self.start, self.end]))  # raises if unreachable
+
+    @classmethod
+    def vertical(cls, model: Excavator, x_h: float, y_s: float, y_f: float, phi: float) -> "IKPath":
+        """The paper's path: H on the vertical line x = x_H, phi constant."""
+        return cls(model, (x_h, y_s, phi), (x_h, y_f, phi))
 
     @property
     def dof(self) -> int:
@@ -86,14 +95,16 @@ class IKPath(toppra.interpolator.AbstractGeometricPath):
     def waypoints(self):
         return None
 
-    def height(self, s):
-        return self.y_s + np.asarray(s, float) * (self.y_f - self.y_s)
+    def pose(self, s) -> np.ndarray:
+        """Poses (3, N) at path positions s (N,)."""
+        s = np.atleast_1d(np.asarray(s, float))
+        return self.start[:, None] + s[None, :] * (self.end - self.start)[:, None]
 
     def __call__(self, path_positions, order: int = 0):
         s = np.atleast_1d(np.asarray(path_positions, float))
         n = s.size
-        pose = np.vstack([np.full(n, self.x_h), self.height(s), np.full(n, self.phi)])
-        dpose = np.vstack([np.zeros(n), np.full(n, self.y_f - self.y_s), np.zeros(n)])
+        pose = self.pose(s)
+        dpose = np.repeat((self.end - self.start)[:, None], n, axis=1)
         q, qs, qss = (np.asarray(v).T for v in self.model.ik_rates(pose, dpose, np.zeros((3, n))))
         out = (q, qs, qss)[order] if order in (0, 1, 2) else None
         if out is None:
@@ -102,11 +113,15 @@ class IKPath(toppra.interpolator.AbstractGeometricPath):
 
 
 class RigidArm:
-    """Inverse dynamics and body moments of the arm on a rigid base, payload hanging rigidly."""
+    """Inverse dynamics and body moments of the arm on a rigid base, payload hanging rigidly.
 
-    def __init__(self, model: Excavator, phi: float):
+    With ``phi`` the bucket angle is constant and so is theta5; without, theta5 keeps the
+    sling vertical as the bucket turns (theta5 = -pi/2 - delta - phi, phi = theta2 + theta3 + theta4).
+    """
+
+    def __init__(self, model: Excavator, phi: float | None = None):
         self.model = model
-        self.theta5 = float(kin.theta5_vertical(model.params, np.r_[0.0, 0.0, 0.0, phi]))
+        self.theta5 = None if phi is None else float(kin.theta5_vertical(model.params, np.r_[0.0, 0.0, 0.0, phi]))
         fn = model.parametric
         self._id = fn["inverse_dynamics"]
         self._stab = fn["stability"]
@@ -114,7 +129,10 @@ class RigidArm:
 
     def _full(self, qa, qad, qadd):
         z = np.zeros(1)
-        return (np.r_[z, qa, self.theta5, z], np.r_[z, qad, z, z], np.r_[z, qadd, z, z])
+        if self.theta5 is not None:
+            return (np.r_[z, qa, self.theta5, z], np.r_[z, qad, z, z], np.r_[z, qadd, z, z])
+        theta5 = kin.theta5_vertical(self.model.params, np.r_[0.0, qa])
+        return (np.r_[z, qa, theta5, z], np.r_[z, qad, -np.sum(qad), z], np.r_[z, qadd, -np.sum(qadd), z])
 
     def torques(self, qa, qad, qadd) -> np.ndarray:
         """tau2..tau4 [N m], shape (3,)."""
@@ -151,7 +169,7 @@ class ToppResult:
         return self.status is PlanStatus.SUCCESS
 
 
-def _constraints(model: Excavator, phi: float, st: ToppSettings, which=None):
+def _constraints(model: Excavator, phi: float | None, st: ToppSettings, which=None):
     arm = RigidArm(model, phi)
     lim = st.limits
     v = np.tile([-lim.joint_speed, lim.joint_speed], (3, 1))
@@ -179,8 +197,15 @@ def plan_topp(model: Excavator, x_h: float, y_s: float, y_f: float, phi: float,
     names the height y_H of the first grid point where no feasible path velocity
     exists and the constraints that are infeasible alone there.
     """
+    return plan_topp_line(model, (x_h, y_s, phi), (x_h, y_f, phi), settings, duration)
+
+
+def plan_topp_line(model: Excavator, start, end, settings: ToppSettings | None = None,
+                   duration: float | None = None) -> ToppResult:
+    """``plan_topp`` on the straight line between two poses (x_H, y_H, phi) [m, m, rad]."""
     st = settings or ToppSettings()
-    path = IKPath(model, x_h, y_s, y_f, phi)
+    path = IKPath(model, start, end)
+    phi = float(path.start[2]) if path.start[2] == path.end[2] else None
     grid = np.linspace(0.0, 1.0, st.gridpoints)
     cons = _constraints(model, phi, st)
     mode = "time-optimal" if duration is None else "fixed-duration"
@@ -210,7 +235,7 @@ def _diagnose(model, path, grid, phi, st, algo, duration, mode, wall) -> ToppRes
         i = int(bad[-1]) if bad.size else 0
     except Exception:  # noqa: BLE001 - diagnosis only
         i = 0
-    y = float(path.height(grid[i]))
+    x, y, _ = path.pose(grid[i])[:, 0]
     binding = []
     for name in _constraints(model, phi, st):
         alone = toppra.algorithm.TOPPRA(list(_constraints(model, phi, st, {name}).values()), path, gridpoints=grid)
@@ -221,5 +246,5 @@ def _diagnose(model, path, grid, phi, st, algo, duration, mode, wall) -> ToppRes
             "joint speed": "raise Limits.joint_speed", "joint acceleration": "raise Limits.joint_accel"}
     suggestion = " or ".join(hint[b] for b in binding) if binding else "lengthen the duration or relax the limits"
     return ToppResult(PlanStatus.INFEASIBLE, f"TOPP-RA found no feasible parametrisation for {what}: infeasible at "
-                      f"y_H = {y:.3f} m (grid point {i}); binding: {names}", suggestion, mode, wall,
+                      f"y_H = {y:.3f} m, x_H = {x:.3f} m (grid point {i}); binding: {names}", suggestion, mode, wall,
                       binding=tuple(binding))

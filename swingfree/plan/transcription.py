@@ -28,11 +28,11 @@ import numpy as np
 
 from .. import kinematics as kin
 from ..model import SCENARIO_PARAMS, Excavator
+from ..scene import FACES
 from ..stability import restoring_overturning
 from .request import PathMode, PlanRequest
 from .rows import (
     CONSTANTS,
-    PASSIVE_ROWS,
     PATH_ROWS,
     BoundsContext,
     NamedVector,
@@ -40,6 +40,7 @@ from .rows import (
     PointValues,
     path_bounds,
     path_expressions,
+    path_rows,
 )
 from .stagenlp import Block
 
@@ -91,17 +92,18 @@ def cubic(x, u, s):
     return ca.vertcat(p + v * s + a * s**2 / 2 + u * s**3 / 6, v + a * s + u * s**2 / 2, a + u * s)
 
 
-def point_function(model: Excavator, smoothing: float) -> ca.Function:
-    """One collocation point, in implicit form: (x, a, u, sp, z, c) -> residual, path, costs, u_s, swing.
+def point_function(model: Excavator, smoothing: float, rows: tuple = PATH_ROWS, scene_size: int = 0) -> ca.Function:
+    """One collocation point, in implicit form: (x, a, u, sp, z, c, sc) -> residual, path, costs, u_s, swing.
 
     The passive accelerations ``a`` are algebraic variables and the equations of
     motion (15) of theta1, theta5, s are residuals, written with the cheap
-    d'Alembert inverse dynamics. ``path`` stacks ``rows.PATH_ROWS``; ``c`` is
-    the constants part of the NLP parameters (``rows.CONSTANTS``).
+    d'Alembert inverse dynamics. ``path`` stacks ``rows``; ``c`` is the constants
+    part of the NLP parameters (``rows.CONSTANTS``), ``sc`` its scene part.
     """
     m, fn = model, model.parametric
     x, a, u = ca.SX.sym("x", NX), ca.SX.sym("a", 3), ca.SX.sym("u", NU)  # a: [theta1_dd, theta5_dd, s_dd]
     sp, z, c = ca.SX.sym("sp", len(SCENARIO_PARAMS)), ca.SX.sym("z"), ca.SX.sym("c", len(CONSTANTS))
+    sc = ca.SX.sym("sc", scene_size)
     named = NamedVector(CONSTANTS, c)
     p, pd, pdd, xp = x[0:3], x[3:6], x[6:9], x[9:15]
     qa, qad, qadd = m.ik_rates(p, pd, pdd)
@@ -118,16 +120,25 @@ def point_function(model: Excavator, smoothing: float) -> ca.Function:
     psi_d = qd[0] + qd[1] + qd[2] + qd[3] + qd[4]
     gx = p[0] - m.params.L4x * ca.cos(p[2]) - m.params.L1x
     gy = p[1] - m.params.L4x * ca.sin(p[2]) - m.params.L1y
+    points = _world_points(m.params, q, sp[1]) if scene_size else None
     values = PointValues(x=x, z=z, restoring=res, overturning=ov, f_raw=f_raw, dy=dy, qad=qad, tau=q_id[1:4],
-                         reach2=gx**2 + gy**2, c=named)
+                         reach2=gx**2 + gy**2, c=named, points=points, scene=sc)
     jerk_scale = ca.vertcat(named["task_jerk"], named["task_jerk"], named["phi_jerk"])
-    outs = [residual, path_expressions(values), psi**2 + psi_d**2 / (m.params.g / sp[1]),
+    outs = [residual, path_expressions(values, rows), psi**2 + psi_d**2 / (m.params.g / sp[1]),
             ca.sumsqr(u / jerk_scale), us_exact, psi]
     cse = ca.cse(ca.vertcat(*[ca.vec(o) for o in outs]))
     sizes = np.cumsum([0] + [int(o.numel()) for o in outs])
     outs = [cse[int(sizes[i]):int(sizes[i + 1])] for i in range(len(outs))]
-    return ca.Function("point", [x, a, u, sp, z, c], outs, ["x", "a", "u", "sp", "z", "c"],
+    return ca.Function("point", [x, a, u, sp, z, c, sc], outs, ["x", "a", "u", "sp", "z", "c", "sc"],
                        ["residual", "path", "cost_swing", "cost_jerk", "us", "psi"])
+
+
+def _world_points(params, q, sling_length) -> dict:
+    """H, P and R (the payload, on a sling of ``sling_length``) in the world frame, each a CasADi 2-vector."""
+    pts = kin.points(params, q, kin.CA)
+    angle = q[0] + q[1] + q[2] + q[3] + params.delta + q[4]
+    p = ca.vertcat(*pts["P"])
+    return {"H": ca.vertcat(*pts["H"]), "P": p, "R": p + sling_length * ca.vertcat(ca.cos(angle), ca.sin(angle))}
 
 
 @dataclass(frozen=True)
@@ -148,7 +159,7 @@ class Layout:
     ix_z: int               #: the floor z
     ix_T: int               #: the duration T
     nw: int                 #: number of variables
-    row_kind: np.ndarray    #: per constraint row: -1 dynamics (equalities), else its index in PATH_ROWS
+    row_kind: np.ndarray    #: per constraint row: -1 dynamics (equalities), else its index in the path rows
     xscale: np.ndarray      #: scale of a node's variables, shape (nx,)
 
     @property
@@ -156,11 +167,12 @@ class Layout:
         return 9 + 6 * self.n_models
 
     @classmethod
-    def of(cls, n: int, d: int, n_models: int) -> "Layout":
+    def of(cls, n: int, d: int, n_models: int, rows: tuple = PATH_ROWS) -> "Layout":
         nx = 9 + 6 * n_models
         stride = nx + 3 * d * n_models + NU
         nodes = np.arange(n + 1)[:, None] * stride
-        point_kind = np.r_[np.arange(len(PATH_ROWS)), np.tile(PASSIVE_ROWS, n_models - 1)]
+        passive = [i for i, row in enumerate(rows) if row.passive]
+        point_kind = np.r_[np.arange(len(rows)), np.tile(passive, n_models - 1)].astype(int)
         stage_kind = np.r_[np.full(nx + 3 * d * n_models, -1), np.tile(point_kind, d)]
         return cls(n=n, d=d, n_models=n_models, ix_x=nodes + np.arange(nx),
                    ix_ac=nodes[:n] + nx + np.arange(3 * d * n_models),
@@ -230,20 +242,24 @@ class Transcription:
     point: ca.Function          #: one collocation point (``point_function``)
     blocks: tuple               #: the stage and terminal ``stagenlp.Block``
     reach: tuple                #: (inner, outer) radius of the boom+stick annulus [m]
+    rows: tuple = PATH_ROWS     #: the path rows of a collocation point
+    slots: int = 0              #: scene polygons the clearance rows have room for
 
     @classmethod
     def build(cls, model: Excavator, n: int, degree: int, scheme: str, smoothing: float,
-              robust_sling: tuple = ()) -> "Transcription":
+              robust_sling: tuple = (), slots: int = 0) -> "Transcription":
         col = Collocation.of(degree, scheme)
         errors = (0.0, *robust_sling)
-        layout = Layout.of(n, degree, len(errors))
-        params = ParameterLayout(len(robust_sling))
-        point = point_function(model, smoothing)
+        rows = path_rows(slots, FACES)
+        layout = Layout.of(n, degree, len(errors), rows)
+        params = ParameterLayout(len(robust_sling), slots * FACES * 3 + 1 if slots else 0)
+        point = point_function(model, smoothing, rows, params.scene_size)
         node = np.hstack([layout.ix_x, np.full((n + 1, 2), [layout.ix_z, layout.ix_T])])
         stage_index = np.hstack([node[:n], layout.ix_ac, layout.ix_u, layout.ix_x[1:]])
-        blocks = (Block(_stage_function(point, col, layout, params), stage_index),
+        passive = [i for i, row in enumerate(rows) if row.passive]
+        blocks = (Block(_stage_function(point, col, layout, params, passive), stage_index),
                   Block(_terminal_function(point, layout, params), node[n][None, :]))
-        return cls(col, layout, params, errors, point, blocks, tuple(kin.reach(model.params)))
+        return cls(col, layout, params, errors, point, blocks, tuple(kin.reach(model.params)), rows, slots)
 
     def bounds(self, req: PlanRequest, limits, x0, ceiling: float) -> dict:
         """Bounds of the variables and rows of ``req`` from the start state ``x0`` (15,).
@@ -265,7 +281,10 @@ class Transcription:
         lbx[lay.ix_u], ubx[lay.ix_u] = np.tile(ulo, (lay.n, 1)), np.tile(uhi, (lay.n, 1))
         lbx[lay.ix_z], ubx[lay.ix_z] = (req.u_min if req.u_min is not None else 0.0), ceiling
         lbx[lay.ix_T], ubx[lay.ix_T] = req.t_f_bounds if req.free_time else (req.t_f, req.t_f)
-        plo, phi = path_bounds(BoundsContext(limits, self.reach, lo, hi))
+        scene = req.scene
+        ctx = BoundsContext(limits, self.reach, lo, hi, clearance=req.clearance if scene is not None else None,
+                            used_slots=len(scene.polygons) if scene is not None else 0)
+        plo, phi = path_bounds(ctx, self.rows)
         kind = lay.row_kind  # dynamics rows are equalities, path rows take their point's bounds
         lbg = np.where(kind < 0, 0.0, plo[kind])
         ubg = np.where(kind < 0, 0.0, phi[kind])
@@ -297,15 +316,16 @@ def _sling_params(params: ParameterLayout, P, m: int):
     return ca.vertcat(sp[0], sp[1] * (1 + params.sling_error(P, m)), sp[2], sp[3])
 
 
-def _stage_function(point: ca.Function, col: Collocation, lay: Layout, params: ParameterLayout) -> ca.Function:
+def _stage_function(point: ca.Function, col: Collocation, lay: Layout, params: ParameterLayout,
+                    passive: list) -> ca.Function:
     """One interval: (local variables, NLP parameters) -> (constraints, running cost).
 
     Local variables (scaled): the interval's start node (``nx``), z and T, the
     passive accelerations at its collocation points ((3, d) per sling length),
     its jerk (3), and the next node. Constraint rows: the gap to the next node
     (``nx``), the equations of motion (3 d per sling length), then per
-    collocation point its path rows (all of ``PATH_ROWS`` for the nominal sling,
-    the passive ones for each other length).
+    collocation point its path rows (all of them for the nominal sling, the
+    ``passive`` ones for each other length).
     """
     d, nx, mm = lay.d, lay.nx, lay.n_models
     n_acc = 3 * d * mm
@@ -316,7 +336,7 @@ def _stage_function(point: ca.Function, col: Collocation, lay: Layout, params: P
     acc_all = w[nx + 2:nx + 2 + n_acc]
     u = w[nx + 2 + n_acc:nx + 2 + n_acc + NU]
     xn = w[nx + 2 + n_acc + NU:]
-    inv_n, c = named["inv_n"], params.constants(P)
+    inv_n, c, sc = named["inv_n"], params.constants(P), params.scene(P)
     h = T * inv_n
     scale = ca.DM(lay.xscale)
     ends, residuals, paths, cost = [], [], [[] for _ in range(d)], 0
@@ -329,9 +349,9 @@ def _stage_function(point: ca.Function, col: Collocation, lay: Layout, params: P
             q_i = q0 + h * col.tau[i + 1] * v0 + h**2 * (acc @ ca.DM(col.A2[i]))
             v_i = v0 + h * (acc @ ca.DM(col.A1[i]))
             x_i = ca.vertcat(cubic(xs[0:9], u, col.tau[i + 1] * h), q_i, v_i)
-            res, path, cs, cj = point(x_i, acc[:, i], u, sp_m, z, c)[0:4]
+            res, path, cs, cj = point(x_i, acc[:, i], u, sp_m, z, c, sc)[0:4]
             residuals.append(res)
-            paths[i].append(path if m == 0 else path[list(PASSIVE_ROWS)])
+            paths[i].append(path if m == 0 else path[passive])
             cost += col.B[i] * named["w_swing"] * cs * inv_n / mm
             if m == 0:
                 cost += col.B[i] * named["w_jerk"] * cj * inv_n
@@ -355,6 +375,6 @@ def _terminal_function(point: ca.Function, lay: Layout, params: ParameterLayout)
     for m in range(lay.n_models):
         x_m = ca.vertcat(x[0:9], x[9 + 6 * m:15 + 6 * m])
         res.append(point(x_m, ca.DM.zeros(3), ca.DM.zeros(NU), _sling_params(params, P, m), z,
-                         params.constants(P))[0])
+                         params.constants(P), params.scene(P))[0])
     obj = (1 - ft) * (-named["w_stability"] * z) + ft * named["w_time"] * T
     return ca.Function("terminal", [w, P], [ca.vertcat(*res), obj])

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import SwingfreeError
 from ..metrics import RunSummary, summarize
+from ..scene import motion_clearance
 from ..simulate import SimulationSettings, simulate
 from .result import PlanStatus, RobustCheck
 from .rows import DYNAMICS_SUGGESTION, PATH_ROWS
@@ -41,37 +42,38 @@ class Verdict:
     summary: RunSummary | None = None  #: its metrics
     robust: tuple = ()          #: ``RobustCheck`` per extra sling length
     gap: float = float("nan")   #: |predicted - re-simulated| min u_s
+    clearance: dict | None = None  #: the re-simulation's smallest clearance (``scene.motion_clearance``)
 
 
-def binding(row_kind: np.ndarray, violation: np.ndarray) -> str:
+def binding(row_kind: np.ndarray, violation: np.ndarray, rows: tuple = PATH_ROWS) -> str:
     """Name of the most violated constraint, with its violation, from the rows' violations.
 
     ``row_kind`` and ``violation`` have one entry per NLP row; kind -1 marks a
-    dynamics row, else the row's index in ``PATH_ROWS``.
+    dynamics row, else the row's index in ``rows``.
     """
     path = row_kind >= 0
-    per = np.array([violation[row_kind == k].max(initial=0.0) for k in range(len(PATH_ROWS))])
+    per = np.array([violation[row_kind == k].max(initial=0.0) for k in range(len(rows))])
     k = int(np.argmax(per))
     if per[k] <= VIOLATION_TOL:
         dynamics = violation[~path].max(initial=0.0)
         return "dynamics (the end at rest cannot be reached in t_f)" if dynamics > VIOLATION_TOL else "none"
-    return f"{PATH_ROWS[k].name} (violation {per[k]:.3g})"
+    return f"{rows[k].name} (violation {per[k]:.3g})"
 
 
-def suggestion_for(binding_name: str) -> str:
+def suggestion_for(binding_name: str, rows: tuple = PATH_ROWS) -> str:
     """What to relax when ``binding_name`` (as ``binding`` returns it) binds."""
     head = binding_name.split(" ")[0]
     if head == "dynamics":
         return DYNAMICS_SUGGESTION
-    for row in PATH_ROWS:
+    for row in rows:
         if row.name == head:
             return row.suggestion
     return "relax the limits or lengthen t_f"
 
 
-def classify_failure(return_status: str, iterations: int, bind: str) -> Verdict:
+def classify_failure(return_status: str, iterations: int, bind: str, rows: tuple = PATH_ROWS) -> Verdict:
     """The verdict of a solve that did not reach its tolerance."""
-    hint = suggestion_for(bind)
+    hint = suggestion_for(bind, rows)
     if return_status in INFEASIBLE or "nfeasib" in return_status:
         return Verdict(PlanStatus.INFEASIBLE, f"no motion satisfies the constraints (solver: {return_status}); "
                        f"most violated: {bind}", hint, bind)
@@ -103,7 +105,7 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
     model : Excavator
         The machine planned for.
     request : PlanRequest
-        What was asked (its floor ``u_min`` and allowed ``residual_swing``).
+        What was asked (its floor ``u_min``, allowed ``residual_swing``, scene and clearance).
     predicted_min_us : float
         The collocation's smallest u_s^dyn.
     errors : tuple
@@ -114,7 +116,8 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
     Returns
     -------
     Verdict
-        SUCCESS, RESIM_VIOLATION (lift-off, floor broken by more than ``us_tol``, residual
+        SUCCESS, RESIM_VIOLATION (lift-off, floor broken by more than ``us_tol``, a body
+        closer to the scene than ``request.clearance`` on the exact geometry, residual
         swing above ``request.residual_swing``) or RESIM_MISMATCH (min u_s off the
         prediction by more than ``us_tol``), in that order of precedence.
     """
@@ -125,6 +128,8 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
     allowed = request.residual_swing
     robust = tuple(_robust_check(model, trajectory, e, verification.rest) for e in errors)
     lifted = [r for r in robust if r.liftoff_intervals]
+    clear = None if request.scene is None else \
+        motion_clearance(request.scene, model.params, sim.ts, sim.q, request.payload_radius)
     if s.liftoff_intervals:
         status = PlanStatus.RESIM_VIOLATION
         msg = f"re-simulation lifts support {s.liftoff_intervals[0]['support']} off the ground"
@@ -132,6 +137,12 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
     elif floor is not None and s.min_us_dyn < floor - tol:
         status, msg = PlanStatus.RESIM_VIOLATION, f"re-simulated min u_s {s.min_us_dyn:.4f} is below the floor {floor}"
         hint = "refine the grid (larger N)"
+    elif clear is not None and clear["min_clearance_m"] < request.clearance:
+        status = PlanStatus.RESIM_VIOLATION
+        body, piece = clear["clearance_at"].split(" / ")
+        msg = (f"re-simulation brings the {body} within {clear['min_clearance_m']:.3f} m of {piece} at "
+               f"t = {clear['t_min_clearance']:.2f} s (clearance {request.clearance} m)")
+        hint = "raise [plan] clearance for the planner's margin, or lengthen t_f"
     elif allowed is not None and s.residual_swing_deg > math.degrees(allowed):
         status = PlanStatus.RESIM_VIOLATION
         msg = (f"re-simulation leaves {s.residual_swing_deg:.3f} deg of swing after t_f, more than the allowed "
@@ -148,7 +159,7 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
         hint = "raise u_min or lengthen t_f"
     else:
         status, msg, hint = PlanStatus.SUCCESS, "solved and verified by re-simulation", ""
-    return Verdict(status, msg, hint, "", sim, s, robust, gap)
+    return Verdict(status, msg, hint, "", sim, s, robust, gap, clear)
 
 
 def _robust_check(model, trajectory, error: float, rest: float) -> RobustCheck:
