@@ -1,6 +1,6 @@
 """The main job: reproduce the paper's Figs. 4-10 and compare the planners with its quintic.
 
-Writes results/paper/, results/ocp/ and results/compare/ and refreshes the README tables.
+Writes results/paper/, results/ocp/, results/compare/ and results/tasks/ and refreshes the README tables.
 Usage: python scripts/reproduce_all.py
 """
 
@@ -10,6 +10,6 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 if __name__ == "__main__":
-    for script in ("reproduce_paper.py", "plan_paper_scenarios.py", "compare_planners.py"):
+    for script in ("reproduce_paper.py", "plan_paper_scenarios.py", "compare_planners.py", "plan_tasks.py"):
         print(f"== {script}")
         runpy.run_path(str(HERE / script), run_name="__main__")

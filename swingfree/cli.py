@@ -1,4 +1,4 @@
-"""Command line: ``swingfree simulate|plan|compare|identify-tyres ...``.
+"""Command line: ``swingfree simulate|plan|compare|animate|identify-tyres ...``.
 
 Every failure the user can cause (bad problem file, unreachable point,
 malformed CSV, infeasible plan) prints one clear line to stderr and exits
@@ -40,6 +40,21 @@ def _cmd_simulate(args) -> int:
         plots.deformation_and_stability({problem.name: result}, out / "deformation_stability.png", problem.description)
         plots.stability_vs_height({problem.name: result}, out / "stability_vs_height.png", problem.description)
     _print_summary(summary)
+    _maybe_animate(args, out)
+    return 0
+
+
+def _maybe_animate(args, out) -> None:
+    if getattr(args, "animate", False):
+        from .study import animate
+
+        print(f"animation       {animate(out, Path(out) / 'motion.gif')}")
+
+
+def _cmd_animate(args) -> int:
+    from .study import animate
+
+    print(f"written to {animate(args.result, args.out, fps=args.fps)}")
     return 0
 
 
@@ -88,6 +103,7 @@ def _cmd_plan(args) -> int:
     q = summary["quintic"]
     print(f"quintic         min u_s^dyn {q['min_us_dyn']:.4f}, residual swing {q['residual_swing_deg']:.3f} deg"
           + (f", min clearance {q['min_clearance_m']:.3f} m ({q['clearance_at']})" if "min_clearance_m" in q else ""))
+    _maybe_animate(args, args.out)
     return 0
 
 
@@ -131,6 +147,7 @@ def _cmd_compare(args) -> int:
         else:
             print(f"{row['planner']:18s} failed: {row['note']}")
     print(f"written to {out}/table.md")
+    _maybe_animate(args, out)
     return 0
 
 
@@ -195,6 +212,14 @@ def _existing_file(text: str) -> str:
     return text
 
 
+def _gif(text: str) -> str:
+    """An argparse type: a GIF path to write (its folder is created)."""
+    path = Path(text)
+    if path.suffix.lower() != ".gif" or path.is_dir():
+        raise argparse.ArgumentTypeError(f"expected a .gif file, got {text!r}")
+    return text
+
+
 def _png(text: str) -> str:
     """An argparse type: a PNG path to write (its folder must exist)."""
     path = Path(text)
@@ -221,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectory", type=_existing_file,
                    help="CSV with columns t, theta2..4, theta2_d.., theta2_dd.. (rad) instead of the quintic")
     p.add_argument("--plots", action="store_true", help="also draw the paper-style figures")
+    p.add_argument("--animate", action="store_true", help="also write motion.gif")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("plan", help="plan a swing-free, tip-safe motion by optimal control and verify it")
@@ -240,13 +266,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust-sling", type=_error_list, metavar="E1,E2",
                    help="relative sling-length errors the plan must also bring to rest, e.g. -0.2,0.2 "
                         "(default: the problem's [plan] robust_sling)")
+    p.add_argument("--animate", action="store_true", help="also write motion.gif (the quintic and the plan)")
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("compare", help="run every planner on a problem and compare them on the full model")
     p.add_argument("problem", type=_existing_file, help="problem file (TOML)")
     p.add_argument("--out", type=_folder, help="folder (default results/compare/<scenario>)")
     p.add_argument("--no-robustness", action="store_true", help="skip the sling-length robustness study")
+    p.add_argument("--animate", action="store_true", help="also write motion.gif (the quintic and the OCP plan)")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("animate", help="a GIF of a simulate, plan or compare result folder")
+    p.add_argument("result", help="the --out folder of swingfree simulate, plan or compare")
+    p.add_argument("--out", required=True, type=_gif, help="the GIF to write, e.g. motion.gif")
+    p.add_argument("--fps", type=_number(1.0, 50.0, what="frames per second in [1, 50]"), default=10.0,
+                   help="frames per second (default 10)")
+    p.set_defaults(func=_cmd_animate)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
     positive = _number(0.0, lo_open=True, what="a finite number > 0")

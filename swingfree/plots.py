@@ -173,3 +173,89 @@ def robustness(errors, curves: dict, path, title: str = "") -> Path:
 def torques(results: dict, path, title: str = "") -> Path:
     """Driving torques tau2..tau4 (17) against time. ``results``: label -> result."""
     return _joint_panels(results, [(lambda r: r.tau / 1e3, r"$\tau_{}$ [kN m]")], path, title)
+
+
+def _draw_scene(ax, scene) -> None:
+    """Ground (filled below its profile) and obstacles."""
+    if scene is None:
+        return
+    prof = scene.profile
+    bottom = float(prof[:, 1].min()) - 2.0
+    ax.fill(np.r_[prof[:, 0], prof[-1, 0], prof[0, 0]], np.r_[prof[:, 1], bottom, bottom], color="#d8c9a8",
+            zorder=0)
+    ax.plot(prof[:, 0], prof[:, 1], color="#7a6a48", lw=1.0, zorder=1)
+    for poly in scene.obstacles:
+        ax.fill(poly.vertices[:, 0], poly.vertices[:, 1], color="#b0b0b0", ec="0.3", lw=0.8, zorder=1)
+
+
+def animate(runs: dict, path, scene=None, payload_radius: float = 0.0, fps: float = 10.0, title: str = "") -> Path:
+    """A GIF of each run side by side: the machine on its tyres, boom, stick, bucket, sling and payload over
+    the terrain and obstacles, and a trace of u_s^dyn below.
+
+    ``runs`` maps a label to (params, result): the machine's ``ExcavatorParams`` and its ``SimulationResult``.
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    labels = list(runs)
+    fig, axes = plt.subplots(2, len(labels), figsize=(4.6 * len(labels), 5.4), squeeze=False,
+                             gridspec_kw={"height_ratios": [3.2, 1.0]})
+    t_end = min(r.ts[-1] for _, r in runs.values())
+    frames = np.arange(0.0, t_end, 1.0 / fps)
+    artists = []
+    for j, label in enumerate(labels):
+        params, r = runs[label]
+        pts = kin.points(params, r.q.T)
+        top, low = axes[0, j], axes[1, j]
+        _draw_scene(top, scene)
+        xs = np.concatenate([pts[n][0] for n in ("A", "B", "F", "G", "H", "R")])
+        ys = np.concatenate([pts[n][1] for n in ("A", "B", "F", "G", "H", "R")])
+        top.set_xlim(xs.min() - 1.0, xs.max() + 1.0)
+        top.set_ylim(min(ys.min(), -1.04) - 1.0, ys.max() + 1.0)
+        top.set_aspect("equal")
+        top.set_title(label, fontsize=10)
+        top.grid(alpha=0.25)
+        base, = top.fill([0, 0, 0, 0], [0, 0, 0, 0], color="#e0a030", ec="0.2", zorder=2)
+        arm, = top.plot([], [], "-", color="#c07010", lw=3.0, solid_capstyle="round", zorder=3)
+        sling, = top.plot([], [], "-", color="0.2", lw=1.0, zorder=3)
+        tyres, = top.plot([], [], "o", color="0.1", ms=7, zorder=3)
+        load = plt.Circle((0, 0), max(payload_radius, 0.15), color="#3060c0", zorder=4)
+        top.add_patch(load)
+        low.plot(r.ts, r.us_dyn, color="C0", lw=1.0)
+        low.axhline(1.0, color="C3", lw=0.8, ls="--")
+        low.set_xlim(0, t_end)
+        low.set_xlabel("t [s]")
+        low.set_ylabel("$u_s^{dyn}$")
+        low.grid(alpha=0.3)
+        marker, = low.plot([], [], "o", color="C3", ms=5)
+        artists.append((r, pts, base, arm, sling, tyres, load, marker))
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+
+    def draw(t):
+        out = []
+        for r, pts, base, arm, sling, tyres, load, marker in artists:
+            k = min(int(np.searchsorted(r.ts, t)), r.ts.size - 1)
+            at = {n: (pts[n][0][k], pts[n][1][k]) for n in pts}
+            a, b = np.array(at["A"]), np.array(at["B"])
+            u = (b - a) / np.linalg.norm(b - a)
+            up = 1.7 * np.array([-u[1], u[0]])  # the base: a box on its tyres, 1.7 m high
+            base.set_xy([a, b, b + up, a + 0.35 * (b - a) + up, a + 0.8 * up])
+            chain = ("E", "F", "G", "H", "P", "G")
+            arm.set_data([at[n][0] for n in chain], [at[n][1] for n in chain])
+            sling.set_data([at["P"][0], at["R"][0]], [at["P"][1], at["R"][1]])
+            tyres.set_data([at["A"][0], at["B"][0]], [at["A"][1], at["B"][1]])
+            load.center = at["R"]
+            marker.set_data([r.ts[k]], [r.us_dyn[k]])
+            out += [base, arm, sling, tyres, load, marker]
+        return out
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.gif")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=72)
+        plt.close(fig)
+        return Path(write_atomic(path, tmp.read_bytes()))
+    finally:
+        tmp.unlink(missing_ok=True)

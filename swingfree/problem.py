@@ -331,10 +331,11 @@ def _check_reach_and_clearance(problem: Problem, where: str) -> None:
     section = "[task]" if problem.task else "[motion]"
     start, end = np.asarray(problem.start_pose), np.asarray(problem.end_pose)
     path = start[:, None] + np.linspace(0.0, 1.0, 41)[None, :] * (end - start)[:, None]
-    try:
-        problem.model.inverse_kinematics(*path)
-    except SwingfreeError as exc:
-        raise ProblemError(f"{where}{section} {exc}") from exc
+    for what, poses in (("start pose: ", start), ("end pose: ", end), ("", path)):
+        try:
+            problem.model.inverse_kinematics(*poses)
+        except SwingfreeError as exc:
+            raise ProblemError(f"{where}{section} {what}{exc}") from exc
     if problem.scene is None:
         return
     m = problem.model

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -120,6 +121,7 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
         ("peak_tau2", "peak tau2 [N m]", ".3g"), ("peak_theta2_d", "peak theta2_d [rad/s]", ".3f"),
         ("planning_wall_s", "planning [s]", ".3f"), ("status", "status", "")])
     report.write_atomic(out / "table.md", f"### {problem.name}\n\n{problem.description}\n\n{table}")
+    report.write_json(out / "run.json", {"problem": problem.name, "source": problem.source})
     results = {name: r for name, (r, _) in runs.items()}
     plots.overlay(results, out / "overlay.png", f"{problem.name}: every planner on the full model")
     plots.stability_vs_height(results, out / "stability_vs_height.png", f"{problem.name}: u_s along the path")
@@ -154,3 +156,79 @@ def robustness_curves(problem, trajectories: dict, errors) -> dict:
             vals.append(metrics.summarize(r).residual_swing_deg)
         curves[name] = vals
     return curves
+
+
+def animate(result_dir, out, fps: float = 10.0) -> Path:
+    """A GIF of what ``result_dir`` holds, re-simulated from its files on its problem's machine.
+
+    A ``swingfree simulate`` folder shows its motion; a ``plan`` folder the quintic and the plan side by
+    side; a ``compare`` folder the quintic and the optimal-control plan side by side.
+    """
+    from .errors import SwingfreeError
+    from .trajectories import SampledTrajectory
+
+    folder = Path(result_dir)
+    meta = next((folder / n for n in ("summary.json", "run.json") if (folder / n).is_file()), None)
+    if meta is None:
+        raise SwingfreeError(f"{folder} holds no summary.json or run.json: expected the --out folder of "
+                             "swingfree simulate, plan or compare")
+    info = json.loads(meta.read_text())
+    if not info.get("source") or not Path(info["source"]).is_file():
+        raise SwingfreeError(f"{meta} names no readable problem file (source = {info.get('source')!r})")
+    problem = load_problem(info["source"])
+
+    def run_of(csv):
+        traj = SampledTrajectory.from_csv(csv)
+        return simulate(problem.model, traj, max(problem.t_end, traj.t_motion + 3.0),
+                        initial_swing=problem.initial_swing, initial_swing_rate=problem.initial_swing_rate,
+                        settings=problem.simulation, events=problem.events)
+
+    runs = {}
+    if (folder / "plan.csv").is_file() and "status" in info:  # a plan
+        runs = {"quintic (paper)": simulate(problem), f"plan ({info.get('mode', '')})": run_of(folder / "plan.csv")}
+    elif meta.name == "run.json":  # a comparison
+        ocp = sorted(p for p in folder.glob("ocp_*/plan.csv") if "robust" not in p.parent.name)
+        runs = {"quintic": run_of(folder / "quintic" / "plan.csv")}
+        if ocp:
+            runs[ocp[0].parent.name] = run_of(ocp[0])
+    elif info.get("trajectory", "quintic") == "quintic":
+        runs = {problem.name: simulate(problem)}
+    else:
+        runs = {problem.name: run_of(info["trajectory"])}
+    return plots.animate({k: (problem.model.params, r) for k, r in runs.items()}, out, problem.scene,
+                         problem.payload_radius, fps, f"{problem.name}: {problem.description}"[:110])
+
+
+TASK_SCENARIOS = ("task_trench_to_bank", "task_into_trench", "task_past_obstacle")
+
+
+def plan_tasks(problems_dir, out_dir, names=TASK_SCENARIOS, settings=None) -> list[dict]:
+    """Plan each lift task, compare it with its straight-line quintic, write results and the table."""
+    rows = []
+    for name in names:
+        problem = load_problem(Path(problems_dir) / f"{name}.toml")
+        quintic = simulate(problem)
+        qs, qc = metrics.summarize(quintic), clearance_of(problem, quintic)
+        plan = plan_problem(problem, settings=settings)
+        row = {"scenario": name, "status": plan.status.value, "quintic_min_us": qs.min_us_dyn,
+               "quintic_clearance": qc["min_clearance_m"], "quintic_residual_deg": qs.residual_swing_deg,
+               "quintic_liftoff": qs.liftoff_time, "duration": plan.t_f, "solve_s": plan.solver.solve_time,
+               "N": plan.N}
+        if plan.resim is not None:
+            s = plan.resim_summary
+            row.update({"plan_min_us": s.min_us_dyn, "plan_clearance": plan.clearance["min_clearance_m"],
+                        "plan_residual_deg": s.residual_swing_deg, "plan_liftoff": s.liftoff_time})
+            write_plan(Path(out_dir) / name, problem, plan, quintic)
+        rows.append(row)
+    table = report.markdown_table(rows, [
+        ("scenario", "task", ""), ("quintic_min_us", "quintic min u_s", ".4f"),
+        ("quintic_clearance", "quintic min clearance [m]", ".3f"),
+        ("quintic_residual_deg", "quintic residual swing [deg]", ".2f"),
+        ("quintic_liftoff", "quintic lift-off [s]", ".2f"),
+        ("status", "plan status", ""), ("plan_min_us", "plan min u_s", ".4f"),
+        ("plan_clearance", "plan min clearance [m]", ".3f"), ("plan_residual_deg", "plan residual swing [deg]", ".4f"),
+        ("plan_liftoff", "plan lift-off [s]", ".2f"), ("duration", "duration [s]", ".1f"), ("N", "N", ""),
+        ("solve_s", "solve [s]", ".1f")])
+    report.write_json(Path(out_dir) / "table.json", rows)
+    report.write_atomic(Path(out_dir) / "table.md", table)
+    return rows
