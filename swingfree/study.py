@@ -105,19 +105,22 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
             row.update({f"peak_{k}": v for k, v in s.peak_torques.items()})
             row.update({f"peak_{k}": v for k, v in s.peak_joint_speeds.items()})
             row["status"] = "overturned" if s.overturned else "ok"
+            row.update(clearance_of(problem, r))
             report.write_csv(out / name / "plan.csv", plan_table(traj, 0.0, traj.t_motion))
             runs[name] = (r, traj)
         else:
             row["status"] = "failed"
         rows.append(row)
+    scene = ["min_clearance_m", "clearance_at"] if problem.scene is not None else []
     columns = ["planner", "status", *COMPARE_KEYS, "peak_tau2", "peak_tau3", "peak_tau4",
-               "peak_theta2_d", "peak_theta3_d", "peak_theta4_d", "planning_wall_s", "note"]
+               "peak_theta2_d", "peak_theta3_d", "peak_theta4_d", "planning_wall_s", *scene, "note"]
     report.write_csv_rows(out / "table.csv", rows, columns)
+    clearance = [("min_clearance_m", "min clearance [m]", ".3f")] if scene else []
     table = report.markdown_table(rows, [
         ("planner", "planner", ""), ("duration", "duration [s]", ".2f"), ("min_us_dyn", "min u_s^dyn", ".4f"),
         ("t_min_us_dyn", "at t [s]", ".2f"), ("rms_swing_deg", "mean swing [deg]", ".3f"),
         ("residual_swing_deg", "residual swing [deg]", ".3f"), ("max_swing_deg", "max swing [deg]", ".2f"),
-        ("max_dy_A", "max dy_A [m]", ".4f"), ("liftoff_time", "lift-off [s]", ".2f"),
+        ("max_dy_A", "max dy_A [m]", ".4f"), ("liftoff_time", "lift-off [s]", ".2f"), *clearance,
         ("peak_tau2", "peak tau2 [N m]", ".3g"), ("peak_theta2_d", "peak theta2_d [rad/s]", ".3f"),
         ("planning_wall_s", "planning [s]", ".3f"), ("status", "status", "")])
     report.write_atomic(out / "table.md", f"### {problem.name}\n\n{problem.description}\n\n{table}")
