@@ -26,17 +26,62 @@ def timed(fn, repeat: int) -> list[float]:
     return times
 
 
+def _plain_dop853(problem):
+    """The baseline of issue #12: a plain compiled DOP853 integration of the same model.
+
+    scipy's ``solve_ivp`` (DOP853, the problem's rtol and atol) on the same right-hand
+    side as a compiled CasADi Function of (t, x, mode), called the plain way (numpy in,
+    DM out), both supports loaded (Fig. 5b has no contact change), the state at the same
+    output samples (``t_eval``); no events, no outputs.
+    """
+    import casadi as ca
+    import numpy as np
+    import scipy.integrate
+
+    from .simulate import initial_state
+
+    model, trajectory = problem.model, problem.trajectory
+    t, xp, mode = ca.SX.sym("t"), ca.SX.sym("xp", 6), ca.SX.sym("mode", 2)
+    rhs = ca.Function("rhs", [t, xp, mode], [model.passive_rhs(xp, *trajectory.symbolic(t), mode)])
+    x0 = initial_state(model, trajectory.evaluate([0.0])[0][0], problem.initial_swing)
+    ts = np.arange(int(round(problem.t_end * problem.simulation.output_rate)) + 1) / problem.simulation.output_rate
+    loaded = np.ones(2)
+    return scipy.integrate.solve_ivp(lambda tt, xx: np.asarray(rhs(tt, xx, loaded)).ravel(), (0.0, problem.t_end), x0,
+                                     method="DOP853", rtol=problem.simulation.rtol, atol=problem.simulation.atol,
+                                     t_eval=ts)
+
+
 def bench_simulate(problem_path, repeat: int = 7) -> dict:
-    """Median wall time of ``simulate(problem)`` (model build excluded, first call discarded)."""
+    """Wall times of ``simulate(problem)``, of the DOP853 engine and of the plain DOP853 baseline, interleaved.
+
+    Model and compiled functions are built before timing (first call discarded); each
+    repeat runs the three one after the other, so load on the machine hits all alike.
+    """
+    import dataclasses
+
     problem = load_problem(problem_path)
-    result = simulate(problem)  # warm-up: builds and caches the compiled functions
-    times = timed(lambda: simulate(problem), repeat)
+    dop = dataclasses.replace(problem.simulation, method="DOP853")
+    runs = {"cvodes": lambda: simulate(problem), "dop853_engine": lambda: simulate(problem, settings=dop),
+            "plain_dop853": lambda: _plain_dop853(problem)}
+    first = {name: fn() for name, fn in runs.items()}  # warm-up: builds and caches the compiled functions
+    times = {name: [] for name in runs}
+    for _ in range(repeat):
+        for name, fn in runs.items():
+            times[name] += timed(fn, 1)
+    med = {name: statistics.median(v) for name, v in times.items()}
     return {
         "problem": problem.name, "simulated_time_s": problem.t_end, "repeat": repeat,
-        "median_wall_s": statistics.median(times), "min_wall_s": min(times),
-        "real_time_factor": problem.t_end / statistics.median(times),
-        "rhs_evaluations": result.stats["rhs_evaluations"], "method": problem.simulation.method,
-        "rtol": problem.simulation.rtol, "atol": problem.simulation.atol, **machine(),
+        "median_wall_s": med["cvodes"], "min_wall_s": min(times["cvodes"]),
+        "real_time_factor": problem.t_end / med["cvodes"],
+        "rhs_evaluations": first["cvodes"].stats["rhs_evaluations"], "method": problem.simulation.method,
+        "rtol": problem.simulation.rtol, "atol": problem.simulation.atol,
+        "cvodes_atol": problem.simulation.atol * problem.simulation.cvodes_atol_factor,
+        "dop853_engine_median_s": med["dop853_engine"], "dop853_engine_rhs_evaluations": first["dop853_engine"].stats["rhs_evaluations"],
+        "plain_dop853_median_s": med["plain_dop853"], "plain_dop853_rhs_evaluations": int(first["plain_dop853"].nfev),
+        "speedup_vs_plain_dop853": med["plain_dop853"] / med["cvodes"],
+        "speedup_vs_dop853_engine": med["dop853_engine"] / med["cvodes"],
+        "times_s": times, "plain_dop853_is": _plain_dop853.__doc__.split("\n\n")[1].replace("\n", " ").strip(),
+        **machine(),
     }
 
 

@@ -34,3 +34,65 @@ class BufferedFunction:
             a[...] = v
         self._eval()
         return self.res
+
+
+class DirectBuffer:
+    """Any numeric CasADi Function (integrators included) evaluated in place on numpy buffers.
+
+    Inputs and outputs are dense, stored column-major as CasADi does: an (n, N)
+    matrix is the C-ordered numpy array of shape (N, n), i.e. time-major. ``__call__``
+    copies the given values into the input buffers and returns the output
+    arrays themselves (overwritten by the next call).
+    """
+
+    def __init__(self, fn: ca.Function):
+        for i in range(fn.n_in()):
+            if not fn.sparsity_in(i).is_dense():
+                raise ValueError(f"DirectBuffer needs dense inputs; {fn.name()}:{fn.name_in(i)} is sparse")
+        self.fn = fn
+        self._buf, self._eval = fn.buffer()
+        self.args = [np.zeros(_shape(fn.sparsity_in(i))) for i in range(fn.n_in())]
+        self.res = [np.zeros(_shape(fn.sparsity_out(i))) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *values) -> list[np.ndarray]:
+        for a, v in zip(self.args, values):
+            a[...] = v
+        self._eval()
+        return self.res
+
+    def stats(self) -> dict:
+        """Statistics of the last evaluation (e.g. an integrator's step count)."""
+        return self._buf.stats()
+
+
+def _shape(sp) -> tuple:
+    """numpy shape of a dense CasADi matrix stored column-major: (columns, rows), squeezed to 1-D for a column."""
+    return (sp.size1(),) if sp.size2() == 1 else (sp.size2(), sp.size1())
+
+
+class MappedFunction:
+    """A single-sample CasADi Function evaluated over N samples at once (``Function.map``).
+
+    ``__call__`` takes time-major arrays, shape (N, n_i) per input (or (N,) for
+    scalar inputs), and returns the first output time-major, shape (N, n_out),
+    as a new array. The mapped, buffered Function is built once per N.
+    """
+
+    def __init__(self, fn: ca.Function, keep: int = 8):
+        self.fn = fn
+        self._keep = keep
+        self._maps: dict[int, DirectBuffer] = {}
+
+    def __call__(self, *values) -> np.ndarray:
+        n = len(values[0])
+        mapped = self._maps.get(n)
+        if mapped is None:
+            if len(self._maps) >= self._keep:
+                self._maps.pop(next(iter(self._maps)))
+            mapped = self._maps[n] = DirectBuffer(self.fn.map(n))
+        out = mapped(*(np.reshape(v, a.shape) for v, a in zip(values, mapped.args)))[0]
+        return out.reshape(n, -1).copy()

@@ -144,6 +144,12 @@ def build_functions(params: ExcavatorParams) -> dict[str, ca.Function]:
     return fn
 
 
+@functools.lru_cache(maxsize=32)
+def _ik_rates(geometry: ExcavatorParams) -> ca.Function:
+    """``kinematics.ik_rates_function``, one per geometry: machines that differ in payload share it."""
+    return kin.ik_rates_function(geometry)
+
+
 class Excavator:
     """Planar 6-DOF excavator with spring-damper supports and a swinging point-mass payload.
 
@@ -161,6 +167,7 @@ class Excavator:
 
     def __init__(self, params: ExcavatorParams):
         self.params = params
+        self._geometry = None
         #: the same Functions with the scenario parameters SCENARIO_PARAMS as a last input ``sp``
         self.parametric = build_functions(params)
         self.scenario_values = np.array([getattr(params, n) for n in SCENARIO_PARAMS])
@@ -169,9 +176,16 @@ class Excavator:
         self._js, self._energy, self._stab = f["support_jacobian"], f["energy"], f["stability"]
         self._generalized, self._static, self._eq = f["generalized_forces"], f["static_stability"], f["equilibrium"]
         self.passive_rhs, self.passive_gaps, self.passive_outputs = f["passive_rhs"], f["passive_gaps"], f["passive_outputs"]
-        self.ik_rates = kin.ik_rates_function(params)
+        self.ik_rates = _ik_rates(self.geometry())
 
     # ------------------------------------------------------------------ construction
+    def geometry(self) -> ExcavatorParams:
+        """These parameters with SCENARIO_PARAMS at the paper's values: the key of what they do not change."""
+        if self._geometry is None:
+            paper = ExcavatorParams.paper()
+            self._geometry = self.params.replace(**{k: getattr(paper, k) for k in SCENARIO_PARAMS})
+        return self._geometry
+
     @classmethod
     def paper(cls, **overrides: float) -> "Excavator":
         """The paper's machine (Table 1), with parameters replaced by ``overrides`` (SI, rad)."""

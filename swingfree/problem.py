@@ -64,7 +64,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "rtol": (_NUM, lambda v: 0 < v < 1e-2, "relative tolerance, in (0, 1e-2)"),
         "atol": (_NUM, lambda v: 0 < v < 1e-2, "absolute tolerance, in (0, 1e-2)"),
         "output_rate": (_NUM, lambda v: 1 <= v <= 1e4, "output samples per second [Hz], in [1, 1e4]"),
-        "method": (str, lambda v: v in ("DOP853", "RK45", "Radau", "BDF", "LSODA"), "solve_ivp method: DOP853, RK45, Radau, BDF or LSODA"),
+        "method": (str, lambda v: v in ("cvodes", "DOP853", "RK45", "Radau", "BDF", "LSODA"),
+                   "integrator: cvodes (default) or a solve_ivp method DOP853, RK45, Radau, BDF, LSODA"),
     },
     "events": {
         "sling_slack": (_NUM, lambda v: v > 0, "slack of the sling with the payload on the ground [m], > 0"),
@@ -176,7 +177,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     t_f = float(motion["duration"])
     t_end = float(sim.get("t_end", t_f + 3.0))
     settings = SimulationSettings(
-        method=sim.get("method", "DOP853"),
+        method=sim.get("method", SimulationSettings.method),
         rtol=float(sim.get("rtol", SimulationSettings.rtol)),
         atol=float(sim.get("atol", SimulationSettings.atol)),
         output_rate=float(sim.get("output_rate", SimulationSettings.output_rate)),

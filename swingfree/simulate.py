@@ -1,27 +1,33 @@
 """Forward simulation of the passive coordinates for prescribed actuated motions.
 
 The passive state ``xp = [theta1, theta5, s, theta1_d, theta5_d, s_d]`` is
-integrated with scipy's ``solve_ivp`` (DOP853 at tight tolerance by default)
-on the split (16) with unilateral supports: a support carries the
+integrated on the split (16) with unilateral supports: a support carries the
 spring-damper force (14) only while it is compressed *and* the force presses
 (``gap = max(dy, dy + b/k dy_d) < 0``). Contact changes are located as
 terminal events and the integration restarts in the new contact mode, so the
 right-hand side is smooth inside every integrated piece; touchdown with a
 closing speed applies the damper's impact force at once.
+
+The pieces are integrated by ``engines.CvodesEngine`` (CasADi's CVODES,
+method ``"cvodes"``, the default, for trajectories with a closed form) or
+``engines.ScipyEngine`` (scipy's ``solve_ivp``, e.g. ``"DOP853"``; also used
+for sampled trajectories). Every output of a sample comes from one compiled
+Function evaluated over all samples at once (``outputs.ROWS``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-import scipy.integrate
 
 from . import kinematics as kin
+from . import outputs as out
+from .engines import CvodesEngine, EventSpec, ScipyEngine
 from .errors import SimulationError
-from .fastcall import BufferedFunction
 from .model import Excavator
 
 SUPPORTS = ("A", "B")
@@ -31,9 +37,13 @@ SUPPORTS = ("A", "B")
 class SimulationSettings:
     """Options of the integrator."""
 
-    method: str = "DOP853"          #: scipy solve_ivp method
+    method: str = "cvodes"          #: "cvodes" (CasADi's CVODES; DOP853 for a sampled trajectory) or a scipy solve_ivp method
     rtol: float = 1e-9              #: relative tolerance
     atol: float = 1e-10             #: absolute tolerance (rad, m, rad/s, m/s)
+    cvodes_atol_factor: float = 1e-2  #: CVODES runs at atol x this: it then matches DOP853's error at (rtol, atol)
+    cvodes_chunk: int = 256         #: output samples per CVODES call
+    compiled: bool | None = None    #: CVODES: compile right-hand side and outputs to C once per geometry and kind of motion (None: if a C compiler is found)
+    check_rate: float = 200.0       #: CVODES: contact functions are checked for sign changes at least this often [Hz]
     output_rate: float = 200.0      #: samples per second of the returned time series [Hz]
     unilateral: bool = True         #: supports can lift off (False: bilateral springs, as in an energy check)
     max_segments: int = 2000        #: contact changes allowed before giving up
@@ -112,82 +122,6 @@ def initial_state(model: Excavator, qa0, swing: float = 0.0, swing_rate: float =
     return np.array([q[0], q[4] + swing, q[5], 0.0, swing_rate, 0.0])
 
 
-class _Dynamics:
-    """Compiled right-hand side and contact functions for one model and trajectory."""
-
-    def __init__(self, model: Excavator, trajectory):
-        self.model = model
-        self.trajectory = trajectory
-        t = ca.SX.sym("t")
-        xp = ca.SX.sym("xp", 6)
-        mode = ca.SX.sym("mode", 2)
-        sym = trajectory.symbolic(t)
-        if sym is not None:  # closed-form motion: one fused function of (t, x, mode)
-            qa, qad, qadd = sym
-            self._rhs = BufferedFunction(ca.Function("rhs", [t, xp, mode], [model.passive_rhs(xp, qa, qad, qadd, mode)]))
-            self._gaps = BufferedFunction(ca.Function("gaps", [t, xp, mode], list(model.passive_gaps(xp, qa, qad, qadd, mode))))
-            self._fused = True
-        else:
-            self._rhs = BufferedFunction(model.passive_rhs)
-            self._gaps = BufferedFunction(model.passive_gaps)
-            self._fused = False
-        self._cache_key = None
-        self._cache_val = None
-
-    def _joint(self, t):
-        qa, qad, qadd = self.trajectory.evaluate([t])
-        return qa[0], qad[0], qadd[0]
-
-    def rhs(self, t, x, mode):
-        if self._fused:
-            return self._rhs(t, x, mode)[0].copy()
-        return self._rhs(x, *self._joint(t), mode)[0].copy()
-
-    def gaps(self, t, x, mode):
-        """(gap [m], dy [m], dy_d, force_rate) per support, each shape (2,)."""
-        key = (t, x.tobytes(), tuple(mode))
-        if key != self._cache_key:
-            if self._fused:
-                out = self._gaps(t, x, mode)
-            else:
-                out = self._gaps(x, *self._joint(t), mode)
-            self._cache_key, self._cache_val = key, tuple(v.copy() for v in out)
-        return self._cache_val
-
-    def decide_mode(self, t, x, mode_hint, tol=1e-10) -> np.ndarray:
-        """Contact mode consistent with the state; ties at gap = 0 go by the gap's rate."""
-        gap, dy, dyd, frate = self.gaps(t, x, mode_hint)
-        mode = np.zeros(2)
-        for i in range(2):
-            if abs(gap[i]) > tol:
-                mode[i] = 1.0 if gap[i] < 0 else 0.0
-            else:
-                # force_rate / k is the rate of dy + b/k dy_d; equal in both modes at a zero force
-                rate = dyd[i] if dyd[i] <= 0.0 else frate[i] / self.model.params.k
-                mode[i] = 1.0 if rate < 0 else 0.0
-        return mode
-
-
-def _never(t, x):
-    return 1.0
-
-
-def _segment_events(dynamics: _Dynamics, mode):
-    events = []
-    for i in range(2):
-        def gap_event(t, x, i=i):
-            return dynamics.gaps(t, x, mode)[0][i]
-        gap_event.terminal = True
-        gap_event.direction = 1.0 if mode[i] else -1.0
-        events.append(gap_event)
-    for i in range(2):
-        def dy_event(t, x, i=i):
-            return dynamics.gaps(t, x, mode)[1][i]
-        dy_event.terminal = False
-        dy_event.direction = 1.0  # lift-off; touchdown is the gap event
-        events.append(dy_event)
-    return events
-
 
 @dataclass(frozen=True)
 class MassChange:
@@ -240,6 +174,38 @@ def sling_tightening(loaded: Excavator, q, qd) -> np.ndarray:
     return qd_after
 
 
+
+def _engine(model: Excavator, trajectory, settings: SimulationSettings, h: float):
+    """The integrator of the pieces: CVODES for a closed-form trajectory, else scipy (DOP853 unless told)."""
+    if settings.method == "cvodes":
+        if trajectory.symbolic(ca.SX.sym("t")) is not None:
+            return CvodesEngine(model, trajectory, settings.rtol, settings.atol * settings.cvodes_atol_factor, h,
+                                settings.cvodes_chunk, settings.compiled)
+        return ScipyEngine(model, trajectory, "DOP853", settings.rtol, settings.atol)
+    return ScipyEngine(model, trajectory, settings.method, settings.rtol, settings.atol)
+
+
+def _decide_mode(engine, t, x, hint, k: float, tol: float = 1e-10) -> np.ndarray:
+    """Contact mode consistent with the state; ties at gap = 0 go by the gap's rate."""
+    row = engine.rows_one(t, x, hint)
+    gap, dyd, frate = row[out.GAP], row[out.DYD], row[out.FORCE_RATE]
+    mode = np.zeros(2)
+    for i in range(2):
+        if abs(gap[i]) > tol:
+            mode[i] = 1.0 if gap[i] < 0 else 0.0
+        else:
+            # force_rate / k is the rate of dy + b/k dy_d; equal in both modes at a zero force
+            rate = dyd[i] if dyd[i] <= 0.0 else frate[i] / k
+            mode[i] = 1.0 if rate < 0 else 0.0
+    return mode
+
+
+def _output_grid(t0: float, t_end: float, rate: float) -> np.ndarray:
+    n = int(math.floor((t_end - t0) * rate + 1e-9)) + 1
+    ts = t0 + np.arange(n) / rate
+    return np.append(ts, t_end) if ts[-1] < t_end - 1e-12 else ts
+
+
 def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
              x0=None, initial_swing: float = 0.0, initial_swing_rate: float = 0.0,
              settings: SimulationSettings | None = None, t0: float = 0.0, events=()) -> SimulationResult:
@@ -288,87 +254,64 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
     if slack:
         p0 = kin.points(loaded.params, np.r_[x0[0], qa0, x0[1], x0[2]])["P"]
         rest = np.array([p0[0], p0[1] - (loaded.params.L6x - slack[0].slack)])
-    dynamics = _Dynamics(model, trajectory)
+    # CVODES checks events between samples: below check_rate, samples are computed finer and thinned at the end
+    fine = max(1, math.ceil(settings.check_rate / settings.output_rate - 1e-9)) if settings.method == "cvodes" else 1
+    h = 1.0 / (settings.output_rate * fine)
+    grid = _output_grid(float(t0), float(t_end), settings.output_rate * fine)
+    engine = _engine(model, trajectory, settings, h)
     x = np.asarray(x0, dtype=float).copy()
     t = float(t0)
     bounds = sorted({b for b in trajectory.breakpoints if t0 < b < t_end}
                     | {c.t for c in changes if t0 < c.t < t_end} | {float(t_end)})
-    mode = dynamics.decide_mode(t, x, np.ones(2)) if settings.unilateral else np.ones(2)
-    pieces = []     # (t0, t1, dense solution, mode, model, sling taut)
+    mode = _decide_mode(engine, t, x, np.ones(2), model.params.k) if settings.unilateral else np.ones(2)
+    samples = []    # (times, states, rows, sling taut) per piece
     log: list[ContactEvent] = []
-    n_rhs = 0
+    n_pieces, n_rhs = 0, 0
     while t < t_end:
-        if len(pieces) > settings.max_segments:
+        if n_pieces > settings.max_segments:
             raise SimulationError(f"more than {settings.max_segments} contact changes before t = {t:.3f} s (chattering)")
         t_stop = next(b for b in bounds if b > t)
-        evs = _segment_events(dynamics, mode) if settings.unilateral else [_never, _never, _never, _never]
-        evs.append(_overturn_event(settings.overturn_pitch))
-        if rest is not None:
-            evs.append(_sling_event(loaded.params, trajectory, rest))
-        sol = scipy.integrate.solve_ivp(
-            lambda tt, xx, m=mode: dynamics.rhs(tt, xx, m), (t, t_stop), x,
-            method=settings.method, rtol=settings.rtol, atol=settings.atol,
-            events=evs or None, dense_output=True,
-        )
-        n_rhs += sol.nfev
-        if sol.status < 0:
-            raise SimulationError(f"integration failed at t = {sol.t[-1]:.4f} s: {sol.message}")
-        t_new = float(sol.t[-1])
-        pieces.append((t, t_new, sol.sol, mode.copy(), dynamics.model, rest is None))
-        if settings.unilateral:
-            for i, name in enumerate(SUPPORTS):
-                for te in sol.t_events[2 + i]:
-                    if te > t and dynamics.gaps(te, sol.sol(te), mode)[2][i] > 0:
-                        log.append(ContactEvent(float(te), name, "liftoff"))
-        x = sol.y[:, -1].copy()
-        if sol.status == 1 and sol.t_events[4].size:
+        spec = EventSpec(tuple(mode), settings.unilateral, settings.overturn_pitch,
+                         None if rest is None else (rest[0], rest[1], loaded.params.L6x))
+        k = int(np.searchsorted(grid, t - 1e-9))
+        if k < grid.size and abs(grid[k] - t) <= 1e-9:  # the piece owns the sample at its start
+            samples.append((grid[k:k + 1], x[None, :].copy(), engine.rows_one(t, x, mode)[None, :], rest is None))
+        piece = engine.piece(t, x, t_stop, grid[(grid > t + 1e-9) & (grid < t_stop - 1e-9)], spec)
+        n_pieces += 1
+        n_rhs += piece.nfev
+        samples.append((piece.ts, piece.xs, piece.rows, rest is None))
+        log += [ContactEvent(te, SUPPORTS[i], "liftoff") for te, i in piece.liftoffs]
+        t_new, x = piece.t_end, piece.x_end.copy()
+        if piece.stop == "overturn":
             log.append(ContactEvent(t_new, "machine", "overturned"))
             t_end = t_new
+            t = t_new
             break
-        if sol.status == 1 and rest is not None and sol.t_events[-1].size:
+        if piece.stop == "sling":
             x = _tighten(loaded, trajectory, t_new, x, rest)
             rest = None
-            dynamics = _Dynamics(loaded, trajectory)
+            engine = _engine(loaded, trajectory, settings, h)
             log.append(ContactEvent(t_new, "sling", "tightening"))
-        elif sol.status == 1:  # a contact change: flip the mode of each support whose gap crossed
-            dy = dynamics.gaps(t_new, x, mode)[1]
-            for i, name in enumerate(SUPPORTS):
-                if sol.t_events[i].size:
-                    mode = mode.copy()
-                    mode[i] = 1.0 - mode[i]
-                    if not mode[i]:
-                        log.append(ContactEvent(t_new, name, "release"))
-                    else:
-                        log.append(ContactEvent(t_new, name, "engage" if dy[i] < -1e-9 else "touchdown"))
+        elif piece.stop == "contact":  # flip the mode of each support whose gap crossed
+            dy = engine.rows_one(t_new, x, mode)[out.DY]
+            mode = mode.copy()
+            for i in piece.flips:
+                mode[i] = 1.0 - mode[i]
+                if not mode[i]:
+                    log.append(ContactEvent(t_new, SUPPORTS[i], "release"))
+                else:
+                    log.append(ContactEvent(t_new, SUPPORTS[i], "engage" if dy[i] < -1e-9 else "touchdown"))
         for change in changes:
-            if change.t == t_new and sol.status == 0:
+            if change.t == t_new and piece.stop == "bound":
                 loaded = loaded.with_payload_fraction(change.fraction)
                 if rest is None:
-                    dynamics = _Dynamics(loaded, trajectory)
+                    engine = _engine(loaded, trajectory, settings, h)
                 log.append(ContactEvent(t_new, "payload", f"mass x {change.fraction:g}"))
         t = t_new
+    samples.append((np.array([t_end]), x[None, :].copy(), engine.rows_one(t_end, x, mode)[None, :], rest is None))
     log.sort(key=lambda e: e.t)
-    return _assemble(trajectory, pieces, float(t0), float(t_end), settings, log, n_rhs)
-
-
-def _overturn_event(limit: float):
-    """Terminal event: the base pitch |theta1| reaches ``limit``: the machine has tipped over."""
-    def event(t, x):
-        return abs(x[0]) - limit
-    event.terminal = True
-    event.direction = 1.0
-    return event
-
-
-def _sling_event(params, trajectory, rest):
-    """Terminal event: |P - R0| - L crosses zero upwards (the slack sling becomes taut)."""
-    def event(t, x):
-        qa = trajectory.evaluate([t])[0][0]
-        px, py = kin.points(params, np.r_[x[0], qa, x[1], x[2]])["P"]
-        return math.hypot(px - rest[0], py - rest[1]) - params.L6x
-    event.terminal = True
-    event.direction = 1.0
-    return event
+    result = _assemble(trajectory, samples, float(t_end), log, n_pieces, n_rhs)
+    return result if fine == 1 else _thin(result, float(t0), settings.output_rate)
 
 
 def _tighten(loaded: Excavator, trajectory, t, x, rest) -> np.ndarray:
@@ -381,45 +324,32 @@ def _tighten(loaded: Excavator, trajectory, t, x, rest) -> np.ndarray:
     return np.array([q[0], q[4], q[5], qd[0], qd[4], qd[5]])
 
 
-def _assemble(trajectory, pieces, t0, t_end, settings, events, n_rhs) -> SimulationResult:
-    n = int(math.floor((t_end - t0) * settings.output_rate + 1e-9)) + 1
-    ts = t0 + np.arange(n) / settings.output_rate
-    if ts[-1] < t_end - 1e-12:
-        ts = np.append(ts, t_end)
-    xs = np.empty((ts.size, 6))
-    modes = np.empty((ts.size, 2))
-    starts = np.array([p[0] for p in pieces])
-    idx = np.clip(np.searchsorted(starts, ts, side="right") - 1, 0, len(pieces) - 1)
-    for k, (pt0, pt1, dense, mode, _, _) in enumerate(pieces):
-        sel = idx == k
-        if np.any(sel):
-            xs[sel] = dense(np.clip(ts[sel], pt0, pt1)).T
-            modes[sel] = mode
-    qa, qad, qadd = trajectory.evaluate(ts)
-    qdd_p, tau, us = np.empty((ts.size, 3)), np.empty((ts.size, 3)), np.empty(ts.size)
-    nf, dy, us_st = np.empty((ts.size, 2)), np.empty((ts.size, 2)), np.empty(ts.size)
-    taut = np.ones(ts.size, dtype=bool)
-    models = {}
-    for k, piece in enumerate(pieces):
-        models.setdefault(id(piece[4]), (piece[4], []))[1].append(k)
-        if not piece[5]:
-            taut[idx == k] = False
-    for model, ks in models.values():
-        sel = np.isin(idx, ks)
-        out = model.passive_outputs(xs[sel].T, qa[sel].T, qad[sel].T, qadd[sel].T, modes[sel].T)
-        qdd_p[sel], tau[sel], u, _, _, _, nf[sel], dy[sel], _ = (np.asarray(v, dtype=float).T for v in out)
-        us[sel] = u.ravel()
-        us_st[sel] = np.atleast_1d(model.static_stability(qa[sel]))
+
+def _assemble(trajectory, samples, t_end, events, n_pieces, n_rhs) -> SimulationResult:
+    """The result from the samples of every piece (times, states, output rows, sling taut)."""
+    ts = np.concatenate([s[0] for s in samples])
+    xs = np.vstack([s[1] for s in samples])
+    rows = np.vstack([s[2] for s in samples])
+    taut = np.concatenate([np.full(s[0].size, s[3]) for s in samples])
+    qa, qad, qadd = rows[:, out.QA], rows[:, out.QAD], rows[:, out.QADD]
+    qdd_p = rows[:, out.QDD_PASSIVE]
     q = np.column_stack([xs[:, 0], qa, xs[:, 1], xs[:, 2]])
     qd = np.column_stack([xs[:, 3], qad, xs[:, 4], xs[:, 5]])
     qdd = np.column_stack([qdd_p[:, 0], qadd, qdd_p[:, 1], qdd_p[:, 2]])
-    model = pieces[-1][4]
-    pts = kin.points(model.params, q.T)
-    cmd = kin.task_pose(model.params, qa.T)
-    swing = np.where(taut, np.asarray(model.swing_angle(q)), np.nan)
+    swing = np.where(taut, np.angle(np.exp(1j * rows[:, out.SLING])), np.nan)
     return SimulationResult(
-        ts=ts, q=q, qd=qd, qdd=qdd, us_dyn=us, us_static=us_st,
-        normal_forces=nf, dy=dy, tau=tau, swing=swing,
-        h=np.column_stack(pts["H"]), h_cmd=np.column_stack(cmd[:2]), t_motion=float(trajectory.t_motion), events=events,
-        stats={"segments": len(pieces), "rhs_evaluations": int(n_rhs)},
+        ts=ts, q=q, qd=qd, qdd=qdd, us_dyn=rows[:, out.US].copy(), us_static=rows[:, out.US_STATIC].copy(),
+        normal_forces=rows[:, out.NORMAL], dy=rows[:, out.DY], tau=rows[:, out.TAU], swing=swing,
+        h=rows[:, out.H], h_cmd=rows[:, out.H_CMD], t_motion=float(trajectory.t_motion), events=events,
+        stats={"segments": n_pieces, "rhs_evaluations": int(n_rhs)},
     )
+
+
+def _thin(result: SimulationResult, t0: float, rate: float) -> SimulationResult:
+    """Keep the samples on the output grid t0 + k / rate (and the last one)."""
+    k = (result.ts - t0) * rate
+    keep = np.abs(k - np.round(k)) < 1e-6
+    keep[-1] = True
+    arrays = {f: getattr(result, f)[keep] for f in ("ts", "q", "qd", "qdd", "us_dyn", "us_static", "normal_forces",
+                                                     "dy", "tau", "swing", "h", "h_cmd")}
+    return dataclasses.replace(result, **arrays)

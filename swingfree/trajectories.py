@@ -8,6 +8,7 @@ fuses into one compiled right-hand side.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,20 +43,11 @@ class Quintic:
         if not (self.t_f > 0 and math.isfinite(self.t_f)):
             raise TrajectoryError(f"quintic duration t_f must be > 0 s, got {self.t_f!r}")
 
-    def _tau(self, t, lib):
-        return lib.fmin(lib.fmax(t / self.t_f, 0.0), 1.0)
-
     def values(self, t, lib=np):
         """(y, y_d, y_dd) at times t (numpy arrays, or CasADi with ``lib=casadi``)."""
         if lib is np:
-            tau = np.clip(np.asarray(t, dtype=float) / self.t_f, 0.0, 1.0)
-        else:
-            tau = self._tau(t, lib)
-        dy = self.y_f - self.y_s
-        y = self.y_s + dy * tau**3 * (6 * tau**2 - 15 * tau + 10)
-        yd = dy / self.t_f * 30 * tau**2 * (1 - tau) ** 2
-        ydd = dy / self.t_f**2 * 60 * tau * (1 - tau) * (1 - 2 * tau)
-        return y, yd, ydd
+            t = np.asarray(t, dtype=float)
+        return quintic_values(t, self.y_s, self.y_f, self.t_f, lib)
 
     def jerk(self, t) -> np.ndarray:
         """Third derivative at times t (numpy); zero outside [0, t_f], discontinuous at both ends."""
@@ -63,6 +55,28 @@ class Quintic:
         tau = t / self.t_f
         inside = (tau >= 0.0) & (tau <= 1.0)
         return np.where(inside, (self.y_f - self.y_s) / self.t_f**3 * 60 * (1 - 6 * tau + 6 * tau**2), 0.0)
+
+
+def quintic_values(t, y_s, y_f, t_f, lib=np):
+    """(y, y_d, y_dd) of the quintic (1) from y_s to y_f in t_f [s], held outside [0, t_f].
+
+    numpy arrays, or CasADi expressions (any argument symbolic) with ``lib=casadi``.
+    """
+    tau = np.clip(t / t_f, 0.0, 1.0) if lib is np else lib.fmin(lib.fmax(t / t_f, 0.0), 1.0)
+    dy = y_f - y_s
+    y = y_s + dy * tau**3 * (6 * tau**2 - 15 * tau + 10)
+    yd = dy / t_f * 30 * tau**2 * (1 - tau) ** 2
+    ydd = dy / t_f**2 * 60 * tau * (1 - tau) * (1 - 2 * tau)
+    return y, yd, ydd
+
+
+@functools.lru_cache(maxsize=32)
+def _line_quintic(ik_rates: ca.Function) -> ca.Function:
+    """(t, theta = [x_H, y_start, y_end, t_f, phi]) -> (qa, qad, qadd): H on a vertical line by a quintic."""
+    t, theta = ca.SX.sym("t"), ca.SX.sym("theta", 5)
+    y, yd, ydd = quintic_values(t, theta[1], theta[2], theta[3], ca)
+    joints = ik_rates(ca.vertcat(theta[0], y, theta[4]), ca.vertcat(0, yd, 0), ca.vertcat(0, ydd, 0))
+    return ca.Function("line_quintic", [t, theta], list(joints))
 
 
 class TaskSpaceTrajectory:
@@ -84,20 +98,36 @@ class TaskSpaceTrajectory:
     """
 
     def __init__(self, ik_rates: ca.Function, x_h: float, profile: Quintic, phi: float):
+        self._ik_rates = ik_rates
         self.x_h = float(x_h)
         self.profile = profile
         self.phi = float(phi)
         self.t_motion = profile.t_f
         self.breakpoints = (0.0, profile.t_f)
-        t = ca.SX.sym("t")
-        y, yd, ydd = profile.values(t, ca)
-        qa, qad, qadd = ik_rates(ca.vertcat(self.x_h, y, self.phi), ca.vertcat(0, yd, 0), ca.vertcat(0, ydd, 0))
-        self._sym = (t, qa, qad, qadd)
-        self._fn = ca.Function("trajectory", [t], [qa, qad, qadd])
+        if isinstance(profile, Quintic):  # the shared Function of every quintic line, with this one's numbers
+            theta = ca.DM([self.x_h, profile.y_s, profile.y_f, profile.t_f, self.phi])
+            line = _line_quintic(ik_rates)
+            self._fn = lambda t: line(t, theta)
+        else:
+            t = ca.SX.sym("t")
+            y, yd, ydd = profile.values(t, ca)
+            qa, qad, qadd = ik_rates(ca.vertcat(self.x_h, y, self.phi), ca.vertcat(0, yd, 0), ca.vertcat(0, ydd, 0))
+            self._fn = ca.Function("trajectory", [t], [qa, qad, qadd])
 
     def symbolic(self, t):
         """(qa, qad, qadd) as CasADi expressions of a scalar symbol ``t``."""
-        return self._fn(t)
+        return tuple(self._fn(t))
+
+    def parametric(self):
+        """The motion as (Function (t, theta) -> (qa, qad, qadd), theta) when the profile is a ``Quintic``, else None.
+
+        One Function serves every line, height and duration (the simulator shares its
+        compiled integrators between them); theta = [x_H, y_start, y_end, t_f, phi].
+        """
+        if not isinstance(self.profile, Quintic):
+            return None
+        p = self.profile
+        return _line_quintic(self._ik_rates), np.array([self.x_h, p.y_s, p.y_f, p.t_f, self.phi])
 
     def evaluate(self, ts):
         """Joint samples (qa, qad, qadd), each shape (N, 3), at times ``ts`` (N,) [s]."""
