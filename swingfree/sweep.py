@@ -1,0 +1,191 @@
+"""Independent tasks (cells of a chart, draws of a study) on dask.distributed, or serially.
+
+``run(fn, tasks, settings)`` evaluates ``fn(*args)`` for every ``args`` in
+``tasks`` and returns the results in task order:
+
+- ``SweepSettings(workers=1)`` (or ``serial=True``): in this process, in order,
+  no cluster: the reference path, with the same numbers;
+- by default a ``distributed.LocalCluster`` that ``run`` starts and stops: worker
+  *processes* with one thread each (CasADi objects are not thread-safe), one
+  per core unless ``workers`` says otherwise;
+- ``scheduler="tcp://HOST:PORT"``: the workers of an existing cluster (the
+  cluster is left running; only the client is closed).
+
+``fn`` must be a module-level function (it is pickled by name) taking plain
+arguments (numbers, strings, tuples). It should build what it needs through
+per-process caches (``Excavator.from_params``, ``planner_for`` and
+``functools.lru_cache`` builders keyed by parameters), so every worker
+builds a model and a planner once and reuses them for all its tasks: no
+solver is ever shipped with a task. Tasks are submitted with ``pure=False``;
+a task that draws random numbers must get its seed as an argument
+(``task_seeds``), so that serial and parallel runs draw the same numbers.
+A progress bar (tqdm over ``as_completed``) goes to stderr.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import metrics
+from .errors import SwingfreeError
+from .model import EMPTY_HOOK_MASS, Excavator
+from .problem import load_problem
+from .simulate import simulate
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """How independent tasks are run."""
+
+    workers: int | None = None       #: local worker processes, one thread each; None: one per core; 1: serial, in this process
+    scheduler: str | None = None     #: address of an existing dask scheduler (e.g. tcp://127.0.0.1:8786); overrides workers
+    serial: bool = False             #: run in this process, in order, without any cluster
+    progress: bool = True            #: show a progress bar on stderr
+    connect_timeout: float = 30.0    #: seconds to reach the scheduler, or for the local workers to start
+
+    def __post_init__(self):
+        if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
+                                         or self.workers < 1):
+            raise SwingfreeError(f"workers must be a whole number >= 1, got {self.workers!r}")
+        if self.scheduler is not None and "://" not in str(self.scheduler):
+            raise SwingfreeError(f"scheduler must be an address such as tcp://127.0.0.1:8786, got {self.scheduler!r}")
+
+    @property
+    def is_serial(self) -> bool:
+        """True when the tasks run in this process."""
+        return self.scheduler is None and (self.serial or self.workers == 1)
+
+    def n_workers(self) -> int:
+        """Local worker processes to start: ``workers``, or one per core available to this process."""
+        if self.workers is not None:
+            return self.workers
+        try:
+            return len(os.sched_getaffinity(0))
+        except AttributeError:  # pragma: no cover - not Linux
+            return os.cpu_count() or 1
+
+
+def task_seeds(seed: int, n: int) -> list[int]:
+    """``n`` independent, reproducible seeds for the tasks of a study seeded with ``seed``.
+
+    Child seeds of ``numpy.random.SeedSequence(seed)``: task i gets the same seed whether the
+    tasks run serially or on any number of workers.
+    """
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
+
+
+def _bar(total: int, label: str, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=label, unit="task", disable=not enabled, leave=False)
+
+
+def run(fn, tasks, settings: SweepSettings | None = None, label: str = "tasks") -> list:
+    """``[fn(*args) for args in tasks]``, on dask.distributed unless ``settings`` says serial.
+
+    Parameters
+    ----------
+    fn : callable
+        Module-level function; its arguments and result must pickle.
+    tasks : sequence of tuples
+        Arguments of each call.
+    settings : SweepSettings
+    label : str
+        Text of the progress bar.
+
+    Returns
+    -------
+    list
+        One result per task, in task order. The first task that raises stops the run
+        (the remaining tasks are cancelled) and its exception is raised here.
+    """
+    settings = settings or SweepSettings()
+    tasks = [tuple(a) for a in tasks]
+    if settings.is_serial:
+        out = []
+        with _bar(len(tasks), label, settings.progress) as bar:
+            for args in tasks:
+                out.append(fn(*args))
+                bar.update()
+        return out
+    with _client(settings) as client:
+        return _gather(client, fn, tasks, settings, label)
+
+
+def _gather(client, fn, tasks, settings: SweepSettings, label: str) -> list:
+    from distributed import as_completed
+
+    futures = [client.submit(fn, *args, pure=False) for args in tasks]
+    index = {f.key: i for i, f in enumerate(futures)}
+    results = [None] * len(tasks)
+    try:
+        with _bar(len(tasks), label, settings.progress) as bar:
+            for future in as_completed(futures):
+                results[index[future.key]] = future.result()  # raises the task's exception
+                bar.update()
+    except BaseException:
+        client.cancel(futures)
+        raise
+    return results
+
+
+class _client:
+    """Context manager: a dask Client on a LocalCluster it owns, or on an existing scheduler."""
+
+    def __init__(self, settings: SweepSettings):
+        self.settings = settings
+        self.cluster = None
+        self.client = None
+
+    def __enter__(self):
+        from distributed import Client, LocalCluster
+
+        s = self.settings
+        try:
+            if s.scheduler is not None:
+                self.client = Client(s.scheduler, timeout=s.connect_timeout)
+            else:
+                self.cluster = LocalCluster(n_workers=s.n_workers(), threads_per_worker=1, processes=True,
+                                            dashboard_address=None, host="127.0.0.1", silence_logs=logging.ERROR)
+                self.client = Client(self.cluster, timeout=s.connect_timeout)
+                self.client.wait_for_workers(s.n_workers(), timeout=s.connect_timeout)
+        except (OSError, TimeoutError) as exc:
+            self.__exit__(None, None, None)
+            where = s.scheduler or f"a local cluster of {s.n_workers()} workers"
+            raise SwingfreeError(f"cannot reach {where}: {exc}") from exc
+        return self.client
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+
+@functools.lru_cache(maxsize=16)
+def _problem(path: str):
+    """A problem file, read once per process."""
+    return load_problem(path)
+
+
+def quintic_summary(problem_path: str, mass: float) -> dict:
+    """A sweep task: the summary of a problem's quintic with the payload mass replaced by ``mass`` [kg].
+
+    The worker reads the problem and builds the model once per mass (both cached per
+    process); the result is plain numbers, plus the task's wall time and worker process.
+    """
+    t = time.perf_counter()
+    problem = _problem(str(problem_path))
+    model = Excavator.from_params(problem.model.params.replace(m5=max(float(mass), EMPTY_HOOK_MASS)))
+    result = simulate(dataclasses.replace(problem, model=model))
+    s = metrics.summarize(result)
+    keys = ("min_us_dyn", "t_min_us_dyn", "max_dy_A", "residual_swing_deg", "liftoff_time")
+    return {**{k: s[k] for k in keys}, "mass": float(mass), "wall_s": time.perf_counter() - t, "pid": os.getpid()}
