@@ -194,3 +194,51 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
         "warm_status": re.status.value, "warm_residual_swing_deg": re.resim_summary["residual_swing_deg"],
         "repeat": repeat, **machine(),
     }
+
+
+def bench_sweeps(problem_path, workers: int = 2, out_dir=None) -> dict:
+    """Wall time of the problem's load chart on ``workers`` dask worker processes and serially.
+
+    The parallel run goes first (the serial one then pays the same one-off builds in this
+    process as each worker did in its own); the machine's load average is recorded around
+    each run, since the machine may be shared. Per-cell wall times are those the cells
+    measured themselves. With ``out_dir``, the chart of the parallel run is written there.
+    """
+    from .chart import build_chart, write_chart
+    from .sweep import SweepSettings
+
+    runs = {}
+    charts = {}
+    for n in (workers, 1):
+        load0 = os.getloadavg()
+        chart = build_chart(problem_path, SweepSettings(workers=n, progress=False))
+        charts[n] = chart
+        runs[n] = {"workers": n, "wall_s": chart["wall_s"], "load_average_before": load0,
+                   "load_average_after": os.getloadavg(),
+                   "cell_wall_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_wall_s"] for r in chart["rows"]},
+                   "sum_of_cell_wall_s": sum(r["cell_wall_s"] for r in chart["rows"])}
+    keys = ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg", "tipping_kg", "hydraulic_kg", "note")
+    same = all(a.get(k) == b.get(k) for a, b in zip(charts[workers]["rows"], charts[1]["rows"]) for k in keys)
+    if out_dir is not None:
+        write_chart(charts[workers], out_dir)
+    rows = charts[1]["rows"]
+    return {
+        "problem": charts[1]["problem"].name, "cells": len(rows),
+        "rated_cells": sum(1 for r in rows if r["rated_static_kg"] is not None),
+        "plans": sum(r["plans"] for r in rows), "simulations": sum(r["runs"] for r in rows),
+        "serial_wall_s": runs[1]["wall_s"], "parallel_wall_s": runs[workers]["wall_s"], "workers": workers,
+        "speedup": runs[1]["wall_s"] / runs[workers]["wall_s"], "target_speedup": 1.7,
+        "same_ratings_serial_and_parallel": same,
+        "median_cell_wall_s_serial": statistics.median(runs[1]["cell_wall_s"].values()),
+        "median_cell_wall_s_parallel": statistics.median(runs[workers]["cell_wall_s"].values()),
+        "runs": [runs[workers], runs[1]], "kg_tol": _kg_tol(), "note": (
+            "the machine is shared: compare the load averages; cells on a worker pay the worker's "
+            "one-off builds (CVODES compile, planner library) in its first cell"),
+        **machine(),
+    }
+
+
+def _kg_tol() -> float:
+    from .chart import KG_TOL
+
+    return KG_TOL

@@ -1,4 +1,4 @@
-"""Command line: ``swingfree simulate|plan|compare|identify-tyres ...``.
+"""Command line: ``swingfree simulate|plan|compare|load-chart|identify-tyres ...``.
 
 Every failure the user can cause (bad problem file, unreachable point,
 malformed CSV, infeasible plan) prints one clear line to stderr and exits
@@ -122,6 +122,20 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_load_chart(args) -> int:
+    from .chart import build_chart, write_chart
+    from .sweep import SweepSettings
+
+    chart = build_chart(args.problem, SweepSettings(workers=args.workers, scheduler=args.scheduler))
+    print("radius [m]  height [m]  static [kg]  quintic [kg]  planned [kg]  note")
+    for r in chart["rows"]:
+        kg = [("" if r.get(k) is None else f"{r[k]:.0f}") for k in ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg")]
+        print(f"{r['radius_m']:10g}  {r['height_m']:10g}  {kg[0]:>11}  {kg[1]:>12}  {kg[2]:>12}  {r['note']}")
+    paths = write_chart(chart, args.out)
+    print(f"{len(chart['rows'])} cells in {chart['wall_s']:.1f} s; written to " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 class PlanFailed(SwingfreeError):
     """The planner returned a non-success status."""
 
@@ -166,6 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="folder (default results/compare/<scenario>)")
     p.add_argument("--no-robustness", action="store_true", help="skip the sling-length robustness study")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("load-chart", help="rated loads over the problem's [chart] grid: static, quintic and planned")
+    p.add_argument("problem", help="problem file (TOML) with a [chart] section, e.g. problems/load_chart.toml")
+    p.add_argument("--out", required=True, help="folder for chart.csv, chart.md and chart.png")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per core; 1: no cluster)")
+    p.add_argument("--scheduler", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
+    p.set_defaults(func=_cmd_load_chart)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
     p.add_argument("data", help="CSV with columns t, a_x, a_y (s, m/s^2)")

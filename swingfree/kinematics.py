@@ -162,6 +162,17 @@ def task_pose(p: ExcavatorParams, qa, lib=NP):
     return h[0], h[1], qa[0] + qa[1] + qa[2]
 
 
+def cutting_edge_for_lift_point(p: ExcavatorParams, x_p, y_p, phi):
+    """(x_H, y_H) [m] of the cutting edge when the lifting point P is at (x_p, y_p) with bucket angle phi [rad].
+
+    Undeformed base frame. Both hang off the bucket joint G: P = G + L5x e(phi + delta)
+    and H = G + L4x e(phi), with e(a) = (cos a, sin a). Inputs broadcast.
+    """
+    gx = x_p - p.L5x * np.cos(phi + p.delta)
+    gy = y_p - p.L5x * np.sin(phi + p.delta)
+    return gx + p.L4x * np.cos(phi), gy + p.L4x * np.sin(phi)
+
+
 def ik_rates_function(p: ExcavatorParams) -> ca.Function:
     """CasADi Function (pose, pose_d, pose_dd) -> (qa, qa_d, qa_dd) of the actuated joints.
 

@@ -173,3 +173,31 @@ def robustness(errors, curves: dict, path, title: str = "") -> Path:
 def torques(results: dict, path, title: str = "") -> Path:
     """Driving torques tau2..tau4 (17) against time. ``results``: label -> result."""
     return _joint_panels(results, [(lambda r: r.tau / 1e3, r"$\tau_{}$ [kN m]")], path, title)
+
+
+def load_chart(radii, heights, ratings: dict, path, title: str = "") -> Path:
+    """Rated loads side by side, one panel per rating: height against radius, kg in each cell.
+
+    ``ratings``: label -> array (len(heights), len(radii)) [kg], NaN where a cell has none.
+    """
+    radii, heights = np.asarray(radii, float), np.asarray(heights, float)
+    values = [np.asarray(v, float) for v in ratings.values()]
+    finite = np.concatenate([v[np.isfinite(v)] for v in values] + [np.zeros(1)])
+    vmax = max(float(finite.max()), 1.0)
+    fig, axes = plt.subplots(1, len(values), figsize=(4.2 * len(values) + 1.0, 4.2), sharey=True, squeeze=False)
+    for ax, (label, grid) in zip(axes[0], zip(ratings, values)):
+        im = ax.imshow(np.ma.masked_invalid(grid), origin="lower", cmap="viridis", vmin=0.0, vmax=vmax, aspect="auto")
+        for i in range(heights.size):
+            for j in range(radii.size):
+                value = grid[i, j]
+                text = f"{value:.0f}" if np.isfinite(value) else "—"
+                ax.text(j, i, text, ha="center", va="center", fontsize=8,
+                        color="0.4" if not np.isfinite(value) else ("k" if value > 0.6 * vmax else "w"))
+        ax.set_xticks(range(radii.size), [f"{r:g}" for r in radii])
+        ax.set_yticks(range(heights.size), [f"{h:g}" for h in heights])
+        ax.set_xlabel("radius of the lift point P [m]")
+        ax.set_title(label, fontsize=10)
+    axes[0, 0].set_ylabel("height of P above the ground [m]")
+    fig.colorbar(im, ax=axes[0].tolist(), label="rated load [kg]", shrink=0.9)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)

@@ -18,6 +18,7 @@ Layout (all sections but [motion] optional)::
     [events]      sling_slack [m] or sling_slack_time [s] (payload on the ground, loose slings),
                   mass_change_time [s] and mass_fraction (sudden loss of payload)
     [plan]        options of the optimal-control planner (see swingfree.ocp)
+    [chart]       radii, heights [m], phi_deg, drop [m], duration [s], swing_deg of a load chart (swingfree.chart)
 """
 
 from __future__ import annotations
@@ -87,8 +88,22 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
             ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
              "distinct numbers > -0.9, not 0")),
     },
+    "chart": {
+        "radii": (list, lambda v: _increasing(v, 0.0), "lift point radii from C1 [m]: a non-empty list of finite numbers > 0, strictly increasing"),
+        "heights": (list, lambda v: _increasing(v, None), "lift point heights above the ground [m]: a non-empty list of finite numbers, strictly increasing"),
+        "phi_deg": (_NUM, math.isfinite, "bucket angle at the lift point [deg] (default 180)"),
+        "drop": (_NUM, lambda v: 0 <= v < 1e3, "lowering into the cell [m], >= 0 (default 1.0)"),
+        "duration": (_NUM, lambda v: 0 < v < 1e4, "time of the lowering [s], > 0 (default 4.0)"),
+        "swing_deg": (_NUM, lambda v: -90 < v < 90, "swing at the start of the lowering [deg], in (-90, 90) (default 5.0)"),
+    },
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
+
+
+def _increasing(values: list, above: float | None) -> bool:
+    """A non-empty list of finite numbers (each > ``above`` if given), strictly increasing."""
+    ok = bool(values) and all(isinstance(v, _NUM) and not isinstance(v, bool) and math.isfinite(v) for v in values)
+    return ok and all(b > a for a, b in zip(values, values[1:])) and (above is None or values[0] > above)
 
 
 @dataclass(frozen=True)
@@ -108,6 +123,7 @@ class Problem:
     initial_swing_rate: float = 0.0  #: its rate [rad/s]
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     plan: dict = field(default_factory=dict)  #: raw [plan] options (SI, rad), read by the planners
+    chart: dict = field(default_factory=dict)  #: [chart] grid and motion (SI, rad), read by swingfree.chart
     events: tuple = ()             #: hybrid events of the payload (simulate.MassChange, simulate.SlackSling)
     source: str | None = None      #: file the problem came from
 
@@ -198,7 +214,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         phi=math.radians(motion["phi_deg"]), t_f=t_f, t_end=t_end,
         initial_swing=math.radians(sections["initial"].get("swing_deg", 0.0)),
         initial_swing_rate=math.radians(sections["initial"].get("swing_rate_deg_s", 0.0)),
-        simulation=settings, plan=plan, events=events, source=source,
+        simulation=settings, plan=plan, events=events, source=source, chart=_chart(sections["chart"]),
     )
     # reachability of both ends and of the path between them: fail now, with the point named
     ys = np.linspace(problem.y_start, problem.y_end, 41)
@@ -207,6 +223,15 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     except SwingfreeError as exc:
         raise ProblemError(f"{where0}[motion] {exc}") from exc
     return problem
+
+
+def _chart(chart: dict) -> dict:
+    """[chart] in SI and radians: radii, heights [m], phi [rad], drop [m], duration [s], swing [rad] (with defaults)."""
+    if not chart:
+        return {}
+    return {"radii": tuple(float(v) for v in chart.get("radii", ())), "heights": tuple(float(v) for v in chart.get("heights", ())),
+            "phi": math.radians(chart.get("phi_deg", 180.0)), "drop": float(chart.get("drop", 1.0)),
+            "duration": float(chart.get("duration", 4.0)), "swing": math.radians(chart.get("swing_deg", 5.0))}
 
 
 def _events(ev: dict, motion: dict, where: str) -> tuple:

@@ -1,0 +1,319 @@
+"""Load chart: rated loads over a grid of lift points, static and dynamic (``swingfree load-chart``).
+
+The machine, sling and supports are the problem's; the grid and the motion into
+each cell are its ``[chart]`` section (radii, heights, phi_deg, drop, duration,
+swing_deg). A cell is a position of the lifting point P (the sling's top):
+``radius`` is its horizontal distance from the base frame origin C1 and
+``height`` its height above the ground (the supports' level y_B), with the
+bucket at angle phi; the cutting edge H (what the kinematics and the planner
+use) follows from P and phi (``kinematics.cutting_edge_for_lift_point``).
+
+Per cell, in that pose:
+
+tipping load
+    the payload at which the static coefficient u_s^st (base undeformed,
+    payload hanging, at rest) is 1. Every body moment about B is independent
+    of the payload except the payload's own, which is linear in it, so
+    M_res(m) and M_ov(m) are straight lines and the load is where they cross.
+hydraulic capacity
+    the payload at which a static joint torque (17) reaches its limit in
+    ``Limits.torque`` (1.5e6, 6.0e5, 2.0e5 N m for tau2..tau4); the torques are
+    linear in the payload too.
+static rated load
+    min(0.75 tipping, 0.87 hydraulic), and ``us_static_at_rated``, the u_s^st
+    it leaves in the cell.
+dynamic rated loads (quintic, planned)
+    the largest payload for which the motion into the cell -- H lowered by
+    ``drop`` along its vertical line in ``duration`` seconds, starting with
+    ``swing_deg`` of swing, by the paper's quintic or by the planner's plan in
+    line mode (``PathMode.LINE``) -- re-simulated on the full model until
+    ``REST`` seconds after the motion keeps min u_s^dyn >= us_static_at_rated,
+    every |tau_j| <= 0.87 of its limit, and both supports down (no lift-off).
+
+The search for a dynamic rating is a bisection over the payload on
+re-simulated runs, bracketed by the static rating: if the static rated load
+passes, it is the dynamic one; otherwise, if ``kg_tol`` (default 25 kg)
+passes, the bracket [kg_tol, static rating] is halved until it is narrower
+than ``kg_tol`` and its lower end, the heaviest payload seen to pass, is the
+rating (so it is at most ``kg_tol`` below the true boundary). None passes:
+the cell is left empty with the reason. (The lower end is not an empty hook:
+the planner does not solve with the 1 g that stands for one.) It assumes that a payload lighter than one that passes also passes
+(monotone in the payload); the planner re-plans for every payload. So a
+dynamic rating is never above the static one. A plan that fails (any status
+but success) counts as not passing.
+
+A cell whose start or end pose is out of reach, or whose lift point gives no
+tipping load (P not beyond the tipping point B), is left empty with the
+reason in ``note``; a grid with no reachable cell is an error.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import kinematics as kin
+from . import metrics, report, sweep
+from .errors import ProblemError, SwingfreeError
+from .model import EMPTY_HOOK_MASS, SCENARIO_PARAMS, Excavator
+from .ocp import PathMode, PlannerSettings, PlanRequest, planner_for
+from .problem import load_problem
+from .simulate import simulate
+from .trajectories import Quintic, TaskSpaceTrajectory
+
+COLUMNS = ("radius_m", "height_m", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg", "rated_static_kg",
+           "rated_quintic_kg", "rated_planned_kg", "limited_by", "us_static_at_rated", "note", "cell_wall_s",
+           "runs", "plans")
+TIPPING_SHARE = 0.75    #: static rating: this share of the tipping load ...
+HYDRAULIC_SHARE = 0.87  #: ... or of the hydraulic capacity, whichever is lower
+TORQUE_SHARE = 0.87     #: dynamic ratings: every |tau_j| within this share of its limit
+REST = 3.0              #: re-simulated time after the motion [s]
+KG_TOL = 25.0           #: width of the bisection bracket at which a dynamic rating is reported [kg]
+
+
+def _sp(model: Excavator, mass: float) -> np.ndarray:
+    """Scenario parameters of ``model`` with the payload mass replaced."""
+    sp = np.array(model.scenario_values, dtype=float)
+    sp[SCENARIO_PARAMS.index("m5")] = mass
+    return sp
+
+
+def static_pose(model: Excavator, qa) -> np.ndarray:
+    """q of the static rating: base undeformed, payload vertical under P, for arm angles ``qa``."""
+    q = np.r_[0.0, qa, 0.0, 0.0]
+    q[4] = kin.theta5_vertical(model.params, q)
+    return q
+
+
+def tipping_load(model: Excavator, qa) -> float:
+    """Payload [kg] at which u_s^st = 1 in pose ``qa`` (inf if the payload does not overturn)."""
+    q, zero = static_pose(model, qa), np.zeros(6)
+    stab = model.parametric["stability"]
+    (_, r0, o0, _), (_, r1, o1, _) = (stab(q, zero, zero, _sp(model, m)) for m in (0.0, 1.0))
+    r0, o0, r1, o1 = (float(v) for v in (r0, o0, r1, o1))
+    slope = (o1 - o0) - (r1 - r0)  # d(M_ov - M_res)/dm per kg
+    return (r0 - o0) / slope if slope > 0 else math.inf
+
+
+def static_torques(model: Excavator, qa, mass: float) -> np.ndarray:
+    """Static driving torques [tau2, tau3, tau4] [N m] in pose ``qa`` with payload ``mass``."""
+    q, zero = static_pose(model, qa), np.zeros(6)
+    return np.asarray(model.parametric["generalized_forces"](q, zero, zero, _sp(model, mass))).ravel()[1:4]
+
+
+def hydraulic_capacity(model: Excavator, qa, limits) -> float:
+    """Payload [kg] at which the first static |tau_j| reaches ``limits[j]`` (0 if one already does unloaded)."""
+    a, b = static_torques(model, qa, 0.0), static_torques(model, qa, 1.0) - static_torques(model, qa, 0.0)
+    caps = []
+    for a_j, b_j, lim in zip(a, b, limits):
+        if abs(a_j) >= lim:
+            caps.append(0.0)
+        elif b_j != 0.0:
+            caps.append((math.copysign(lim, b_j) - a_j) / b_j)
+    return min(caps, default=math.inf)
+
+
+def static_stability(model: Excavator, qa, mass: float) -> float:
+    """u_s^st in pose ``qa`` with payload ``mass`` [kg]."""
+    return float(model.parametric["static_stability"](qa, _sp(model, mass)))
+
+
+@functools.lru_cache(maxsize=64)
+def _loaded(params, mass: float) -> Excavator:
+    return Excavator.from_params(params.replace(m5=max(mass, EMPTY_HOOK_MASS)))
+
+
+def passes(result, us_target: float, limits) -> bool:
+    """The dynamic criteria on a re-simulated run: u_s, torques, supports down."""
+    s = metrics.summarize(result)
+    return (not s["overturned"] and not s["liftoff_intervals"] and s["max_dy_A"] <= 0.0 and s["max_dy_B"] <= 0.0
+            and s["min_us_dyn"] >= us_target
+            and bool(np.all(np.abs(result.tau) <= TORQUE_SHARE * np.asarray(limits))))
+
+
+def largest_passing(ok, hi: float, kg_tol: float) -> tuple[float | None, int]:
+    """Bisection: the largest payload in [kg_tol, hi] for which ``ok`` holds, to ``kg_tol``; (value or None, calls).
+
+    ``hi`` (the static rating) is tried first; None when even ``kg_tol`` fails.
+    """
+    if ok(hi):
+        return hi, 1
+    lo = min(kg_tol, 0.5 * hi)
+    if not ok(lo):
+        return None, 2
+    calls = 2
+    while hi - lo > kg_tol:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+        calls += 1
+    return lo, calls
+
+
+def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL) -> dict:
+    """One cell of the chart (a sweep task): the row of ``chart.csv`` and its wall time."""
+    t0 = time.perf_counter()
+    problem = _problem(str(problem_path))
+    c, model, p = problem.chart, problem.model, problem.model.params
+    x_p, y_p = radius, height + p.yB
+    x_h, y_h = (float(v) for v in kin.cutting_edge_for_lift_point(p, x_p, y_p, c["phi"]))
+    row = {**dict.fromkeys(COLUMNS), "radius_m": radius, "height_m": height, "x_H": x_h, "y_H": y_h,
+           "phi_deg": math.degrees(c["phi"]), "note": "", "runs": 0, "plans": 0}
+    try:
+        qa = model.inverse_kinematics(x_h, y_h, c["phi"])
+        model.inverse_kinematics(x_h, y_h + c["drop"], c["phi"])
+    except SwingfreeError as exc:
+        return {**row, "note": f"out of reach: {exc}", "cell_wall_s": time.perf_counter() - t0}
+    limits = PlannerSettings().limits.torque
+    tip, hyd = tipping_load(model, qa), hydraulic_capacity(model, qa, limits)
+    rated = float(min(TIPPING_SHARE * tip, HYDRAULIC_SHARE * hyd))
+    row.update(tipping_kg=float(tip) if math.isfinite(tip) else None, hydraulic_kg=float(hyd) if math.isfinite(hyd) else None,
+               limited_by="tipping" if TIPPING_SHARE * tip <= HYDRAULIC_SHARE * hyd else "hydraulic")
+    if not math.isfinite(rated) or rated <= 0.0:
+        why = ("no limit: the payload does not overturn the machine here (P not beyond B)" if not math.isfinite(rated)
+               else "no payload: the empty machine is already at its limit in this pose")
+        return {**row, "note": why, "cell_wall_s": time.perf_counter() - t0}
+    us_target = static_stability(model, qa, rated)
+    row.update(rated_static_kg=rated, us_static_at_rated=us_target)
+    notes = []
+    for name, run in (("quintic", _quintic_run), ("planned", _planned_run)):
+        failures = []
+
+        def ok(mass, run=run, failures=failures):
+            result, why = run(problem, x_h, y_h, mass, row)
+            if result is None:
+                failures.append(why)
+                return False
+            return passes(result, us_target, limits)
+
+        value, _ = largest_passing(ok, rated, kg_tol)
+        row[f"rated_{name}_kg"] = value
+        if value is None:
+            notes.append(f"{name}: no payload passes" + (f" ({failures[-1]})" if failures else ""))
+    row["note"] = "; ".join(notes)
+    row["cell_wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _motion(problem, x_h: float, y_h: float):
+    c = problem.chart
+    return (x_h, y_h + c["drop"], c["phi"]), (x_h, y_h, c["phi"]), c["duration"]
+
+
+def _quintic_run(problem, x_h, y_h, mass, row):
+    """The paper's quintic into the cell with payload ``mass``, re-simulated: (result, '')."""
+    start, end, t_f = _motion(problem, x_h, y_h)
+    model = _loaded(problem.model.params, float(mass))
+    traj = TaskSpaceTrajectory(model.ik_rates, x_h, Quintic(start[1], end[1], t_f), start[2])
+    row["runs"] += 1
+    return simulate(model, traj, t_f + REST, initial_swing=problem.chart["swing"],
+                    settings=problem.simulation), ""
+
+
+def _planned_run(problem, x_h, y_h, mass, row):
+    """The planner's line-mode plan into the cell with payload ``mass``, re-simulated here: (result or None, why)."""
+    start, end, t_f = _motion(problem, x_h, y_h)
+    model = _loaded(problem.model.params, float(mass))
+    request = PlanRequest(start_pose=start, end_pose=end, t_f=t_f, mode=PathMode.LINE,
+                          initial_swing=problem.chart["swing"], name=f"chart cell {row['radius_m']:g} m, {row['height_m']:g} m")
+    row["plans"] += 1
+    try:
+        plan = planner_for(model, PlannerSettings()).plan(request, model=model)
+    except SwingfreeError as exc:
+        return None, f"planner: {exc}"
+    if not plan.success:
+        return None, f"plan {plan.status.value} at {mass:.0f} kg: {plan.message}"
+    traj = plan.trajectory()
+    row["runs"] += 1
+    return simulate(model, traj, traj.t_motion + REST, initial_swing=problem.chart["swing"],
+                    settings=problem.simulation), ""
+
+
+@functools.lru_cache(maxsize=8)
+def _problem(path: str):
+    """The chart problem, read and checked once per process."""
+    return _checked(load_problem(path))
+
+
+def _checked(problem):
+    c = problem.chart
+    if not c:
+        raise ProblemError(f"{problem.source}: no [chart] section; a load chart needs [chart] radii and heights")
+    for key in ("radii", "heights"):
+        if not c[key]:
+            raise ProblemError(f"{problem.source}: [chart] lacks {key}; required: radii and heights (lists of numbers [m])")
+    return problem
+
+
+def build_chart(problem_path, settings: sweep.SweepSettings | None = None, kg_tol: float = KG_TOL) -> dict:
+    """Every cell of the problem's chart, on dask.distributed (or serially): {"rows", "problem", "wall_s"}.
+
+    Rows go radius by radius, heights increasing. Raises ``ProblemError`` for a problem
+    without a usable [chart], or when no cell of the grid is in reach.
+    """
+    path = str(Path(problem_path))
+    problem = _checked(load_problem(path))
+    if not kg_tol > 0:
+        raise ProblemError(f"kg_tol must be > 0 kg, got {kg_tol!r}")
+    c = problem.chart
+    tasks = [(path, r, h, kg_tol) for r in c["radii"] for h in c["heights"]]
+    t0 = time.perf_counter()
+    rows = sweep.run(cell, tasks, settings, label="load chart cells")
+    if all(r.get("rated_static_kg") is None for r in rows):
+        raise ProblemError(f"{path}: [chart] no cell of the grid can be rated; first cell: {rows[0]['note']}")
+    return {"rows": rows, "problem": problem, "wall_s": time.perf_counter() - t0}
+
+
+def table_markdown(chart: dict) -> str:
+    """chart.md: manufacturer-style tables, heights top-down, radii across, kg."""
+    rows, problem = chart["rows"], chart["problem"]
+    c = problem.chart
+    radii, heights = c["radii"], sorted(c["heights"], reverse=True)
+    at = {(r["radius_m"], r["height_m"]): r for r in rows}
+    lines = [f"# Load chart: {problem.name}", "",
+             f"Payload sling {problem.model.params.L6x:g} m, supports k = {problem.model.params.k:.4g} N/m, "
+             f"b = {problem.model.params.b:.4g} Ns/m; bucket angle {math.degrees(c['phi']):g} deg. Lift point P: radius "
+             f"from C1, height above the ground. Dynamic ratings: lowered {c['drop']:g} m in {c['duration']:g} s "
+             f"with {math.degrees(c['swing']):g} deg of swing, re-simulated {REST:g} s beyond.", ""]
+    tables = (("rated_static_kg", f"Static rated load [kg] = min({TIPPING_SHARE:g} tipping, {HYDRAULIC_SHARE:g} hydraulic)"),
+              ("rated_quintic_kg", "Dynamic rated load, paper's quintic [kg]"),
+              ("rated_planned_kg", "Dynamic rated load, planned motion (line mode) [kg]"),
+              ("tipping_kg", "Tipping load [kg]"), ("hydraulic_kg", "Hydraulic capacity [kg]"))
+    for key, title in tables:
+        lines += [f"## {title}", "", "| height [m] \\ radius [m] | " + " | ".join(f"{r:g}" for r in radii) + " |",
+                  "|---|" + "---|" * len(radii)]
+        for h in heights:
+            cells = [at[(r, h)].get(key) for r in radii]
+            lines.append(f"| {h:g} | " + " | ".join("—" if v is None else f"{v:,.0f}" for v in cells) + " |")
+        lines.append("")
+    notes = [(r["radius_m"], r["height_m"], r["note"]) for r in rows if r["note"]]
+    if notes:
+        lines += ["## Notes", ""] + [f"- {r:g} m, {h:g} m: {n}" for r, h, n in notes] + [""]
+    return "\n".join(lines)
+
+
+def write_chart(chart: dict, out_dir) -> list[Path]:
+    """Write chart.csv, chart.md and chart.png into ``out_dir``; returns the paths."""
+    from . import plots
+
+    out = Path(out_dir)
+    c = chart["problem"].chart
+    paths = [report.write_csv_rows(out / "chart.csv", chart["rows"], list(COLUMNS)),
+             report.write_atomic(out / "chart.md", table_markdown(chart))]
+    at = {(r["radius_m"], r["height_m"]): r for r in chart["rows"]}
+    grids = {label: np.array([[_num(at[(r, h)].get(key)) for r in c["radii"]] for h in c["heights"]])
+             for label, key in (("static", "rated_static_kg"), ("quintic", "rated_quintic_kg"),
+                                ("planned", "rated_planned_kg"))}
+    paths.append(plots.load_chart(c["radii"], c["heights"], grids, out / "chart.png",
+                                  f"{chart['problem'].name}: rated loads [kg]"))
+    return paths
+
+
+def _num(v) -> float:
+    return math.nan if v is None else float(v)
