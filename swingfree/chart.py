@@ -32,10 +32,12 @@ dynamic rated loads (quintic, planned)
 
 The search for a dynamic rating is a bisection over the payload on
 re-simulated runs, bracketed by the static rating: if the static rated load
-passes, it is the dynamic one; otherwise, if ``kg_tol`` (default 25 kg)
-passes, the bracket [kg_tol, static rating] is halved until it is narrower
-than ``kg_tol`` and its lower end, the heaviest payload seen to pass, is the
-rating (so it is at most ``kg_tol`` below the true boundary). None passes:
+passes, it is the dynamic one; otherwise the bracket [lower end, static
+rating] is halved until it is narrower than ``kg_tol`` (default 25 kg) and
+its lower end, the heaviest payload seen to pass, is the rating (so it is at
+most ``kg_tol`` below the boundary). The lower end is ``kg_tol``, or for the
+planned rating the quintic's rating when the plan passes there (it usually
+does: a narrower bracket, fewer plans). None passes:
 the cell is left empty with the reason. (The lower end is not an empty hook:
 the planner does not solve with the 1 g that stands for one.) It assumes that a payload lighter than one that passes also passes
 (monotone in the payload); the planner re-plans for every payload. So a
@@ -122,8 +124,8 @@ def static_stability(model: Excavator, qa, mass: float) -> float:
     return float(model.parametric["static_stability"](qa, _sp(model, mass)))
 
 
-@functools.lru_cache(maxsize=64)
 def _loaded(params, mass: float) -> Excavator:
+    """The machine with payload ``mass`` [kg] (models are cached per parameter set)."""
     return Excavator.from_params(params.replace(m5=max(mass, EMPTY_HOOK_MASS)))
 
 
@@ -135,17 +137,25 @@ def passes(result, us_target: float, limits) -> bool:
             and bool(np.all(np.abs(result.tau) <= TORQUE_SHARE * np.asarray(limits))))
 
 
-def largest_passing(ok, hi: float, kg_tol: float) -> tuple[float | None, int]:
+def largest_passing(ok, hi: float, kg_tol: float, hint: float | None = None) -> tuple[float | None, int]:
     """Bisection: the largest payload in [kg_tol, hi] for which ``ok`` holds, to ``kg_tol``; (value or None, calls).
 
-    ``hi`` (the static rating) is tried first; None when even ``kg_tol`` fails.
+    ``hi`` (the static rating) is tried first; then ``hint`` (a payload likely to pass, e.g.
+    another rating of the cell) as the lower end of the bracket, else ``kg_tol``. None when
+    even ``kg_tol`` fails.
     """
     if ok(hi):
         return hi, 1
-    lo = min(kg_tol, 0.5 * hi)
-    if not ok(lo):
-        return None, 2
-    calls = 2
+    calls = 1
+    lo = None
+    if hint is not None and kg_tol < hint < hi:
+        calls += 1
+        lo = hint if ok(hint) else None
+    if lo is None:
+        lo = min(kg_tol, 0.5 * hi)
+        calls += 1
+        if not ok(lo):
+            return None, calls
     while hi - lo > kg_tol:
         mid = 0.5 * (lo + hi)
         if ok(mid):
@@ -192,7 +202,7 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
                 return False
             return passes(result, us_target, limits)
 
-        value, _ = largest_passing(ok, rated, kg_tol)
+        value, _ = largest_passing(ok, rated, kg_tol, hint=row["rated_quintic_kg"] if name == "planned" else None)
         row[f"rated_{name}_kg"] = value
         if value is None:
             notes.append(f"{name}: no payload passes" + (f" ({failures[-1]})" if failures else ""))
@@ -304,14 +314,20 @@ def write_chart(chart: dict, out_dir) -> list[Path]:
 
     out = Path(out_dir)
     c = chart["problem"].chart
-    paths = [report.write_csv_rows(out / "chart.csv", chart["rows"], list(COLUMNS)),
-             report.write_atomic(out / "chart.md", table_markdown(chart))]
     at = {(r["radius_m"], r["height_m"]): r for r in chart["rows"]}
     grids = {label: np.array([[_num(at[(r, h)].get(key)) for r in c["radii"]] for h in c["heights"]])
              for label, key in (("static", "rated_static_kg"), ("quintic", "rated_quintic_kg"),
                                 ("planned", "rated_planned_kg"))}
-    paths.append(plots.load_chart(c["radii"], c["heights"], grids, out / "chart.png",
-                                  f"{chart['problem'].name}: rated loads [kg]"))
+    paths = []
+    try:  # all three or none
+        paths.append(report.write_csv_rows(out / "chart.csv", chart["rows"], list(COLUMNS)))
+        paths.append(report.write_atomic(out / "chart.md", table_markdown(chart)))
+        paths.append(plots.load_chart(c["radii"], c["heights"], grids, out / "chart.png",
+                                      f"{chart['problem'].name}: rated loads [kg]"))
+    except BaseException:
+        for path in paths:
+            path.unlink(missing_ok=True)
+        raise
     return paths
 
 

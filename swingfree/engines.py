@@ -56,6 +56,10 @@ ROOT_XTOL = 1e-12  #: time tolerance of a located event [s]
 MAX_CALL = 2048  #: output samples of the longest CVODES call
 
 
+class NoClosedForm(SimulationError):
+    """The trajectory has no ``symbolic`` form for CVODES to integrate."""
+
+
 @dataclass
 class Piece:
     """What one integrated piece gives back (see the module docstring)."""
@@ -204,7 +208,7 @@ class CvodesEngine:
             t = ca.SX.sym("t")
             sym = trajectory.symbolic(t)
             if sym is None:
-                raise SimulationError("the cvodes engine needs a trajectory with a closed form (symbolic)")
+                raise NoClosedForm("the cvodes engine needs a trajectory with a closed form (symbolic)")
             motion, theta = ca.Function("motion", [t, ca.SX.sym("theta", 0)], list(sym)), np.zeros(0)
             self._m = CvodesMachine(geometry, motion, rtol, atol, False)
         self.model, self.h, self.chunk = model, float(h), int(chunk)

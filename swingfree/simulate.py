@@ -21,12 +21,11 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from . import kinematics as kin
 from . import outputs as out
-from .engines import CvodesEngine, EventSpec, ScipyEngine
+from .engines import CvodesEngine, EventSpec, NoClosedForm, ScipyEngine
 from .errors import SimulationError
 from .model import Excavator
 
@@ -178,10 +177,11 @@ def sling_tightening(loaded: Excavator, q, qd) -> np.ndarray:
 def _engine(model: Excavator, trajectory, settings: SimulationSettings, h: float):
     """The integrator of the pieces: CVODES for a closed-form trajectory, else scipy (DOP853 unless told)."""
     if settings.method == "cvodes":
-        if trajectory.symbolic(ca.SX.sym("t")) is not None:
+        try:
             return CvodesEngine(model, trajectory, settings.rtol, settings.atol * settings.cvodes_atol_factor, h,
                                 settings.cvodes_chunk, settings.compiled)
-        return ScipyEngine(model, trajectory, "DOP853", settings.rtol, settings.atol)
+        except NoClosedForm:
+            return ScipyEngine(model, trajectory, "DOP853", settings.rtol, settings.atol)
     return ScipyEngine(model, trajectory, settings.method, settings.rtol, settings.atol)
 
 
