@@ -216,7 +216,10 @@ def bench_sweeps(problem_path, workers: int = 2, out_dir=None) -> dict:
         runs[n] = {"workers": n, "wall_s": chart["wall_s"], "load_average_before": load0,
                    "load_average_after": os.getloadavg(),
                    "cell_wall_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_wall_s"] for r in chart["rows"]},
-                   "sum_of_cell_wall_s": sum(r["cell_wall_s"] for r in chart["rows"])}
+                   "cell_cpu_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_cpu_s"] for r in chart["rows"]},
+                   "sum_of_cell_wall_s": sum(r["cell_wall_s"] for r in chart["rows"]),
+                   "sum_of_cell_cpu_s": sum(r["cell_cpu_s"] for r in chart["rows"]),
+                   "cpu_s_per_worker": _per_worker(chart["rows"])}
     keys = ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg", "tipping_kg", "hydraulic_kg", "note")
     same = all(a.get(k) == b.get(k) for a, b in zip(charts[workers]["rows"], charts[1]["rows"]) for k in keys)
     if out_dir is not None:
@@ -231,11 +234,24 @@ def bench_sweeps(problem_path, workers: int = 2, out_dir=None) -> dict:
         "same_ratings_serial_and_parallel": same,
         "median_cell_wall_s_serial": statistics.median(runs[1]["cell_wall_s"].values()),
         "median_cell_wall_s_parallel": statistics.median(runs[workers]["cell_wall_s"].values()),
+        "sum_of_cell_cpu_s_serial": runs[1]["sum_of_cell_cpu_s"],
+        "sum_of_cell_cpu_s_parallel": runs[workers]["sum_of_cell_cpu_s"],
+        "cpu_bound_speedup": runs[1]["sum_of_cell_cpu_s"] / max(runs[workers]["cpu_s_per_worker"].values()),
         "runs": [runs[workers], runs[1]], "kg_tol": _kg_tol(), "note": (
-            "the machine is shared: compare the load averages; cells on a worker pay the worker's "
-            "one-off builds (CVODES compile, planner library) in its first cell"),
+            "the machine is shared: compare the load averages and wall with CPU times; cpu_bound_speedup is "
+            "the serial cells' CPU time over the busiest worker's (what 2 free cores would give, before the "
+            "cluster's start-up); cells on a worker pay its one-off builds (CVODES compile, planner library) "
+            "in its first cell"),
         **machine(),
     }
+
+
+def _per_worker(rows) -> dict:
+    """CPU seconds of the cells each worker process ran."""
+    out: dict = {}
+    for r in rows:
+        out[str(r["worker_pid"])] = out.get(str(r["worker_pid"]), 0.0) + r["cell_cpu_s"]
+    return out
 
 
 def _kg_tol() -> float:

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import time
 from pathlib import Path
 
@@ -69,7 +70,7 @@ from .trajectories import Quintic, TaskSpaceTrajectory
 
 COLUMNS = ("radius_m", "height_m", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg", "rated_static_kg",
            "rated_quintic_kg", "rated_planned_kg", "limited_by", "us_static_at_rated", "note", "cell_wall_s",
-           "runs", "plans")
+           "cell_cpu_s", "worker_pid", "runs", "plans")
 TIPPING_SHARE = 0.75    #: static rating: this share of the tipping load ...
 HYDRAULIC_SHARE = 0.87  #: ... or of the hydraulic capacity, whichever is lower
 TORQUE_SHARE = 0.87     #: dynamic ratings: every |tau_j| within this share of its limit
@@ -167,8 +168,8 @@ def largest_passing(ok, hi: float, kg_tol: float, hint: float | None = None) -> 
 
 
 def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL) -> dict:
-    """One cell of the chart (a sweep task): the row of ``chart.csv`` and its wall time."""
-    t0 = time.perf_counter()
+    """One cell of the chart (a sweep task): the row of ``chart.csv``, its wall and CPU time [s]."""
+    t0, cpu0 = time.perf_counter(), time.process_time()
     problem = _problem(str(problem_path))
     c, model, p = problem.chart, problem.model, problem.model.params
     x_p, y_p = radius, height + p.yB
@@ -179,7 +180,7 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
         qa = model.inverse_kinematics(x_h, y_h, c["phi"])
         model.inverse_kinematics(x_h, y_h + c["drop"], c["phi"])
     except SwingfreeError as exc:
-        return {**row, "note": f"out of reach: {exc}", "cell_wall_s": time.perf_counter() - t0}
+        return {**row, "note": f"out of reach: {exc}", **_times(t0, cpu0)}
     limits = PlannerSettings().limits.torque
     tip, hyd = tipping_load(model, qa), hydraulic_capacity(model, qa, limits)
     rated = float(min(TIPPING_SHARE * tip, HYDRAULIC_SHARE * hyd))
@@ -188,7 +189,7 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
     if not math.isfinite(rated) or rated <= 0.0:
         why = ("no limit: the payload does not overturn the machine here (P not beyond B)" if not math.isfinite(rated)
                else "no payload: the empty machine is already at its limit in this pose")
-        return {**row, "note": why, "cell_wall_s": time.perf_counter() - t0}
+        return {**row, "note": why, **_times(t0, cpu0)}
     us_target = static_stability(model, qa, rated)
     row.update(rated_static_kg=rated, us_static_at_rated=us_target)
     notes = []
@@ -207,8 +208,11 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
         if value is None:
             notes.append(f"{name}: no payload passes" + (f" ({failures[-1]})" if failures else ""))
     row["note"] = "; ".join(notes)
-    row["cell_wall_s"] = time.perf_counter() - t0
-    return row
+    return {**row, **_times(t0, cpu0)}
+
+
+def _times(t0: float, cpu0: float) -> dict:
+    return {"cell_wall_s": time.perf_counter() - t0, "cell_cpu_s": time.process_time() - cpu0, "worker_pid": os.getpid()}
 
 
 def _motion(problem, x_h: float, y_h: float):

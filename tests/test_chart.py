@@ -70,7 +70,7 @@ def chart_2x2(tmp_path_factory):
 
 
 def _numbers(rows):
-    return [{k: v for k, v in r.items() if k != "cell_wall_s"} for r in rows]
+    return [{k: v for k, v in r.items() if k not in ("cell_wall_s", "cell_cpu_s", "worker_pid")} for r in rows]
 
 
 def test_serial_equals_parallel_for_a_2x2_chart(chart_2x2):
