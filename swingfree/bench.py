@@ -26,17 +26,62 @@ def timed(fn, repeat: int) -> list[float]:
     return times
 
 
+def _plain_dop853(problem):
+    """The baseline of issue #12: a plain compiled DOP853 integration of the same model.
+
+    scipy's ``solve_ivp`` (DOP853, the problem's rtol and atol) on the same right-hand
+    side as a compiled CasADi Function of (t, x, mode), called the plain way (numpy in,
+    DM out), both supports loaded (Fig. 5b has no contact change), the state at the same
+    output samples (``t_eval``); no events, no outputs.
+    """
+    import casadi as ca
+    import numpy as np
+    import scipy.integrate
+
+    from .simulate import initial_state
+
+    model, trajectory = problem.model, problem.trajectory
+    t, xp, mode = ca.SX.sym("t"), ca.SX.sym("xp", 6), ca.SX.sym("mode", 2)
+    rhs = ca.Function("rhs", [t, xp, mode], [model.passive_rhs(xp, *trajectory.symbolic(t), mode)])
+    x0 = initial_state(model, trajectory.evaluate([0.0])[0][0], problem.initial_swing)
+    ts = np.arange(int(round(problem.t_end * problem.simulation.output_rate)) + 1) / problem.simulation.output_rate
+    loaded = np.ones(2)
+    return scipy.integrate.solve_ivp(lambda tt, xx: np.asarray(rhs(tt, xx, loaded)).ravel(), (0.0, problem.t_end), x0,
+                                     method="DOP853", rtol=problem.simulation.rtol, atol=problem.simulation.atol,
+                                     t_eval=ts)
+
+
 def bench_simulate(problem_path, repeat: int = 7) -> dict:
-    """Median wall time of ``simulate(problem)`` (model build excluded, first call discarded)."""
+    """Wall times of ``simulate(problem)``, of the DOP853 engine and of the plain DOP853 baseline, interleaved.
+
+    Model and compiled functions are built before timing (first call discarded); each
+    repeat runs the three one after the other, so load on the machine hits all alike.
+    """
+    import dataclasses
+
     problem = load_problem(problem_path)
-    result = simulate(problem)  # warm-up: builds and caches the compiled functions
-    times = timed(lambda: simulate(problem), repeat)
+    dop = dataclasses.replace(problem.simulation, method="DOP853")
+    runs = {"cvodes": lambda: simulate(problem), "dop853_engine": lambda: simulate(problem, settings=dop),
+            "plain_dop853": lambda: _plain_dop853(problem)}
+    first = {name: fn() for name, fn in runs.items()}  # warm-up: builds and caches the compiled functions
+    times = {name: [] for name in runs}
+    for _ in range(repeat):
+        for name, fn in runs.items():
+            times[name] += timed(fn, 1)
+    med = {name: statistics.median(v) for name, v in times.items()}
     return {
         "problem": problem.name, "simulated_time_s": problem.t_end, "repeat": repeat,
-        "median_wall_s": statistics.median(times), "min_wall_s": min(times),
-        "real_time_factor": problem.t_end / statistics.median(times),
-        "rhs_evaluations": result.stats["rhs_evaluations"], "method": problem.simulation.method,
-        "rtol": problem.simulation.rtol, "atol": problem.simulation.atol, **machine(),
+        "median_wall_s": med["cvodes"], "min_wall_s": min(times["cvodes"]),
+        "real_time_factor": problem.t_end / med["cvodes"],
+        "rhs_evaluations": first["cvodes"].stats["rhs_evaluations"], "method": problem.simulation.method,
+        "rtol": problem.simulation.rtol, "atol": problem.simulation.atol,
+        "cvodes_atol": problem.simulation.atol * problem.simulation.cvodes_atol_factor,
+        "dop853_engine_median_s": med["dop853_engine"], "dop853_engine_rhs_evaluations": first["dop853_engine"].stats["rhs_evaluations"],
+        "plain_dop853_median_s": med["plain_dop853"], "plain_dop853_rhs_evaluations": int(first["plain_dop853"].nfev),
+        "speedup_vs_plain_dop853": med["plain_dop853"] / med["cvodes"],
+        "speedup_vs_dop853_engine": med["dop853_engine"] / med["cvodes"],
+        "times_s": times, "plain_dop853_is": _plain_dop853.__doc__.split("\n\n")[1].replace("\n", " ").strip(),
+        **machine(),
     }
 
 
@@ -151,3 +196,67 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
         "warm_status": re.status.value, "warm_residual_swing_deg": re.resim_summary.residual_swing_deg,
         "repeat": repeat, **machine(),
     }
+
+
+def bench_sweeps(problem_path, workers: int = 2, out_dir=None) -> dict:
+    """Wall time of the problem's load chart on ``workers`` dask worker processes and serially.
+
+    The parallel run goes first (the serial one then pays the same one-off builds in this
+    process as each worker did in its own); the machine's load average is recorded around
+    each run, since the machine may be shared. Per-cell wall times are those the cells
+    measured themselves. With ``out_dir``, the chart of the parallel run is written there.
+    """
+    from .chart import build_chart, write_chart
+    from .sweep import SweepSettings
+
+    runs = {}
+    charts = {}
+    for n in (workers, 1):
+        load0 = os.getloadavg()
+        chart = build_chart(problem_path, SweepSettings(workers=n, progress=False))
+        charts[n] = chart
+        runs[n] = {"workers": n, "wall_s": chart["wall_s"], "load_average_before": load0,
+                   "load_average_after": os.getloadavg(),
+                   "cell_wall_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_wall_s"] for r in chart["rows"]},
+                   "cell_cpu_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_cpu_s"] for r in chart["rows"]},
+                   "sum_of_cell_wall_s": sum(r["cell_wall_s"] for r in chart["rows"]),
+                   "sum_of_cell_cpu_s": sum(r["cell_cpu_s"] for r in chart["rows"]),
+                   "cpu_s_per_worker": _per_worker(chart["rows"])}
+    keys = ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg", "tipping_kg", "hydraulic_kg", "note")
+    same = all(a.get(k) == b.get(k) for a, b in zip(charts[workers]["rows"], charts[1]["rows"]) for k in keys)
+    if out_dir is not None:
+        write_chart(charts[workers], out_dir)
+    rows = charts[1]["rows"]
+    return {
+        "problem": charts[1]["problem"].name, "cells": len(rows),
+        "rated_cells": sum(1 for r in rows if r["rated_static_kg"] is not None),
+        "plans": sum(r["plans"] for r in rows), "simulations": sum(r["runs"] for r in rows),
+        "serial_wall_s": runs[1]["wall_s"], "parallel_wall_s": runs[workers]["wall_s"], "workers": workers,
+        "speedup": runs[1]["wall_s"] / runs[workers]["wall_s"], "target_speedup": 1.7,
+        "same_ratings_serial_and_parallel": same,
+        "median_cell_wall_s_serial": statistics.median(runs[1]["cell_wall_s"].values()),
+        "median_cell_wall_s_parallel": statistics.median(runs[workers]["cell_wall_s"].values()),
+        "sum_of_cell_cpu_s_serial": runs[1]["sum_of_cell_cpu_s"],
+        "sum_of_cell_cpu_s_parallel": runs[workers]["sum_of_cell_cpu_s"],
+        "cpu_bound_speedup": runs[1]["sum_of_cell_cpu_s"] / max(runs[workers]["cpu_s_per_worker"].values()),
+        "runs": [runs[workers], runs[1]], "kg_tol": _kg_tol(), "note": (
+            "the machine is shared: compare the load averages and wall with CPU times; cpu_bound_speedup is "
+            "the serial cells' CPU time over the busiest worker's (what 2 free cores would give, before the "
+            "cluster's start-up); cells on a worker pay its one-off builds (CVODES compile, planner library) "
+            "in its first cell"),
+        **machine(),
+    }
+
+
+def _per_worker(rows) -> dict:
+    """CPU seconds of the cells each worker process ran."""
+    out: dict = {}
+    for r in rows:
+        out[str(r["worker_pid"])] = out.get(str(r["worker_pid"]), 0.0) + r["cell_cpu_s"]
+    return out
+
+
+def _kg_tol() -> float:
+    from .chart import KG_TOL
+
+    return KG_TOL

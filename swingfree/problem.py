@@ -18,6 +18,7 @@ Layout (all sections but [motion] optional)::
     [events]      sling_slack [m] or sling_slack_time [s] (payload on the ground, loose slings),
                   mass_change_time [s] and mass_fraction (sudden loss of payload)
     [plan]        options of the planners (``PlanOptions``; see swingfree.plan)
+    [chart]       radii, heights [m], phi_deg, drop [m], duration [s], swing_deg of a load chart (swingfree.chart)
 """
 
 from __future__ import annotations
@@ -86,8 +87,8 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "rtol": (_NUM, lambda v: 0 < v < 1e-2, "relative tolerance, in (0, 1e-2)"),
         "atol": (_NUM, lambda v: 0 < v < 1e-2, "absolute tolerance, in (0, 1e-2)"),
         "output_rate": (_NUM, lambda v: 1 <= v <= 1e4, "output samples per second [Hz], in [1, 1e4]"),
-        "method": (str, lambda v: v in ("DOP853", "RK45", "Radau", "BDF", "LSODA"),
-                   "solve_ivp method: DOP853, RK45, Radau, BDF or LSODA"),
+        "method": (str, lambda v: v in ("cvodes", "DOP853", "RK45", "Radau", "BDF", "LSODA"),
+                   "integrator: cvodes (default) or a solve_ivp method DOP853, RK45, Radau, BDF, LSODA"),
     },
     "events": {
         "sling_slack": (_NUM, lambda v: v > 0, "slack of the sling with the payload on the ground [m], > 0"),
@@ -113,8 +114,22 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
             ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
              "distinct numbers > -0.9, not 0")),
     },
+    "chart": {
+        "radii": (list, lambda v: _increasing(v, 0.0), "lift point radii from C1 [m]: a non-empty list of finite numbers > 0, strictly increasing"),
+        "heights": (list, lambda v: _increasing(v, None), "lift point heights above the ground [m]: a non-empty list of finite numbers, strictly increasing"),
+        "phi_deg": (_NUM, math.isfinite, "bucket angle at the lift point [deg] (default 180)"),
+        "drop": (_NUM, lambda v: 0 <= v < 1e3, "lowering into the cell [m], >= 0 (default 1.0)"),
+        "duration": (_NUM, lambda v: 0 < v < 1e4, "time of the lowering [s], > 0 (default 4.0)"),
+        "swing_deg": (_NUM, lambda v: -90 < v < 90, "swing at the start of the lowering [deg], in (-90, 90) (default 5.0)"),
+    },
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
+
+
+def _increasing(values: list, above: float | None) -> bool:
+    """A non-empty list of finite numbers (each > ``above`` if given), strictly increasing."""
+    ok = bool(values) and all(isinstance(v, _NUM) and not isinstance(v, bool) and math.isfinite(v) for v in values)
+    return ok and all(b > a for a, b in zip(values, values[1:])) and (above is None or values[0] > above)
 
 
 @dataclass(frozen=True)
@@ -165,6 +180,7 @@ class Problem:
     initial_swing_rate: float = 0.0  #: its rate [rad/s]
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     plan: PlanOptions = field(default_factory=PlanOptions)  #: the [plan] options (SI, rad)
+    chart: dict = field(default_factory=dict)  #: [chart] grid and motion (SI, rad), read by swingfree.chart
     events: tuple = ()             #: hybrid events of the payload (simulate.MassChange, simulate.SlackSling)
     source: str | None = None      #: file the problem came from
     task: tuple | None = None      #: a [task]: (start, end) poses (x_H, y_H, phi) [m, m, rad]; None for a [motion]
@@ -298,7 +314,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     sim = sections["simulation"]
     t_end = float(sim.get("t_end", motion["t_f"] + 3.0))
     settings = SimulationSettings(
-        method=sim.get("method", "DOP853"),
+        method=sim.get("method", SimulationSettings.method),
         rtol=float(sim.get("rtol", SimulationSettings.rtol)),
         atol=float(sim.get("atol", SimulationSettings.atol)),
         output_rate=float(sim.get("output_rate", SimulationSettings.output_rate)),
@@ -321,6 +337,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         simulation=settings, plan=plan, events=events, source=source,
         scene=_scene(data, sections, motion["task"], where0),
         payload_radius=float(sections["payload"].get("radius", 0.0)),
+        chart=_chart(sections["chart"]),
     )
     _check_reach_and_clearance(problem, where0)
     return problem
@@ -345,6 +362,15 @@ def _check_reach_and_clearance(problem: Problem, where: str) -> None:
         points = {k: np.array(v) for k, v in m.points(q).items()}
         check_pose(problem.scene, points, problem.payload_radius, problem.plan.clearance,
                    f"{where}{section} {what} pose")
+
+
+def _chart(chart: dict) -> dict:
+    """[chart] in SI and radians: radii, heights [m], phi [rad], drop [m], duration [s], swing [rad] (with defaults)."""
+    if not chart:
+        return {}
+    return {"radii": tuple(float(v) for v in chart.get("radii", ())), "heights": tuple(float(v) for v in chart.get("heights", ())),
+            "phi": math.radians(chart.get("phi_deg", 180.0)), "drop": float(chart.get("drop", 1.0)),
+            "duration": float(chart.get("duration", 4.0)), "swing": math.radians(chart.get("swing_deg", 5.0))}
 
 
 def _events(ev: dict, motion: dict, where: str) -> tuple:
