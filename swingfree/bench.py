@@ -76,7 +76,8 @@ def bench_simulate(problem_path, repeat: int = 7) -> dict:
         "rhs_evaluations": first["cvodes"].stats["rhs_evaluations"], "method": problem.simulation.method,
         "rtol": problem.simulation.rtol, "atol": problem.simulation.atol,
         "cvodes_atol": problem.simulation.atol * problem.simulation.cvodes_atol_factor,
-        "dop853_engine_median_s": med["dop853_engine"], "dop853_engine_rhs_evaluations": first["dop853_engine"].stats["rhs_evaluations"],
+        "dop853_engine_median_s": med["dop853_engine"],
+        "dop853_engine_rhs_evaluations": first["dop853_engine"].stats["rhs_evaluations"],
         "plain_dop853_median_s": med["plain_dop853"], "plain_dop853_rhs_evaluations": int(first["plain_dop853"].nfev),
         "speedup_vs_plain_dop853": med["plain_dop853"] / med["cvodes"],
         "speedup_vs_dop853_engine": med["dop853_engine"] / med["cvodes"],
@@ -217,7 +218,8 @@ def bench_sweeps(problem_path, workers: int = 2, out_dir=None) -> dict:
         charts[n] = chart
         runs[n] = {"workers": n, "wall_s": chart["wall_s"], "load_average_before": load0,
                    "load_average_after": os.getloadavg(),
-                   "cell_wall_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_wall_s"] for r in chart["rows"]},
+                   "cell_wall_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_wall_s"]
+                                   for r in chart["rows"]},
                    "cell_cpu_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_cpu_s"] for r in chart["rows"]},
                    "sum_of_cell_wall_s": sum(r["cell_wall_s"] for r in chart["rows"]),
                    "sum_of_cell_cpu_s": sum(r["cell_cpu_s"] for r in chart["rows"]),

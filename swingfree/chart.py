@@ -39,7 +39,8 @@ most ``kg_tol`` below the boundary). The lower end is ``kg_tol``, or for the
 planned rating the quintic's rating when the plan passes there (it usually
 does: a narrower bracket, fewer plans). None passes:
 the cell is left empty with the reason. (The lower end is not an empty hook:
-the planner does not solve with the 1 g that stands for one.) It assumes that a payload lighter than one that passes also passes
+the planner does not solve with the 1 g that stands for one.) It assumes that
+a payload lighter than one that passes also passes
 (monotone in the payload); the planner re-plans for every payload. So a
 dynamic rating is never above the static one. A plan that fails (any status
 but success) counts as not passing.
@@ -184,7 +185,8 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
     limits = PlannerSettings().limits.torque
     tip, hyd = tipping_load(model, qa), hydraulic_capacity(model, qa, limits)
     rated = float(min(TIPPING_SHARE * tip, HYDRAULIC_SHARE * hyd))
-    row.update(tipping_kg=float(tip) if math.isfinite(tip) else None, hydraulic_kg=float(hyd) if math.isfinite(hyd) else None,
+    row.update(tipping_kg=float(tip) if math.isfinite(tip) else None,
+               hydraulic_kg=float(hyd) if math.isfinite(hyd) else None,
                limited_by="tipping" if TIPPING_SHARE * tip <= HYDRAULIC_SHARE * hyd else "hydraulic")
     if not math.isfinite(rated) or rated <= 0.0:
         why = ("no limit: the payload does not overturn the machine here (P not beyond B)" if not math.isfinite(rated)
@@ -212,7 +214,8 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
 
 
 def _times(t0: float, cpu0: float) -> dict:
-    return {"cell_wall_s": time.perf_counter() - t0, "cell_cpu_s": time.process_time() - cpu0, "worker_pid": os.getpid()}
+    return {"cell_wall_s": time.perf_counter() - t0, "cell_cpu_s": time.process_time() - cpu0,
+            "worker_pid": os.getpid()}
 
 
 def _motion(problem, x_h: float, y_h: float):
@@ -235,7 +238,8 @@ def _planned_run(problem, x_h, y_h, mass, row):
     start, end, t_f = _motion(problem, x_h, y_h)
     model = _loaded(problem.model.params, float(mass))
     request = PlanRequest(start_pose=start, end_pose=end, t_f=t_f, mode=PathMode.LINE,
-                          initial_swing=problem.chart["swing"], name=f"chart cell {row['radius_m']:g} m, {row['height_m']:g} m")
+                          initial_swing=problem.chart["swing"],
+                          name=f"chart cell {row['radius_m']:g} m, {row['height_m']:g} m")
     row["plans"] += 1
     try:
         plan = planner_for(model, PlannerSettings()).plan(request, model=model)
@@ -261,7 +265,8 @@ def _checked(problem):
         raise ProblemError(f"{problem.source}: no [chart] section; a load chart needs [chart] radii and heights")
     for key in ("radii", "heights"):
         if not c[key]:
-            raise ProblemError(f"{problem.source}: [chart] lacks {key}; required: radii and heights (lists of numbers [m])")
+            raise ProblemError(f"{problem.source}: [chart] lacks {key}; "
+                               f"required: radii and heights (lists of numbers [m])")
     return problem
 
 
@@ -292,10 +297,12 @@ def table_markdown(chart: dict) -> str:
     at = {(r["radius_m"], r["height_m"]): r for r in rows}
     lines = [f"# Load chart: {problem.name}", "",
              f"Payload sling {problem.model.params.L6x:g} m, supports k = {problem.model.params.k:.4g} N/m, "
-             f"b = {problem.model.params.b:.4g} Ns/m; bucket angle {math.degrees(c['phi']):g} deg. Lift point P: radius "
+             f"b = {problem.model.params.b:.4g} Ns/m; bucket angle {math.degrees(c['phi']):g} deg. "
+             f"Lift point P: radius "
              f"from C1, height above the ground. Dynamic ratings: lowered {c['drop']:g} m in {c['duration']:g} s "
              f"with {math.degrees(c['swing']):g} deg of swing, re-simulated {REST:g} s beyond.", ""]
-    tables = (("rated_static_kg", f"Static rated load [kg] = min({TIPPING_SHARE:g} tipping, {HYDRAULIC_SHARE:g} hydraulic)"),
+    tables = (("rated_static_kg",
+               f"Static rated load [kg] = min({TIPPING_SHARE:g} tipping, {HYDRAULIC_SHARE:g} hydraulic)"),
               ("rated_quintic_kg", "Dynamic rated load, paper's quintic [kg]"),
               ("rated_planned_kg", "Dynamic rated load, planned motion (line mode) [kg]"),
               ("tipping_kg", "Tipping load [kg]"), ("hydraulic_kg", "Hydraulic capacity [kg]"))

@@ -1,4 +1,4 @@
-"""Command line: ``swingfree simulate|plan|compare|animate|load-chart|identify-tyres ...``.
+"""Command line: ``swingfree simulate|plan|compare|animate|load-chart|robustness|identify-tyres ...``.
 
 Every failure the user can cause (bad problem file, unreachable point,
 malformed CSV, infeasible plan) prints one clear line to stderr and exits
@@ -158,10 +158,30 @@ def _cmd_load_chart(args) -> int:
     chart = build_chart(args.problem, SweepSettings(workers=args.workers, scheduler=args.scheduler))
     print("radius [m]  height [m]  static [kg]  quintic [kg]  planned [kg]  note")
     for r in chart["rows"]:
-        kg = [("" if r.get(k) is None else f"{r[k]:.0f}") for k in ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg")]
+        kg = [("" if r.get(k) is None else f"{r[k]:.0f}")
+              for k in ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg")]
         print(f"{r['radius_m']:10g}  {r['height_m']:10g}  {kg[0]:>11}  {kg[1]:>12}  {kg[2]:>12}  {r['note']}")
     paths = write_chart(chart, args.out)
     print(f"{len(chart['rows'])} cells in {chart['wall_s']:.1f} s; written to " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _cmd_robustness(args) -> int:
+    from .montecarlo import study, summarize, write
+    from .problem import load_problem
+    from .sweep import SweepSettings
+
+    problem = load_problem(args.problem)
+    result = study(problem, args.samples, SweepSettings(workers=args.workers, scheduler=args.scheduler))
+    u_min = problem.plan.u_min if problem.plan.u_min is not None else 1.0
+    print(f"planner             P(lift-off)  P(u_s < {u_min:g})  5% min u_s  median / 95% residual swing [deg]")
+    for s in summarize(result["rows"], u_min):
+        print(f"{s['planner']:18s}  {s['p_liftoff']:11.2f}  {s['p_below_u_min']:13.2f}  {s['us_p5']:10.4f}  "
+              f"{s['swing_median_deg']:.3f} / {s['swing_p95_deg']:.3f}")
+    for name, message in result["failed"].items():
+        print(f"{name:18s}  made no motion: {message}")
+    write(result, problem, args.out)
+    print(f"written to {args.out}/samples.csv, summary.md, robustness.png")
     return 0
 
 
@@ -298,11 +318,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_animate)
 
     p = sub.add_parser("load-chart", help="rated loads over the problem's [chart] grid: static, quintic and planned")
-    p.add_argument("problem", type=_existing_file, help="problem file (TOML) with a [chart] section, e.g. problems/load_chart.toml")
+    p.add_argument("problem", type=_existing_file,
+                   help="problem file (TOML) with a [chart] section, e.g. problems/load_chart.toml")
     p.add_argument("--out", required=True, type=_folder, help="folder for chart.csv, chart.md and chart.png")
-    p.add_argument("--workers", type=_whole(1, 256), help="local worker processes (default: one per core; 1: no cluster)")
+    p.add_argument("--workers", type=_whole(1, 256),
+                   help="local worker processes (default: one per core; 1: no cluster)")
     p.add_argument("--scheduler", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
     p.set_defaults(func=_cmd_load_chart)
+
+    p = sub.add_parser("robustness", help="every planner's motion on machines drawn from the problem's [uncertainty]")
+    p.add_argument("problem", type=_existing_file, help="problem file (TOML) with an [uncertainty] section")
+    p.add_argument("--samples", type=_whole(1, 100000), required=True, help="machines to draw")
+    p.add_argument("--out", required=True, type=_folder, help="folder for samples.csv, summary.md and the plot")
+    p.add_argument("--workers", type=_whole(1, 256),
+                   help="local worker processes (default: one per core; 1: no cluster)")
+    p.add_argument("--scheduler", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
+    p.set_defaults(func=_cmd_robustness)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
     positive = _number(0.0, lo_open=True, what="a finite number > 0")

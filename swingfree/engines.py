@@ -225,7 +225,8 @@ class CvodesEngine:
         try:
             xf = fn(x_a, (), np.r_[t_a, span, mode[0], mode[1], self._p_tail])[0]
         except RuntimeError as exc:
-            raise SimulationError(f"CVODES failed integrating from t = {t_a:.4f} s: {str(exc).splitlines()[-1]}") from exc
+            raise SimulationError(f"CVODES failed integrating from t = {t_a:.4f} s: "
+                                  f"{str(exc).splitlines()[-1]}") from exc
         self.nfev += int(fn.stats().get("nfevals", 0))
         return xf.reshape(n, 6).copy()
 
@@ -406,8 +407,10 @@ class _Dynamics:
         sym = trajectory.symbolic(t)
         if sym is not None:  # closed-form motion: one fused function of (t, x, mode)
             qa, qad, qadd = sym
-            self._rhs = BufferedFunction(ca.Function("rhs", [t, xp, mode], [model.passive_rhs(xp, qa, qad, qadd, mode)]))
-            self._gaps = BufferedFunction(ca.Function("gaps", [t, xp, mode], list(model.passive_gaps(xp, qa, qad, qadd, mode))))
+            self._rhs = BufferedFunction(ca.Function("rhs", [t, xp, mode],
+                                                     [model.passive_rhs(xp, qa, qad, qadd, mode)]))
+            self._gaps = BufferedFunction(ca.Function("gaps", [t, xp, mode],
+                                                      list(model.passive_gaps(xp, qa, qad, qadd, mode))))
             self._fused = True
         else:
             self._rhs = BufferedFunction(model.passive_rhs)

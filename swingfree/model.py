@@ -175,7 +175,8 @@ class Excavator:
         self._mass, self._bias, self._support = f["mass_matrix"], f["bias"], f["support_forces"]
         self._js, self._energy, self._stab = f["support_jacobian"], f["energy"], f["stability"]
         self._generalized, self._static, self._eq = f["generalized_forces"], f["static_stability"], f["equilibrium"]
-        self.passive_rhs, self.passive_gaps, self.passive_outputs = f["passive_rhs"], f["passive_gaps"], f["passive_outputs"]
+        self.passive_rhs, self.passive_gaps, self.passive_outputs = (f["passive_rhs"], f["passive_gaps"],
+                                                                     f["passive_outputs"])
         self.ik_rates = _ik_rates(self.geometry())
 
     # ------------------------------------------------------------------ construction

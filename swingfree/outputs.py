@@ -76,7 +76,7 @@ def joint_rows(model: Excavator) -> ca.Function:
 
 
 def trajectory_rows(model: Excavator, trajectory) -> ca.Function | None:
-    """``(t, xp, mode) -> rows`` with the joint motion of a closed-form ``trajectory`` fused in (None if it has none)."""
+    """``(t, xp, mode) -> rows``, the joint motion of a closed-form ``trajectory`` fused in (None if it has none)."""
     t = ca.SX.sym("t")
     sym = trajectory.symbolic(t)
     if sym is None:

@@ -67,12 +67,16 @@ def findings(results: dict) -> list[dict]:
         {"figure": "6", "paper": "4300 kg, no swing: dy_A < 0 throughout, very close to 0 near 7.5 s",
          "swingfree": f"max dy_A {1e3 * r6.dy[k6, 0]:+.3f} mm at {r6.ts[k6]:.2f} s; lift-off {1e3 * lift6:.0f} ms; "
                       f"min u_s^dyn {s6['min_us_dyn']:.4f} at {s6['t_min_us_dyn']:.2f} s"},
-        {"figure": "7", "paper": "7 deg swing: A lifts off (max dy_A 0.08 m), three impacts, u_s^dyn < 1 at 8.5 s, recovers",
+        {"figure": "7",
+         "paper": "7 deg swing: A lifts off (max dy_A 0.08 m), three impacts, u_s^dyn < 1 at 8.5 s, recovers",
          "swingfree": f"max dy_A {s7['max_dy_A']:.3f} m, {touchdowns7} touchdowns of A, min u_s^dyn "
-                      f"{s7['min_us_dyn']:.4f} at {s7['t_min_us_dyn']:.2f} s; B never lifts (max dy_B {1e3 * s7['max_dy_B']:.1f} mm)"},
-        {"figure": "8", "paper": "loose slings for 2 s: at tightening the CG jumps towards B, A separates, u_s drops, then recovers",
+                      f"{s7['min_us_dyn']:.4f} at {s7['t_min_us_dyn']:.2f} s; B never lifts "
+                      f"(max dy_B {1e3 * s7['max_dy_B']:.1f} mm)"},
+        {"figure": "8",
+         "paper": "loose slings for 2 s: at tightening the CG jumps towards B, A separates, u_s drops, then recovers",
          "swingfree": f"3500 kg: sling taut at {t8:.2f} s; u_s^dyn {before8:.3f} before, min {s8['min_us_dyn']:.4f} at "
-                      f"{s8['t_min_us_dyn']:.2f} s; A lifts {1e3 * s8['max_dy_A']:.1f} mm for {s8['liftoff_time']:.2f} s; "
+                      f"{s8['t_min_us_dyn']:.2f} s; A lifts {1e3 * s8['max_dy_A']:.1f} mm "
+                      f"for {s8['liftoff_time']:.2f} s; "
                       f"recovers (dy_A {1e3 * r8.dy[-1, 0]:.1f} mm at the end); {heavy8}"},
         {"figure": "9", "paper": "raising, sudden change of payload weight: oscillation, no extremes, no separation",
          "swingfree": _payload_loss(r9, s9)},

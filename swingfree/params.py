@@ -68,7 +68,8 @@ class ExcavatorParams:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise ParameterError(f"parameter {f.name!r} ({f.metadata['doc']}) must be a finite number, got {value!r}")
+                raise ParameterError(f"parameter {f.name!r} ({f.metadata['doc']}) must be a finite number, "
+                                     f"got {value!r}")
         for name in _POSITIVE:
             if getattr(self, name) <= 0.0:
                 raise ParameterError(
@@ -77,7 +78,8 @@ class ExcavatorParams:
         if self.b < 0.0:
             raise ParameterError(f"parameter 'b' ({self.doc('b')}) must be >= 0, got {self.b!r}")
         if not self.xA < self.xB:
-            raise ParameterError(f"support A must lie behind the tipping point B (xA < xB), got xA={self.xA}, xB={self.xB}")
+            raise ParameterError(f"support A must lie behind the tipping point B (xA < xB), "
+                                 f"got xA={self.xA}, xB={self.xB}")
 
     @classmethod
     def doc(cls, name: str) -> str:

@@ -287,3 +287,25 @@ def load_chart(radii, heights, ratings: dict, path, title: str = "") -> Path:
     fig.colorbar(im, ax=axes[0].tolist(), label="rated load [kg]", shrink=0.9)
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
+
+
+def montecarlo(rows: list[dict], path, u_min: float, title: str = "") -> Path:
+    """Box plots per planner of min u_s^dyn and of the residual swing over the drawn machines."""
+    names = list(dict.fromkeys(r["planner"] for r in rows))
+    us = [[r["min_us_dyn"] for r in rows if r["planner"] == n] for n in names]
+    swing = [[r["residual_swing_deg"] for r in rows if r["planner"] == n and np.isfinite(r["residual_swing_deg"])]
+             for n in names]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11.0, 4.2))
+    a.boxplot(us, showfliers=True)
+    a.axhline(u_min, color="C3", ls="--", lw=1.0, label=f"u_min = {u_min:g}")
+    a.set_ylabel("min $u_s^{dyn}$")
+    a.legend(fontsize=8)
+    b.boxplot(swing, showfliers=True)
+    b.set_yscale("symlog", linthresh=0.01)
+    b.set_ylabel("residual swing [deg]")
+    for ax in (a, b):
+        ax.set_xticks(range(1, len(names) + 1), names, rotation=35, ha="right", fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

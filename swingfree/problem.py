@@ -115,12 +115,24 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
              "distinct numbers > -0.9, not 0")),
     },
     "chart": {
-        "radii": (list, lambda v: _increasing(v, 0.0), "lift point radii from C1 [m]: a non-empty list of finite numbers > 0, strictly increasing"),
-        "heights": (list, lambda v: _increasing(v, None), "lift point heights above the ground [m]: a non-empty list of finite numbers, strictly increasing"),
+        "radii": (list, lambda v: _increasing(v, 0.0),
+                  "lift point radii from C1 [m]: a non-empty list of finite numbers > 0, strictly increasing"),
+        "heights": (list, lambda v: _increasing(v, None),
+                    "lift point heights above the ground [m]: a non-empty list of finite numbers, "
+                    "strictly increasing"),
         "phi_deg": (_NUM, math.isfinite, "bucket angle at the lift point [deg] (default 180)"),
         "drop": (_NUM, lambda v: 0 <= v < 1e3, "lowering into the cell [m], >= 0 (default 1.0)"),
         "duration": (_NUM, lambda v: 0 < v < 1e4, "time of the lowering [s], > 0 (default 4.0)"),
-        "swing_deg": (_NUM, lambda v: -90 < v < 90, "swing at the start of the lowering [deg], in (-90, 90) (default 5.0)"),
+        "swing_deg": (_NUM, lambda v: -90 < v < 90,
+                      "swing at the start of the lowering [deg], in (-90, 90) (default 5.0)"),
+    },
+    "uncertainty": {
+        "mass": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the payload mass, in [0, 0.9)"),
+        "sling_length": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the sling length, in [0, 0.9)"),
+        "stiffness": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the tyre stiffness, in [0, 0.9)"),
+        "damping": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the tyre damping, in [0, 0.9)"),
+        "swing_deg": (_NUM, lambda v: 0 <= v < 45, "half-width added to the initial swing [deg], in [0, 45)"),
+        "seed": (int, lambda v: 0 <= v < 2**63, "seed of the draws, a whole number >= 0"),
     },
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
@@ -181,6 +193,7 @@ class Problem:
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     plan: PlanOptions = field(default_factory=PlanOptions)  #: the [plan] options (SI, rad)
     chart: dict = field(default_factory=dict)  #: [chart] grid and motion (SI, rad), read by swingfree.chart
+    uncertainty: dict = field(default_factory=dict)  #: [uncertainty] half-widths (swing in rad) and seed
     events: tuple = ()             #: hybrid events of the payload (simulate.MassChange, simulate.SlackSling)
     source: str | None = None      #: file the problem came from
     task: tuple | None = None      #: a [task]: (start, end) poses (x_H, y_H, phi) [m, m, rad]; None for a [motion]
@@ -338,6 +351,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         scene=_scene(data, sections, motion["task"], where0),
         payload_radius=float(sections["payload"].get("radius", 0.0)),
         chart=_chart(sections["chart"]),
+        uncertainty=_uncertainty(sections["uncertainty"]),
     )
     _check_reach_and_clearance(problem, where0)
     return problem
@@ -364,11 +378,20 @@ def _check_reach_and_clearance(problem: Problem, where: str) -> None:
                    f"{where}{section} {what} pose")
 
 
+def _uncertainty(section: dict) -> dict:
+    """[uncertainty] with defaults: relative half-widths, the swing's in radians, and the seed."""
+    if not section:
+        return {}
+    out = {k: float(section.get(k, 0.0)) for k in ("mass", "sling_length", "stiffness", "damping")}
+    return {**out, "swing": math.radians(section.get("swing_deg", 0.0)), "seed": int(section.get("seed", 0))}
+
+
 def _chart(chart: dict) -> dict:
     """[chart] in SI and radians: radii, heights [m], phi [rad], drop [m], duration [s], swing [rad] (with defaults)."""
     if not chart:
         return {}
-    return {"radii": tuple(float(v) for v in chart.get("radii", ())), "heights": tuple(float(v) for v in chart.get("heights", ())),
+    return {"radii": tuple(float(v) for v in chart.get("radii", ())),
+            "heights": tuple(float(v) for v in chart.get("heights", ())),
             "phi": math.radians(chart.get("phi_deg", 180.0)), "drop": float(chart.get("drop", 1.0)),
             "duration": float(chart.get("duration", 4.0)), "swing": math.radians(chart.get("swing_deg", 5.0))}
 

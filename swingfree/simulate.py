@@ -36,12 +36,15 @@ SUPPORTS = ("A", "B")
 class SimulationSettings:
     """Options of the integrator."""
 
-    method: str = "cvodes"          #: "cvodes" (CasADi's CVODES; DOP853 for a sampled trajectory) or a scipy solve_ivp method
+    #: "cvodes" (CasADi's CVODES; DOP853 for a sampled trajectory) or a scipy solve_ivp method
+    method: str = "cvodes"
     rtol: float = 1e-9              #: relative tolerance
     atol: float = 1e-10             #: absolute tolerance (rad, m, rad/s, m/s)
     cvodes_atol_factor: float = 1e-2  #: CVODES runs at atol x this: it then matches DOP853's error at (rtol, atol)
     cvodes_chunk: int = 256         #: output samples per CVODES call
-    compiled: bool | None = None    #: CVODES: compile right-hand side and outputs to C once per geometry and kind of motion (None: if a C compiler is found)
+    #: CVODES: compile right-hand side and outputs to C once per geometry and kind of motion
+    #: (None: if a C compiler is found)
+    compiled: bool | None = None
     check_rate: float = 200.0       #: CVODES: contact functions are checked for sign changes at least this often [Hz]
     output_rate: float = 200.0      #: samples per second of the returned time series [Hz]
     unilateral: bool = True         #: supports can lift off (False: bilateral springs, as in an energy check)
@@ -269,7 +272,8 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
     n_pieces, n_rhs = 0, 0
     while t < t_end:
         if n_pieces > settings.max_segments:
-            raise SimulationError(f"more than {settings.max_segments} contact changes before t = {t:.3f} s (chattering)")
+            raise SimulationError(f"more than {settings.max_segments} contact changes "
+                                  f"before t = {t:.3f} s (chattering)")
         t_stop = next(b for b in bounds if b > t)
         spec = EventSpec(tuple(mode), settings.unilateral, settings.overturn_pitch,
                          None if rest is None else (rest[0], rest[1], loaded.params.L6x))

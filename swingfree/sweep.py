@@ -44,8 +44,10 @@ from .simulate import simulate
 class SweepSettings:
     """How independent tasks are run."""
 
-    workers: int | None = None       #: local worker processes, one thread each; None: one per core; 1: serial, in this process
-    scheduler: str | None = None     #: address of an existing dask scheduler (e.g. tcp://127.0.0.1:8786); overrides workers
+    #: local worker processes, one thread each; None: one per core; 1: serial, in this process
+    workers: int | None = None
+    #: address of an existing dask scheduler (e.g. tcp://127.0.0.1:8786); overrides workers
+    scheduler: str | None = None
     serial: bool = False             #: run in this process, in order, without any cluster
     progress: bool = True            #: show a progress bar on stderr
     connect_timeout: float = 30.0    #: seconds to reach the scheduler, or for the local workers to start

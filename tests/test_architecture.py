@@ -38,7 +38,7 @@ LAYERS = (
     ("plan",),
     ("ocp",),
     ("sweep",),
-    ("chart", "paper", "study"),
+    ("chart", "montecarlo", "paper", "study"),
     ("bench",),
     ("cli",),
     ("__main__", "__init__"),

@@ -7,9 +7,19 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from swingfree import Excavator, kinematics as kin, load_problem
-from swingfree.chart import (HYDRAULIC_SHARE, TIPPING_SHARE, build_chart, cell, hydraulic_capacity, passes,
-                             static_pose, tipping_load, _quintic_run)
+from swingfree import Excavator, load_problem
+from swingfree import kinematics as kin
+from swingfree.chart import (
+    HYDRAULIC_SHARE,
+    TIPPING_SHARE,
+    _quintic_run,
+    build_chart,
+    cell,
+    hydraulic_capacity,
+    passes,
+    static_pose,
+    tipping_load,
+)
 from swingfree.cli import main
 from swingfree.errors import ProblemError
 from swingfree.ocp import PlannerSettings
@@ -54,8 +64,10 @@ def test_tipping_load_is_where_static_stability_is_one():
 def test_hydraulic_capacity_is_where_a_static_torque_reaches_its_limit():
     m, qa = _pose(4.0, 3.0)
     cap = hydraulic_capacity(m, qa, LIMITS)
-    ratio = lambda mass: np.max(np.abs(Excavator.paper(m5=mass).torques(static_pose(m, qa), np.zeros(6), np.zeros(6)))
-                                / np.asarray(LIMITS))
+    def ratio(mass):
+        return np.max(np.abs(Excavator.paper(m5=mass).torques(static_pose(m, qa), np.zeros(6), np.zeros(6)))
+                      / np.asarray(LIMITS))
+
     assert ratio(cap) == pytest.approx(1.0, rel=1e-9)
     assert ratio(0.99 * cap) < 1.0
     assert hydraulic_capacity(m, qa, (1.0, 1.0, 1.0)) == 0.0  # limits the unloaded arm already exceeds
@@ -83,7 +95,8 @@ def test_ratings_obey_their_definitions(chart_2x2):
     path, serial, _ = chart_2x2
     problem = load_problem(path)
     for r in serial["rows"]:
-        assert r["rated_static_kg"] == pytest.approx(min(TIPPING_SHARE * r["tipping_kg"], HYDRAULIC_SHARE * r["hydraulic_kg"]))
+        assert r["rated_static_kg"] == pytest.approx(min(TIPPING_SHARE * r["tipping_kg"],
+                                                         HYDRAULIC_SHARE * r["hydraulic_kg"]))
         assert 0 < r["rated_quintic_kg"] <= r["rated_static_kg"] and 0 < r["rated_planned_kg"] <= r["rated_static_kg"]
     # the quintic's rating passes the dynamic criteria and the tolerance more does not
     r = serial["rows"][0]
@@ -100,7 +113,8 @@ def test_unreachable_cells_get_a_note(tmp_path):
 
 
 @pytest.mark.parametrize("radii, heights, extra, message", [
-    ("[]", "[1.0]", "", r"\[chart\] radii = \[\] is out of range: expected lift point radii from C1 \[m\]: a non-empty list"),
+    ("[]", "[1.0]", "",
+     r"\[chart\] radii = \[\] is out of range: expected lift point radii from C1 \[m\]: a non-empty list"),
     ("[5.0, 4.0]", "[1.0]", "", r"\[chart\] radii = \[5.0, 4.0\] is out of range.*strictly increasing"),
     ("[5.0]", "[1.0, nan]", "", r"\[chart\] heights = \[1.0, nan\] is out of range.*finite numbers"),
     ("[5.0]", "[1.0, inf]", "", r"\[chart\] heights .* is out of range"),
@@ -122,7 +136,9 @@ def test_cli_without_a_chart_section_fails_cleanly(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["load-chart", str(ROOT / "problems/paper_fig5a.toml"), "--out", str(out)]) == 2
     assert "no [chart] section" in capsys.readouterr().err and not out.exists()
-    assert main(["load-chart", str(ROOT / "problems/load_chart.toml"), "--out", str(out), "--workers", "0"]) == 2
+    with pytest.raises(SystemExit) as exc:  # a usage error: argparse's one line and status 2
+        main(["load-chart", str(ROOT / "problems/load_chart.toml"), "--out", str(out), "--workers", "0"])
+    assert exc.value.code == 2 and "argument --workers: expected a whole number in [1, 256]" in capsys.readouterr().err
     assert not out.exists()
 
 

@@ -36,6 +36,7 @@ SCENARIOS = ("paper_fig5a", "paper_fig5b", "paper_fig6", "paper_fig7", "paper_fi
 def _problem(name):
     if name == "paper_fig8_4300kg":  # as scripts/reproduce_paper.py makes it
         import tomllib
+
         from swingfree.problem import problem_from_dict
         data = tomllib.loads((ROOT / "problems/paper_fig8.toml").read_text())
         data["payload"]["mass"] = 4300.0

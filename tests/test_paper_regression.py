@@ -106,7 +106,8 @@ def reproduced(tmp_path_factory):
 def _check_summary(s: dict, pin: dict) -> None:
     """Assert a summary (as written to summary.json) agrees with the pinned values."""
     assert s["min_us_dyn"] == pytest.approx(pin["min_us"], abs=TOL_US)
-    assert s["t_min_us_dyn"] == pytest.approx(pin["t_min"], abs=TOL_SAMPLE)
+    # an overturned run ends at the located overturn, which is where its u_s is smallest: an event time
+    assert s["t_min_us_dyn"] == pytest.approx(pin["t_min"], abs=TOL_T_EVENT if s["overturned"] else TOL_SAMPLE)
     assert s["min_us_static"] == pytest.approx(pin["min_us_static"], abs=TOL_US)
     assert s["max_dy_A"] == pytest.approx(pin["max_dy_A"], abs=TOL_DY)
     assert s["max_dy_B"] == pytest.approx(pin["max_dy_B"], abs=TOL_DY)

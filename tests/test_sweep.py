@@ -104,4 +104,5 @@ def test_bad_settings_name_the_field(kwargs, message):
 
 def test_an_unreachable_scheduler_is_a_clear_error():
     with pytest.raises(SwingfreeError, match="cannot reach tcp://127.0.0.1:9"):
-        run(quintic_summary, TASKS[:1], SweepSettings(scheduler="tcp://127.0.0.1:9", connect_timeout=2.0, progress=False))
+        run(quintic_summary, TASKS[:1],
+            SweepSettings(scheduler="tcp://127.0.0.1:9", connect_timeout=2.0, progress=False))

@@ -209,3 +209,13 @@ def test_free_time_and_the_floor_work_for_tasks():
     assert plan.t_f < 0.6 * problem.t_f
     assert plan.resim_summary.min_us_dyn >= 1.2 - Verification().us_tol
     assert plan.clearance["min_clearance_m"] >= problem.plan.clearance
+
+
+def test_refinement_verifies_the_raise_and_pull_in_transfer():
+    """The issue's example: at N = 60 the plan's re-simulation dips 0.0056 below its prediction (measured);
+    re-solved at N = 90 from the coarse plan it verifies."""
+    problem = load_problem(ROOT / "problems/task_raise_and_pull_in.toml")
+    plan = plan_problem(problem)
+    assert plan.status is PlanStatus.SUCCESS, plan.message
+    assert plan.refined_from == (60,) and plan.N == 90
+    assert plan.predicted.resim_min_us_gap < Verification().us_tol

@@ -1,0 +1,173 @@
+"""Monte Carlo robustness: every planner's one motion run on machines drawn from the problem's uncertainty.
+
+Each planner of ``plan.registry.PLANNERS`` plans once, on the nominal machine;
+its motion (written as ``<planner>/plan.csv``, 200 Hz) is then simulated on
+every drawn machine - rebuilt exactly in the worker where that is cheap
+(``motion_spec``). A draw is uniform in each half-width of ``[uncertainty]`` around the
+nominal value: payload mass, sling length, tyre stiffness and damping
+(relative), and the initial swing (absolute, added). The draws are made here,
+from per-sample seeds of ``sweep.task_seeds(seed, samples)``, so a run gives
+the same numbers serially and on any cluster; the simulations are tasks of
+``sweep.run``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics, report, sweep
+from .errors import ProblemError
+from .model import EMPTY_HOOK_MASS, Excavator
+from .plan.registry import PLANNERS, run_all
+from .plan.result import PlanTrajectory
+from .plan.settings import PlannerSettings
+from .simulate import simulate
+from .trajectories import PLAN_COLUMNS, SampledTrajectory
+
+#: columns of samples.csv
+COLUMNS = ("sample", "planner", "mass", "sling_length", "stiffness", "damping", "swing_deg",
+           "min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")
+PLAN_RATE = 200.0  #: samples per second of each planner's motion [Hz]
+
+
+def draws(problem, samples: int) -> list[dict]:
+    """The drawn machines: per sample its actual mass [kg], sling length [m], stiffness [N/m], damping
+    [Ns/m] and initial swing [rad]."""
+    u = problem.uncertainty
+    if not u:
+        raise ProblemError(f"{problem.source or problem.name}: a robustness study needs an [uncertainty] section")
+    p = problem.model.params
+    nominal = {"mass": p.m5, "sling_length": p.L6x, "stiffness": p.k, "damping": p.b}
+    out = []
+    for seed in sweep.task_seeds(u["seed"], samples):
+        rng = np.random.default_rng(seed)
+        values = {k: v * (1.0 + rng.uniform(-u[k], u[k])) for k, v in nominal.items()}
+        values["swing"] = problem.initial_swing + rng.uniform(-u["swing"], u["swing"])
+        out.append(values)
+    return out
+
+
+#: planners whose motion a worker rebuilds itself, cheaply and exactly (the others' motions travel as arrays)
+REBUILT = ("quintic", "zv", "zvd", "ei")
+
+
+def motion_spec(outcome) -> tuple:
+    """What a task needs to rebuild a planner's motion in a worker: ("planner", name) for the cheap
+    planners, ("plan", t0, t_f, xs, us) for an optimal-control plan (exact, piecewise-constant jerk),
+    ("samples", ts, q, qd, qdd) otherwise - plain arrays, no CasADi objects."""
+    if outcome.planner in REBUILT:
+        return ("planner", outcome.planner)
+    if outcome.plan is not None:
+        plan = outcome.plan
+        return ("plan", plan.t0, plan.t_f, np.asarray(plan.xs), np.asarray(plan.us))
+    return ("samples", *_motion(outcome.trajectory))
+
+
+@functools.lru_cache(maxsize=16)
+def _rebuilt(problem_path: str, name: str):
+    """A cheap planner's motion, made once per worker process."""
+    outcome = PLANNERS[name](sweep._problem(problem_path), PlannerSettings())
+    return outcome.trajectory
+
+
+def trajectory_of(problem, problem_path: str, spec: tuple):
+    """The trajectory that ``motion_spec`` describes, on the problem's machine geometry."""
+    if spec[0] == "planner":
+        return _rebuilt(str(problem_path), spec[1])
+    if spec[0] == "plan":
+        return PlanTrajectory(spec[1], spec[2], spec[3], spec[4], problem.model.ik_rates)
+    return SampledTrajectory(*(np.asarray(a) for a in spec[1:]))
+
+
+def run_sample(problem_path: str, spec: tuple, values: dict) -> dict:
+    """A sweep task: the metrics of one planner's motion (``motion_spec``) on one drawn machine."""
+    problem = sweep._problem(str(problem_path))
+    params = problem.model.params.replace(m5=max(values["mass"], EMPTY_HOOK_MASS), L6x=values["sling_length"],
+                                          k=values["stiffness"], b=values["damping"])
+    traj = trajectory_of(problem, problem_path, spec)
+    r = simulate(Excavator.from_params(params), traj, max(problem.t_end, traj.t_motion + 3.0),
+                 initial_swing=values["swing"], initial_swing_rate=problem.initial_swing_rate,
+                 settings=problem.simulation, events=problem.events)
+    s = metrics.summarize(r)
+    return {k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")}
+
+
+def _motion(traj) -> tuple:
+    ts = np.linspace(0.0, traj.t_motion, int(round(traj.t_motion * PLAN_RATE)) + 1)
+    q, qd, qdd = traj.evaluate(ts)
+    return ts, q, qd, qdd
+
+
+def study(problem, samples: int, settings: sweep.SweepSettings | None = None, planner_settings=None,
+          names=None) -> dict:
+    """Plan with every planner (or those in ``names``), run every motion on every drawn machine.
+
+    Returns ``{"rows", "motions", "failed", "draws"}``: one row per (sample, planner) with the columns
+    ``COLUMNS``, each planner's motion, and the planners that made none (with their message).
+    """
+    if not (isinstance(samples, int) and samples >= 1):
+        raise ProblemError(f"--samples must be a whole number >= 1, got {samples!r}")
+    drawn = draws(problem, samples)
+    motions, specs, failed = {}, {}, {}
+    for outcome in run_all(problem, planner_settings, names):
+        if outcome.success:
+            motions[outcome.planner] = _motion(outcome.trajectory)
+            specs[outcome.planner] = motion_spec(outcome)
+        else:
+            failed[outcome.planner] = outcome.message
+    tasks = [(problem.source, specs[name], values) for name in specs for values in drawn]
+    results = sweep.run(run_sample, tasks, settings, label="Monte Carlo runs")
+    rows = []
+    for k, ((_, _, values), res) in enumerate(zip(tasks, results)):
+        name = list(motions)[k // samples]
+        rows.append({"sample": k % samples, "planner": name, "mass": values["mass"],
+                     "sling_length": values["sling_length"], "stiffness": values["stiffness"],
+                     "damping": values["damping"], "swing_deg": math.degrees(values["swing"]), **res})
+    return {"rows": rows, "motions": motions, "failed": failed, "draws": drawn}
+
+
+def summarize(rows: list[dict], u_min: float) -> list[dict]:
+    """Per planner: P(lift-off), P(min u_s < u_min), the 5th percentile of min u_s, and the median and
+    95th percentile of the residual swing [deg]."""
+    out = []
+    for name in dict.fromkeys(r["planner"] for r in rows):
+        mine = [r for r in rows if r["planner"] == name]
+        us = np.array([r["min_us_dyn"] for r in mine])
+        swing = np.array([r["residual_swing_deg"] for r in mine], dtype=float)
+        out.append({"planner": name, "samples": len(mine),
+                    "p_liftoff": float(np.mean([r["liftoff_time"] > 0 for r in mine])),
+                    "p_below_u_min": float(np.mean(us < u_min)), "us_p5": float(np.percentile(us, 5)),
+                    "swing_median_deg": float(np.nanmedian(swing)),
+                    "swing_p95_deg": float(np.nanpercentile(swing, 95))})
+    return out
+
+
+def write(result: dict, problem, out_dir) -> list[Path]:
+    """samples.csv, summary.md, summary.json, one plan.csv per planner and the box plot, all or none."""
+    from . import plots
+
+    out = Path(out_dir)
+    u_min = problem.plan.u_min if problem.plan.u_min is not None else 1.0
+    summary = summarize(result["rows"], u_min)
+    table = report.markdown_table(summary, [
+        ("planner", "planner", ""), ("samples", "samples", "d"), ("p_liftoff", "P(lift-off)", ".2f"),
+        ("p_below_u_min", f"P(min u_s < {u_min:g})", ".2f"), ("us_p5", "5th pct of min u_s", ".4f"),
+        ("swing_median_deg", "median residual swing [deg]", ".3f"),
+        ("swing_p95_deg", "95th pct residual swing [deg]", ".3f")])
+    failed = "".join(f"\n- {name}: made no motion ({msg})" for name, msg in result["failed"].items())
+    text = f"### {problem.name}: {len(result['draws'])} machines drawn from [uncertainty]\n\n{table}{failed}\n"
+    written = [report.write_csv_rows(out / "samples.csv", result["rows"], list(COLUMNS)),
+               report.write_atomic(out / "summary.md", text),
+               report.write_json(out / "summary.json", {"problem": problem.name, "source": problem.source,
+                                                         "uncertainty": problem.uncertainty, "u_min": u_min,
+                                                         "planners": summary, "failed": result["failed"]})]
+    for name, (ts, q, qd, qdd) in result["motions"].items():
+        cols = dict(zip(PLAN_COLUMNS, np.column_stack([ts, q, qd, qdd]).T))
+        written.append(report.write_csv(out / name / "plan.csv", cols))
+    written.append(plots.montecarlo(result["rows"], out / "robustness.png", u_min,
+                                    f"{problem.name}: {len(result['draws'])} drawn machines"))
+    return written
