@@ -7,9 +7,12 @@ Usage: python scripts/reproduce_all.py
 import runpy
 from pathlib import Path
 
+from tqdm import tqdm
+
 HERE = Path(__file__).resolve().parent
 
 if __name__ == "__main__":
-    for script in ("reproduce_paper.py", "plan_paper_scenarios.py", "compare_planners.py", "plan_tasks.py"):
-        print(f"== {script}")
+    scripts = ("reproduce_paper.py", "plan_paper_scenarios.py", "compare_planners.py", "plan_tasks.py")
+    for script in tqdm(scripts, desc="reproduce_all", unit="study"):
+        tqdm.write(f"== {script}")
         runpy.run_path(str(HERE / script), run_name="__main__")

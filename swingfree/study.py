@@ -93,7 +93,7 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
 
     out = Path(out_dir)
     rows, runs = [], {}
-    for outcome in run_all(problem, ocp_settings):
+    for outcome in run_all(problem, ocp_settings, progress=True):
         name, traj = outcome.planner, outcome.trajectory
         row = {"planner": name, "planning_wall_s": outcome.wall_time, "note": outcome.message}
         if outcome.success:

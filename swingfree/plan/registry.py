@@ -138,10 +138,15 @@ PLANNERS: dict[str, PlannerFn] = {
 }
 
 
-def run_all(problem, settings: PlannerSettings | None = None, names=None) -> list[Outcome]:
-    """The outcome of every planner of ``PLANNERS`` (or those in ``names``) on ``problem``, in order."""
+def run_all(problem, settings: PlannerSettings | None = None, names=None, progress: bool = False) -> list[Outcome]:
+    """The outcome of every planner of ``PLANNERS`` (or those in ``names``) on ``problem``, in order
+    (with a progress bar on stderr if ``progress``)."""
+    from tqdm import tqdm
+
     settings = settings or PlannerSettings()
     unknown = set(names or ()) - set(PLANNERS)
     if unknown:
         raise SwingfreeError(f"unknown planners {sorted(unknown)}; allowed: {list(PLANNERS)}")
-    return [fn(problem, settings) for name, fn in PLANNERS.items() if names is None or name in names]
+    chosen = [(name, fn) for name, fn in PLANNERS.items() if names is None or name in names]
+    with tqdm(chosen, desc=f"planners on {problem.name}", unit="planner", disable=not progress, leave=False) as bar:
+        return [fn(problem, settings) for _, fn in bar]
