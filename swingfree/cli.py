@@ -31,7 +31,8 @@ def _cmd_simulate(args) -> int:
                           events=problem.events)
     else:
         result = simulate(problem)
-    summary = {"problem": problem.name, "source": problem.source, "trajectory": args.trajectory or "quintic",
+    summary = {"problem": problem.name, "source": report.source_from(args.out, problem.source),
+               "trajectory": args.trajectory or "quintic",
                **metrics.summarize(result).as_dict(), **clearance_of(problem, result)}
     out = Path(args.out)
     report.write_csv(out / "timeseries.csv", result.columns())

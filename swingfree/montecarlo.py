@@ -162,7 +162,8 @@ def write(result: dict, problem, out_dir) -> list[Path]:
     text = f"### {problem.name}: {len(result['draws'])} machines drawn from [uncertainty]\n\n{table}{failed}\n"
     written = [report.write_csv_rows(out / "samples.csv", result["rows"], list(COLUMNS)),
                report.write_atomic(out / "summary.md", text),
-               report.write_json(out / "summary.json", {"problem": problem.name, "source": problem.source,
+               report.write_json(out / "summary.json", {"problem": problem.name,
+                                                         "source": report.source_from(out, problem.source),
                                                          "uncertainty": problem.uncertainty, "u_min": u_min,
                                                          "planners": summary, "failed": result["failed"]})]
     for name, (ts, q, qd, qdd) in result["motions"].items():

@@ -51,6 +51,21 @@ def _jsonable(value):
     return value
 
 
+def source_from(out_dir: str | Path, source: str | None) -> str | None:
+    """The problem file ``source`` as a path relative to the result folder ``out_dir`` (portable)."""
+    if source is None:
+        return None
+    return os.path.relpath(Path(source).resolve(), Path(out_dir).resolve())
+
+
+def source_of(meta: str | Path, source: str | None) -> Path | None:
+    """The problem file named by ``source`` in the result file ``meta`` (relative to its folder)."""
+    if not source:
+        return None
+    path = Path(source)
+    return path if path.is_absolute() else Path(meta).parent / path
+
+
 def write_json(path: str | Path, obj) -> Path:
     """Atomically write ``obj`` as indented JSON (numpy values converted, non-finite as null)."""
     return write_atomic(path, json.dumps(_jsonable(obj), indent=2) + "\n")

@@ -35,7 +35,7 @@ def write_plan(out_dir, problem, plan, quintic=None) -> dict:
     out = Path(out_dir)
     quintic = quintic or simulate(problem)
     quintic_summary = {**metrics.summarize(quintic).as_dict(), **clearance_of(problem, quintic)}
-    summary = {"problem": problem.name, "source": problem.source, **plan.summary(),
+    summary = {"problem": problem.name, "source": report.source_from(out, problem.source), **plan.summary(),
                "quintic": {k: v for k, v in quintic_summary.items() if k not in ("liftoff_intervals", "events")}}
     report.write_csv(out / "plan.csv", plan_table(plan.trajectory(), plan.t0, plan.t0 + plan.t_f))
     report.write_json(out / "summary.json", summary)
@@ -124,7 +124,7 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
         ("peak_tau2", "peak tau2 [N m]", ".3g"), ("peak_theta2_d", "peak theta2_d [rad/s]", ".3f"),
         ("planning_wall_s", "planning [s]", ".3f"), ("status", "status", "")])
     report.write_atomic(out / "table.md", f"### {problem.name}\n\n{problem.description}\n\n{table}")
-    report.write_json(out / "run.json", {"problem": problem.name, "source": problem.source})
+    report.write_json(out / "run.json", {"problem": problem.name, "source": report.source_from(out, problem.source)})
     results = {name: r for name, (r, _) in runs.items()}
     plots.overlay(results, out / "overlay.png", f"{problem.name}: every planner on the full model")
     plots.stability_vs_height(results, out / "stability_vs_height.png", f"{problem.name}: u_s along the path")
@@ -176,9 +176,10 @@ def animate(result_dir, out, fps: float = 10.0) -> Path:
         raise SwingfreeError(f"{folder} holds no summary.json or run.json: expected the --out folder of "
                              "swingfree simulate, plan or compare")
     info = json.loads(meta.read_text())
-    if not info.get("source") or not Path(info["source"]).is_file():
+    source = report.source_of(meta, info.get("source"))
+    if source is None or not source.is_file():
         raise SwingfreeError(f"{meta} names no readable problem file (source = {info.get('source')!r})")
-    problem = load_problem(info["source"])
+    problem = load_problem(source)
 
     def run_of(csv):
         traj = SampledTrajectory.from_csv(csv)
