@@ -270,6 +270,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+def _cluster_options(p) -> None:
+    """--workers and --scheduler of a command that runs its tasks on dask.distributed."""
+    p.add_argument("--workers", type=_whole(1, 256),
+                   help="local worker processes (default: one per core; 1: no cluster)")
+    p.add_argument("--scheduler", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="swingfree", description="Swing-free, tip-safe lifting motions for hydraulic excavators used as cranes.")
@@ -322,18 +329,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("problem", type=_existing_file,
                    help="problem file (TOML) with a [chart] section, e.g. problems/load_chart.toml")
     p.add_argument("--out", required=True, type=_folder, help="folder for chart.csv, chart.md and chart.png")
-    p.add_argument("--workers", type=_whole(1, 256),
-                   help="local worker processes (default: one per core; 1: no cluster)")
-    p.add_argument("--scheduler", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
+    _cluster_options(p)
     p.set_defaults(func=_cmd_load_chart)
 
     p = sub.add_parser("robustness", help="every planner's motion on machines drawn from the problem's [uncertainty]")
     p.add_argument("problem", type=_existing_file, help="problem file (TOML) with an [uncertainty] section")
     p.add_argument("--samples", type=_whole(1, 100000), required=True, help="machines to draw")
     p.add_argument("--out", required=True, type=_folder, help="folder for samples.csv, summary.md and the plot")
-    p.add_argument("--workers", type=_whole(1, 256),
-                   help="local worker processes (default: one per core; 1: no cluster)")
-    p.add_argument("--scheduler", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
+    _cluster_options(p)
     p.set_defaults(func=_cmd_robustness)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")

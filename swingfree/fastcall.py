@@ -11,6 +11,23 @@ import casadi as ca
 import numpy as np
 
 
+def _bind(obj, args: list, res: list) -> None:
+    """Point the CasADi buffer ``obj._buf`` at the numpy arrays ``args`` and ``res`` (kept on ``obj``)."""
+    obj.args, obj.res = args, res
+    for i, a in enumerate(args):
+        obj._buf.set_arg(i, memoryview(a))
+    for i, r in enumerate(res):
+        obj._buf.set_res(i, memoryview(r))
+
+
+def _call(obj, values) -> list[np.ndarray]:
+    """Copy ``values`` into the bound inputs, evaluate, return the bound outputs."""
+    for a, v in zip(obj.args, values):
+        a[...] = v
+    obj._eval()
+    return obj.res
+
+
 class BufferedFunction:
     """A CasADi Function evaluated in place; inputs are copied into fixed buffers.
 
@@ -22,18 +39,11 @@ class BufferedFunction:
         args = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
         dense = ca.Function(fn.name() + "_dense", args, [ca.densify(o) for o in fn.call(args)])
         self._buf, self._eval = dense.buffer()
-        self.args = [np.zeros(dense.nnz_in(i)) for i in range(dense.n_in())]
-        self.res = [np.zeros(dense.nnz_out(i)) for i in range(dense.n_out())]
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buf.set_res(i, memoryview(r))
+        _bind(self, [np.zeros(dense.nnz_in(i)) for i in range(dense.n_in())],
+              [np.zeros(dense.nnz_out(i)) for i in range(dense.n_out())])
 
     def __call__(self, *values) -> list[np.ndarray]:
-        for a, v in zip(self.args, values):
-            a[...] = v
-        self._eval()
-        return self.res
+        return _call(self, values)
 
 
 class DirectBuffer:
@@ -51,18 +61,11 @@ class DirectBuffer:
                 raise ValueError(f"DirectBuffer needs dense inputs; {fn.name()}:{fn.name_in(i)} is sparse")
         self.fn = fn
         self._buf, self._eval = fn.buffer()
-        self.args = [np.zeros(_shape(fn.sparsity_in(i))) for i in range(fn.n_in())]
-        self.res = [np.zeros(_shape(fn.sparsity_out(i))) for i in range(fn.n_out())]
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buf.set_res(i, memoryview(r))
+        _bind(self, [np.zeros(_shape(fn.sparsity_in(i))) for i in range(fn.n_in())],
+              [np.zeros(_shape(fn.sparsity_out(i))) for i in range(fn.n_out())])
 
     def __call__(self, *values) -> list[np.ndarray]:
-        for a, v in zip(self.args, values):
-            a[...] = v
-        self._eval()
-        return self.res
+        return _call(self, values)
 
     def stats(self) -> dict:
         """Statistics of the last evaluation (e.g. an integrator's step count)."""
