@@ -50,8 +50,8 @@ def _print_summary(summary: dict) -> None:
     print(f"residual swing  {summary['residual_swing_deg']:.3f} deg (max {summary['max_swing_deg']:.2f} deg)")
     print(f"max dy_A        {summary['max_dy_A'] * 1e3:.2f} mm, lift-off {summary['liftoff_time']:.3f} s")
     for r in summary.get("robust", []):
-        print(f"sling {r['sling_length_error']:+.0%}      residual swing {r['residual_swing_deg']:.3f} deg, "
-              f"min u_s^dyn {r['min_us_dyn']:.4f}")
+        what = f"sling {r['sling_length_error']:+.0%}" if r["sling_length_error"] else f"mass {r['mass_error']:+.0%}"
+        print(f"{what:15s} residual swing {r['residual_swing_deg']:.3f} deg, min u_s^dyn {r['min_us_dyn']:.4f}")
 
 
 def _cmd_plan(args) -> int:
@@ -69,8 +69,9 @@ def _cmd_plan(args) -> int:
     if args.dphi_deg is not None:
         changes["dphi"] = math.radians(args.dphi_deg)
     robust = () if args.robust_sling is None else tuple(args.robust_sling)
+    mass = () if args.robust_mass is None else tuple(args.robust_mass)
     settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree),
-                               solver=SolverOptions(solver=args.solver), robust_sling=robust)
+                               solver=SolverOptions(solver=args.solver), robust_sling=robust, robust_mass=mass)
     plan = plan_problem(problem, mode=args.mode, free_time=args.free_time or None, settings=settings, **changes)
     s = plan.solver
     print(f"status          {plan.status.value}: {plan.message}")
@@ -235,6 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robust-sling", type=_error_list, metavar="E1,E2",
                    help="relative sling-length errors the plan must also bring to rest, e.g. -0.2,0.2 "
                         "(default: the problem's [plan] robust_sling)")
+    p.add_argument("--robust-mass", type=_error_list, metavar="E1,E2",
+                   help="relative payload-mass errors the plan must also hold (floor, supports, rest), "
+                        "e.g. -0.15,0.15 (default: the problem's [plan] robust_mass)")
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("compare", help="run every planner on a problem and compare them on the full model")

@@ -88,6 +88,10 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
             isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
             ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
              "distinct numbers > -0.9, not 0")),
+        "robust_mass": (list, lambda v: len(set(v)) == len(v) and all(
+            isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
+            ("relative payload-mass errors the plan must also hold, e.g. [-0.15, 0.15]: "
+             "distinct numbers > -0.9, not 0")),
     },
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
@@ -106,6 +110,7 @@ class PlanOptions:
     t_f_max: float = 60.0                  #: upper bound of a free duration [s]
     residual_swing: float | None = None    #: largest re-simulated swing allowed after the motion [rad]
     robust_sling: tuple = ()               #: relative sling-length errors the plan must also bring to rest
+    robust_mass: tuple = ()                #: relative payload-mass errors the plan must also hold
 
     @classmethod
     def from_section(cls, section: dict, where: str = "") -> "PlanOptions":
@@ -115,8 +120,9 @@ class PlanOptions:
             values["dphi"] = math.radians(values.pop("dphi_deg"))
         if "residual_swing_deg" in values:
             values["residual_swing"] = math.radians(values.pop("residual_swing_deg"))
-        if "robust_sling" in values:
-            values["robust_sling"] = tuple(float(e) for e in values["robust_sling"])
+        for key in ("robust_sling", "robust_mass"):
+            if key in values:
+                values[key] = tuple(float(e) for e in values[key])
         opts = cls(**values)
         if opts.t_f_min >= opts.t_f_max:
             raise ProblemError(f"{where}[plan] t_f_min = {opts.t_f_min} must be below t_f_max = {opts.t_f_max}")

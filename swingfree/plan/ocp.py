@@ -26,9 +26,10 @@ duration, mode widths and floor enter through bounds, so re-planning never
 rebuilds. The exact derivatives are taken per interval and compiled to C once
 per machine geometry and degree (``stagenlp``).
 
-Robust plans (``PlannerSettings.robust_sling``): every extra sling length is a
-copy of the passive dynamics sharing the actuated motion, z and the end at
-rest, so one motion leaves no swing on each of them; each is re-simulated.
+Robust plans (``PlannerSettings.robust_sling``, ``robust_mass``): every extra sling
+length or payload mass is a copy of the passive dynamics sharing the actuated
+motion, z and the end at rest, so one motion leaves no swing and holds the floor
+on each of them; each is re-simulated.
 
 A ``Planner`` keeps no state between plans: ``replan(previous, state, t_now)``
 takes the plan it continues, so callers sharing a planner never cross.
@@ -74,7 +75,7 @@ class Planner:
         t = time.perf_counter()
         tr = self.settings.transcription
         self.transcription = Transcription.build(model, tr.N, tr.degree, tr.scheme, tr.smoothing,
-                                                 self.settings.robust_sling)
+                                                 self.settings.robust_sling, self.settings.robust_mass)
         compiled = self.settings.solver.compiled
         self.compiled = bool(compiler_available() if compiled is None else compiled)
         self._solvers = {}
@@ -167,7 +168,7 @@ class Planner:
         pvec = tr.params.values(**dict(zip(SCENARIO_PARAMS, model.scenario_values)),
                                 free_time=1.0 if req.free_time else 0.0, inv_n=1.0 / lay.n,
                                 **constant_values(self.settings.weights, self.settings.limits),
-                                sling_errors=tr.errors[1:])
+                                sling_errors=tr.errors[1:], mass_errors=tr.mass_errors)
         keep = b["keep"]
         _check_bounds(b, keep)
         solver = self._solver_for(keep)
@@ -190,7 +191,8 @@ class Planner:
         traj = PlanTrajectory(t0, solution["t_f"], solution["xs"], solution["us"], model.ik_rates)
         predicted = self._prediction(solution, model.scenario_values, violation)
         if ret in SOLVED:
-            verdict = verify(traj, model, req, predicted.min_us_dyn, tr.errors[1:], self.settings.verification)
+            verdict = verify(traj, model, req, predicted.min_us_dyn, tr.errors[1:], self.settings.verification,
+                             tr.mass_errors)
             predicted = Prediction(**{**vars(predicted), "resim_min_us_gap": verdict.gap})
         else:
             verdict = classify_failure(ret, stats_.iterations, binding(lay.row_kind, violation))

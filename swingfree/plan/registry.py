@@ -53,12 +53,14 @@ def plan_problem(problem, mode: str | None = None, free_time: bool | None = None
                  settings: PlannerSettings | None = None, **changes) -> PlanResult:
     """Plan ``problem`` by optimal control (optionally overriding its [plan] mode, free time and request fields).
 
-    A problem's ``[plan] robust_sling`` applies unless ``settings`` name their own.
+    A problem's ``[plan] robust_sling`` and ``robust_mass`` apply unless ``settings`` name their own.
     """
     request = PlanRequest.from_problem(problem, mode=mode, free_time=free_time, **changes)
     settings = settings or PlannerSettings()
     if problem.plan.robust_sling and not settings.robust_sling:
         settings = replace(settings, robust_sling=problem.plan.robust_sling)
+    if problem.plan.robust_mass and not settings.robust_mass:
+        settings = replace(settings, robust_mass=problem.plan.robust_mass)
     return planner_for(problem.model, settings).plan(request, model=problem.model)
 
 

@@ -64,13 +64,14 @@ class SolverStats:
 
 @dataclass(frozen=True)
 class RobustCheck:
-    """The re-simulation of a robust plan on one of its extra sling lengths."""
+    """The re-simulation of a robust plan on one of its extra sling lengths or payload masses."""
 
-    sling_length_error: float   #: relative error of the sling length
+    sling_length_error: float   #: relative error of the sling length (0 for an extra mass)
     min_us_dyn: float           #: smallest u_s^dyn
     residual_swing_deg: float   #: largest |swing| after t_f [deg]
     max_swing_deg: float        #: largest |swing| [deg]
     liftoff_intervals: tuple    #: intervals with a support off the ground
+    mass_error: float = 0.0     #: relative error of the payload mass (0 for an extra sling length)
 
     def as_dict(self) -> dict:
         return {**asdict(self), "liftoff_intervals": list(self.liftoff_intervals)}

@@ -153,15 +153,17 @@ class ParameterLayout:
 
     Order: the scenario (``SCENARIO_PARAMS``: m5, L6x, k, b), the switches
     (``SWITCHES``), the constants (``CONSTANTS``), then one relative error per
-    extra sling length of a robust plan.
+    extra sling length of a robust plan, then one per extra payload mass.
     """
 
     n_errors: int = 0  #: number of extra sling lengths
+    n_mass: int = 0    #: number of extra payload masses
 
     @property
     def names(self) -> tuple:
         errors = tuple(f"sling_error_{i + 1}" for i in range(self.n_errors))
-        return (*SCENARIO_PARAMS, *SWITCHES, *CONSTANTS, *errors)
+        masses = tuple(f"mass_error_{i + 1}" for i in range(self.n_mass))
+        return (*SCENARIO_PARAMS, *SWITCHES, *CONSTANTS, *errors, *masses)
 
     @property
     def size(self) -> int:
@@ -188,12 +190,19 @@ class ParameterLayout:
         """The relative error of extra sling length m (1-based)."""
         return P[self.index(f"sling_error_{m}")]
 
+    def mass_error(self, P, m: int):
+        """The relative error of extra payload mass m (1-based)."""
+        return P[self.index(f"mass_error_{m}")]
+
     def values(self, **named) -> np.ndarray:
-        """The numeric vector from every entry given by name (``sling_errors`` as a sequence)."""
+        """The numeric vector from every entry given by name (``sling_errors``, ``mass_errors`` as sequences)."""
         errors = tuple(named.pop("sling_errors", ()))
-        if len(errors) != self.n_errors:
-            raise ValueError(f"expected {self.n_errors} sling errors, got {len(errors)}")
+        masses = tuple(named.pop("mass_errors", ()))
+        if len(errors) != self.n_errors or len(masses) != self.n_mass:
+            raise ValueError(f"expected {self.n_errors} sling and {self.n_mass} mass errors, got {len(errors)} "
+                             f"and {len(masses)}")
         named.update({f"sling_error_{i + 1}": e for i, e in enumerate(errors)})
+        named.update({f"mass_error_{i + 1}": e for i, e in enumerate(masses)})
         missing = set(self.names) - set(named)
         extra = set(named) - set(self.names)
         if missing or extra:

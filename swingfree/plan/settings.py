@@ -152,15 +152,15 @@ class SolverOptions:
         return {f"ipopt.{k}": v for k, v in {**ours, **dict(self.extra)}.items()}
 
 
-def _sling_errors(value) -> tuple:
-    """``value`` as a tuple of distinct non-zero relative sling-length errors > -0.9, or an error."""
+def _sling_errors(value, name: str = "robust_sling") -> tuple:
+    """``value`` as a tuple of distinct non-zero relative errors > -0.9, or an error naming the field."""
     try:
         errors = tuple(float(e) for e in value)
     except (TypeError, ValueError):
         errors = None
     if errors is None or any(not e > -0.9 or e == 0.0 or not math.isfinite(e) for e in errors) \
             or len(set(errors)) != len(errors):
-        raise SwingfreeError(f"PlannerSettings.robust_sling must hold distinct non-zero relative errors > -0.9; "
+        raise SwingfreeError(f"PlannerSettings.{name} must hold distinct non-zero relative errors > -0.9; "
                              f"got {value!r}")
     return errors
 
@@ -175,6 +175,7 @@ class PlannerSettings:
     solver: SolverOptions = field(default_factory=SolverOptions)                 #: NLP solver and its options
     limits: Limits = field(default_factory=Limits)                               #: motion limits
     robust_sling: tuple = ()  #: relative sling-length errors the plan must also bring to rest, e.g. (-0.2, 0.2)
+    robust_mass: tuple = ()   #: relative payload-mass errors the plan must also hold (floor, supports, rest)
 
     def __post_init__(self):
         for name, kind in (("transcription", DirectCollocation), ("weights", Weights),
@@ -182,3 +183,4 @@ class PlannerSettings:
             _require(isinstance(getattr(self, name), kind), "PlannerSettings", name, getattr(self, name),
                      f"a {kind.__name__}")
         object.__setattr__(self, "robust_sling", _sling_errors(self.robust_sling))
+        object.__setattr__(self, "robust_mass", _sling_errors(self.robust_mass, "robust_mass"))

@@ -226,24 +226,25 @@ class Transcription:
     collocation: Collocation    #: the interval's collocation
     layout: Layout              #: variable and row indices
     params: ParameterLayout     #: named NLP parameters
-    errors: tuple               #: relative sling-length error of every model, the nominal (0) first
+    errors: tuple               #: relative sling-length error of the nominal (0) and each extra sling length
     point: ca.Function          #: one collocation point (``point_function``)
     blocks: tuple               #: the stage and terminal ``stagenlp.Block``
     reach: tuple                #: (inner, outer) radius of the boom+stick annulus [m]
+    mass_errors: tuple = ()     #: relative payload-mass error of each extra model after the sling lengths
 
     @classmethod
     def build(cls, model: Excavator, n: int, degree: int, scheme: str, smoothing: float,
-              robust_sling: tuple = ()) -> "Transcription":
+              robust_sling: tuple = (), robust_mass: tuple = ()) -> "Transcription":
         col = Collocation.of(degree, scheme)
         errors = (0.0, *robust_sling)
-        layout = Layout.of(n, degree, len(errors))
-        params = ParameterLayout(len(robust_sling))
+        layout = Layout.of(n, degree, len(errors) + len(robust_mass))
+        params = ParameterLayout(len(robust_sling), len(robust_mass))
         point = point_function(model, smoothing)
         node = np.hstack([layout.ix_x, np.full((n + 1, 2), [layout.ix_z, layout.ix_T])])
         stage_index = np.hstack([node[:n], layout.ix_ac, layout.ix_u, layout.ix_x[1:]])
         blocks = (Block(_stage_function(point, col, layout, params), stage_index),
                   Block(_terminal_function(point, layout, params), node[n][None, :]))
-        return cls(col, layout, params, errors, point, blocks, tuple(kin.reach(model.params)))
+        return cls(col, layout, params, errors, point, blocks, tuple(kin.reach(model.params)), tuple(robust_mass))
 
     def bounds(self, req: PlanRequest, limits, x0, ceiling: float) -> dict:
         """Bounds of the variables and rows of ``req`` from the start state ``x0`` (15,).
@@ -290,10 +291,13 @@ class Transcription:
 
 
 def _sling_params(params: ParameterLayout, P, m: int):
-    """Scenario parameters of model m: the nominal ones, the sling length scaled by its error (an NLP parameter)."""
+    """Scenario parameters of model m: the nominal ones, then per extra model the sling length or the
+    payload mass scaled by its error (NLP parameters)."""
     sp = params.scenario(P)
     if m == 0:
         return sp
+    if m > params.n_errors:
+        return ca.vertcat(sp[0] * (1 + params.mass_error(P, m - params.n_errors)), sp[1], sp[2], sp[3])
     return ca.vertcat(sp[0], sp[1] * (1 + params.sling_error(P, m)), sp[2], sp[3])
 
 

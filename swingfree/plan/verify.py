@@ -93,7 +93,8 @@ def _resimulate(model, trajectory, rest: float):
                     settings=SimulationSettings(), t0=trajectory.t0)
 
 
-def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, verification) -> Verdict:
+def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, verification,
+           mass_errors: tuple = ()) -> Verdict:
     """Re-simulate a solved plan and judge it.
 
     Parameters
@@ -110,6 +111,8 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
         Relative errors of the extra sling lengths of a robust plan (each re-simulated too).
     verification : settings.Verification
         Tolerances.
+    mass_errors : tuple
+        Relative errors of the extra payload masses of a robust plan (each re-simulated too).
 
     Returns
     -------
@@ -123,7 +126,8 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
     gap = abs(s.min_us_dyn - predicted_min_us)
     tol, floor = verification.us_tol, request.u_min
     allowed = request.residual_swing
-    robust = tuple(_robust_check(model, trajectory, e, verification.rest) for e in errors)
+    robust = tuple(_robust_check(model, trajectory, e, verification.rest) for e in errors) + \
+        tuple(_robust_check(model, trajectory, 0.0, verification.rest, e) for e in mass_errors)
     lifted = [r for r in robust if r.liftoff_intervals]
     if s.liftoff_intervals:
         status = PlanStatus.RESIM_VIOLATION
@@ -144,13 +148,16 @@ def verify(trajectory, model, request, predicted_min_us: float, errors: tuple, v
         hint = "refine the grid (larger N or degree)"
     elif lifted:
         status = PlanStatus.RESIM_VIOLATION
-        msg = f"with the sling {lifted[0].sling_length_error:+.0%} long the re-simulation lifts a support"
+        what = f"the sling {lifted[0].sling_length_error:+.0%} long" if lifted[0].sling_length_error else \
+            f"the payload {lifted[0].mass_error:+.0%} heavy"
+        msg = f"with {what} the re-simulation lifts a support"
         hint = "raise u_min or lengthen t_f"
     else:
         status, msg, hint = PlanStatus.SUCCESS, "solved and verified by re-simulation", ""
     return Verdict(status, msg, hint, "", sim, s, robust, gap)
 
 
-def _robust_check(model, trajectory, error: float, rest: float) -> RobustCheck:
-    s = summarize(_resimulate(model.with_sling_scaled(1 + error), trajectory, rest))
-    return RobustCheck(error, s.min_us_dyn, s.residual_swing_deg, s.max_swing_deg, s.liftoff_intervals)
+def _robust_check(model, trajectory, error: float, rest: float, mass_error: float = 0.0) -> RobustCheck:
+    m = model.with_sling_scaled(1 + error) if error else model.with_payload_fraction(1 + mass_error)
+    s = summarize(_resimulate(m, trajectory, rest))
+    return RobustCheck(error, s.min_us_dyn, s.residual_swing_deg, s.max_swing_deg, s.liftoff_intervals, mass_error)
