@@ -151,3 +151,42 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
         "warm_status": re.status.value, "warm_residual_swing_deg": re.resim_summary.residual_swing_deg,
         "repeat": repeat, **machine(),
     }
+
+
+def bench_control(problem_paths, repeat: int = 3) -> dict:
+    """Wall time of every control update in closed loops of the given problems on their [plant].
+
+    One warm-up run per problem builds and caches what is compiled (not counted);
+    then ``repeat`` runs with different noise seeds. Times are of ``Controller.update``
+    (estimation, MPC linearisation, condensing and QP, guard), split by phase.
+    """
+    import numpy as np
+
+    from .closedloop import make_controller, run_closed_loop, run_summary
+
+    out = {"repeat": repeat, "problems": {}, **machine()}
+    for path in problem_paths:
+        problem = load_problem(path)
+        run_closed_loop(problem, make_controller(problem), seed=99)  # warm-up
+        walls, phases, iters, runs = [], [], [], []
+        for seed in range(repeat):
+            run = run_closed_loop(problem, make_controller(problem), seed=seed)
+            walls.append(run.update_s * 1e3)
+            hist = run.controller.history
+            phases += [h["times"] for h in hist if h.get("times")]
+            iters += [h["iterations"] for h in hist if h.get("iterations") is not None]
+            s = run_summary(run)
+            runs.append({k: s[k] for k in ("update_ms_median", "update_ms_max", "residual_swing_deg", "min_us_dyn",
+                                           "liftoff_time")})
+        ms = np.concatenate(walls)
+        ph = np.array(phases) * 1e3
+        out["problems"][problem.name] = {
+            "updates": int(ms.size), "update_ms_median": float(np.median(ms)),
+            "update_ms_p95": float(np.percentile(ms, 95)), "update_ms_max": float(np.max(ms)),
+            "linearise_ms_median_when_done": float(np.median(ph[ph[:, 0] > 0, 0])) if np.any(ph[:, 0] > 0) else 0.0,
+            "linearisations_per_run": float(np.mean(ph[:, 0] > 0) * ph.shape[0] / repeat),
+            "condense_ms_median": float(np.median(ph[:, 1])), "qp_ms_median": float(np.median(ph[:, 2])),
+            "qp_ms_max": float(np.max(ph[:, 2])), "qp_iterations_median": float(np.median(iters)),
+            "runs": runs,
+        }
+    return out

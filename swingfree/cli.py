@@ -1,4 +1,4 @@
-"""Command line: ``swingfree simulate|plan|compare|identify-tyres ...``.
+"""Command line: ``swingfree simulate|plan|compare|closed-loop|identify-tyres ...``.
 
 Every failure the user can cause (bad problem file, unreachable point,
 malformed CSV, infeasible plan) prints one clear line to stderr and exits
@@ -130,6 +130,21 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_closed_loop(args) -> int:
+    from .closedloop import closed_loop_study
+    from .problem import load_problem
+
+    problem = load_problem(args.problem)
+    s = closed_loop_study(problem, args.out, seed=args.seed, robust_plan=not args.no_robust)
+    print(f"min u_s^dyn     {s['min_us_dyn']:.4f} at t = {s['t_min_us_dyn']:.2f} s")
+    print(f"residual swing  {s['residual_swing_deg']:.4f} deg")
+    print(f"max dy_A        {s['max_dy_A'] * 1e3:.2f} mm, lift-off {s['liftoff_time']:.3f} s")
+    print(f"updates         {s['updates']}: {s['update_ms_median']:.1f} ms median, {s['update_ms_max']:.1f} ms max")
+    print(f"estimates       sling {s['estimates']['sling_length']:.4f} m, mass {s['estimates']['mass']:.1f} kg")
+    print(f"written to {args.out}/summary.json, executed.csv, table.md")
+    return 0
+
+
 class PlanFailed(SwingfreeError):
     """The planner returned a non-success status."""
 
@@ -246,6 +261,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=_folder, help="folder (default results/compare/<scenario>)")
     p.add_argument("--no-robustness", action="store_true", help="skip the sling-length robustness study")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("closed-loop", help="run the controller on the problem's [plant] and compare it with the "
+                                          "open-loop motions")
+    p.add_argument("problem", type=_existing_file, help="problem file (TOML) with [plant], [disturbance], [sensors]")
+    p.add_argument("--out", required=True, type=_folder,
+                   help="folder for summary.json, executed.csv, table.csv/md, estimates.csv and closed_loop.png")
+    p.add_argument("--seed", type=_whole(0, 2**31 - 1), default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--no-robust", action="store_true", help="skip the robust plan's row of the table (it is slow)")
+    p.set_defaults(func=_cmd_closed_loop)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
     positive = _number(0.0, lo_open=True, what="a finite number > 0")

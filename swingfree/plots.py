@@ -173,3 +173,36 @@ def robustness(errors, curves: dict, path, title: str = "") -> Path:
 def torques(results: dict, path, title: str = "") -> Path:
     """Driving torques tau2..tau4 (17) against time. ``results``: label -> result."""
     return _joint_panels(results, [(lambda r: r.tau / 1e3, r"$\tau_{}$ [kN m]")], path, title)
+
+
+def closed_loop(runs: dict, estimates: dict, truth: dict, t_f: float, path, title: str = "") -> Path:
+    """Swing, u_s^dyn and dy_A against time of every run on the true machine (``runs``: label -> result), and the
+    closed loop's estimates of the sling length and payload mass (``estimates``: t, sling_length, mass) with the
+    true values (``truth``) dashed."""
+    fig, axes = plt.subplots(2, 2, figsize=(10.5, 6.8), sharex=True)
+    a_sw, a_us, a_dy, a_est = axes.ravel()
+    for label, r in runs.items():
+        line, = a_sw.plot(r.ts, np.degrees(r.swing), lw=1.1, label=label)
+        a_us.plot(r.ts, r.us_dyn, lw=1.1, color=line.get_color())
+        a_dy.plot(r.ts, r.dy[:, 0] * 1e3, lw=1.1, color=line.get_color())
+    for a in (a_sw, a_us, a_dy):
+        a.axvline(t_f, color="0.6", lw=0.8, ls=":")
+    a_dy.axhline(0.0, color="k", lw=0.6)
+    a_sw.set_ylabel("swing from vertical [deg]")
+    a_us.set_ylabel("$u_s^{dyn}$")
+    a_dy.set_ylabel(r"$\Delta y_A$ [mm]")
+    t = estimates["t"]
+    a_est.plot(t, estimates["sling_length"], color="tab:blue", lw=1.2, label="sling length")
+    a_est.axhline(truth["sling_length"], color="tab:blue", lw=0.8, ls="--")
+    a_est.set_ylabel("estimated sling length [m]", color="tab:blue")
+    a_m = a_est.twinx()
+    a_m.plot(t, estimates["mass"], color="tab:red", lw=1.2, label="payload mass")
+    a_m.axhline(truth["mass"], color="tab:red", lw=0.8, ls="--")
+    a_m.set_ylabel("estimated payload mass [kg]", color="tab:red")
+    for a in (a_dy, a_est):
+        a.set_xlabel("t [s]")
+    for a in axes.ravel():
+        a.grid(alpha=0.3)
+    a_sw.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)

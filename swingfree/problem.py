@@ -18,6 +18,7 @@ Layout (all sections but [motion] optional)::
     [events]      sling_slack [m] or sling_slack_time [s] (payload on the ground, loose slings),
                   mass_change_time [s] and mass_fraction (sudden loss of payload)
     [plan]        options of the planners (``PlanOptions``; see swingfree.plan)
+    [plant], [disturbance], [sensors]  the closed loop's true machine, gust and sensors (``plant``)
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ import numpy as np
 from .errors import ParameterError, ProblemError, SwingfreeError
 from .model import EMPTY_HOOK_MASS, Excavator
 from .params import ExcavatorParams
+from .plant import SCHEMA as CLOSED_LOOP_SCHEMA
+from .plant import ClosedLoopSpec, closed_loop_spec
 from .simulate import MassChange, SimulationSettings, SlackSling
 from .trajectories import Quintic, TaskSpaceTrajectory
 
@@ -93,6 +96,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
             ("relative payload-mass errors the plan must also hold, e.g. [-0.15, 0.15]: "
              "distinct numbers > -0.9, not 0")),
     },
+    **CLOSED_LOOP_SCHEMA,
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
 
@@ -148,6 +152,7 @@ class Problem:
     plan: PlanOptions = field(default_factory=PlanOptions)  #: the [plan] options (SI, rad)
     events: tuple = ()             #: hybrid events of the payload (simulate.MassChange, simulate.SlackSling)
     source: str | None = None      #: file the problem came from
+    closed_loop: ClosedLoopSpec | None = None  #: [plant], [disturbance], [sensors] (None: none of them)
 
     @property
     def trajectory(self) -> TaskSpaceTrajectory:
@@ -234,6 +239,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         initial_swing=math.radians(sections["initial"].get("swing_deg", 0.0)),
         initial_swing_rate=math.radians(sections["initial"].get("swing_rate_deg_s", 0.0)),
         simulation=settings, plan=plan, events=events, source=source,
+        closed_loop=closed_loop_spec({k: v for k, v in sections.items() if k in data}, t_f, t_end, where0),
     )
     # reachability of both ends and of the path between them: fail now, with the point named
     ys = np.linspace(problem.y_start, problem.y_end, 41)

@@ -101,6 +101,9 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
         else:
             row["status"] = "failed"
         rows.append(row)
+    if problem.closed_loop is not None and problem.closed_loop.plant is not None:
+        row, runs["closed_loop"] = _closed_loop_row(problem)
+        rows.append(row)
     columns = ["planner", "status", *COMPARE_KEYS, "peak_tau2", "peak_tau3", "peak_tau4",
                "peak_theta2_d", "peak_theta3_d", "peak_theta4_d", "planning_wall_s", "note"]
     report.write_csv_rows(out / "table.csv", rows, columns)
@@ -126,6 +129,20 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
                          f"{problem.name}: residual swing vs sling-length error "
                          f"(designed for L = {problem.model.params.L6x} m)")
     return rows
+
+
+def _closed_loop_row(problem) -> tuple:
+    """The closed loop on the problem's [plant] (with its disturbance and sensors) as a row of the comparison."""
+    from .closedloop import run_closed_loop, run_summary
+
+    run = run_closed_loop(problem)
+    s = metrics.summarize(run.result)
+    row = {"planner": "closed_loop", "status": "overturned" if s.overturned else "ok",
+           "planning_wall_s": run_summary(run)["update_ms_median"] / 1e3, **{k: s[k] for k in COMPARE_KEYS},
+           **{f"peak_{k}": v for k, v in s.peak_torques.items()},
+           **{f"peak_{k}": v for k, v in s.peak_joint_speeds.items()},
+           "note": "on the [plant] machine (the other rows: the nominal one); planning = median update"}
+    return row, (run.result, None)
 
 
 def robustness_curves(problem, trajectories: dict, errors) -> dict:

@@ -145,6 +145,29 @@ def block_functions(blocks: list[Block], compiled: bool) -> tuple[list[list[ca.F
     return [_derivatives(b.fn, n) for b, n in zip(blocks, names)], info
 
 
+def compiled_functions(functions: list[ca.Function], compiled: bool) -> list[ca.Function]:
+    """``functions`` (SX) compiled to one C library, cached on disk by their hash, or as they are.
+
+    The same cache as the NLP blocks (``cache_dir``); a damaged library is compiled again once.
+    """
+    if not compiled:
+        return list(functions)
+    h = hashlib.sha256(ca.__version__.encode() + " ".join(CFLAGS).encode())
+    for f in functions:
+        h.update(f.serialize().encode())
+    lib = cache_dir() / f"functions_{h.hexdigest()[:20]}.so"
+    for attempt in range(2):
+        if not lib.exists():
+            _compile(list(functions), lib)
+        try:
+            return [ca.external(f.name(), str(lib)) for f in functions]
+        except RuntimeError:  # a damaged cached library
+            if attempt:
+                raise
+            lib.unlink()
+    raise AssertionError("unreachable")
+
+
 def _assembly(n_out: int, targets: np.ndarray) -> ca.DM:
     """Sparse 0/1 matrix (n_out, len(targets)) that adds source entry i into output ``targets[i]``."""
     cols = np.arange(len(targets))

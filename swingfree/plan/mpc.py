@@ -1,0 +1,398 @@
+"""Linear time-varying MPC on the deviation from the nominal plan: one condensed QP per control period.
+
+The decision variables are corrections of the task jerk (the planner's control)
+over the rest of the motion, piecewise constant on blocks of periods (``blocks``);
+the state is the period state ``z = [p, p_d, p_dd, xp]`` (``stepmodel``). Each
+update solves, from the estimated state, the remaining motion linearised about a
+trajectory of the machine with the current parameter estimates:
+
+    min  w_swing  mean over 3 s after t_f of (psi / 1 mrad)^2        (the residual swing)
+       + w_jerk   mean of (jerk correction / jerk limit)^2
+       + w_task   mean of ((pose, rate) - plan)^2 / TASK_REF^2        (stay near the plan)
+       + slack penalties
+    s.t. the task state ends exactly at the plan's end at rest       (equality)
+         jerk within its limits                                      (box)
+         u_s >= u_min + us_margin, N_A, N_B >= force_floor           (soft, one slack)
+         |theta_j_d| <= joint_speed, task pose/rate/acceleration in their bounds (soft, a second slack)
+
+The swing after t_f is evaluated exactly for the linear model: the free motion
+from the end state is ``A_rest^m`` of the period model at rest, so its mean square
+is a quadratic form of the end state (``tail_weight``). Rows are taken every
+``row_every`` periods and only where the linearised margin is small (at most
+``max_rows``, smallest margins first); the QP has a fixed size (unused blocks and
+rows are padded), so one qpOASES instance (``casadi.conic``) serves every period.
+
+Linearisation: about the rollout of the period model from the current estimate
+with the corrections the last QP planned (so the QP step is one real-time SQP
+iteration of the remaining-motion problem); it is renewed when an estimate moved
+by more than ``relinearise_theta``, every ``relinearise_every`` seconds, and every
+period in the last ``relinearise_end`` seconds, where it is cheap. In between the
+last one is reused, as a time-varying linear model.
+
+Recursive feasibility: blocks are aligned to absolute multiples of ``block`` and
+``coarse_block`` periods and the last three periods are single blocks, so each new
+block partition refines the last one and the previous solution stays feasible for
+the terminal equality; the task dynamics are exact (piecewise-cubic task states).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SwingfreeError
+from .stepmodel import NZ, StepModel, rest_state
+
+#: what one unit of the task deviation cost is: (x_H, y_H, phi) [m, m, rad], their rates, accelerations
+TASK_REF = np.array([0.1, 0.1, 0.05, 0.1, 0.1, 0.05, 0.2, 0.2, 0.1])
+#: the swing of one unit of the swing cost [rad]
+PSI_REF = 1e-3
+QP_SOLVERS = ("qpoases", "osqp")
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Weights, grid and schedule of the tracking MPC (times in seconds)."""
+
+    block: int = 4                    #: periods per jerk block within ``fine_horizon``
+    coarse_block: int = 8             #: periods per jerk block beyond it (a multiple of ``block``)
+    fine_horizon: float = 3.0         #: span of the fine blocks [s]
+    row_every: int = 2                #: constraint and cost rows every this many periods
+    max_rows: int = 240               #: inequality rows per QP at most (the smallest margins are kept)
+    w_swing: float = 10.0             #: weight of the mean square swing after t_f, in units of 1 mrad
+    w_jerk: float = 1.0               #: weight of the mean square jerk correction / jerk limit
+    w_task: float = 1.0               #: weight of the mean square task deviation from the plan / TASK_REF
+    us_margin: float = 0.01           #: stability rows hold u_s >= u_min + us_margin
+    force_floor: float = 1000.0       #: normal forces kept above this [N] (both supports loaded)
+    slack_weight: float = 1e3         #: L1 weight of a unit of slack (u_s, or N / payload weight)
+    tail: float = 3.0                 #: free motion after t_f in the swing cost [s]
+    relinearise_every: float = 0.5    #: renew the linearisation at least this often [s]
+    relinearise_end: float = 2.0      #: ... and every period in the motion's last seconds [s]
+    relinearise_theta: float = 0.003  #: ... and when an estimate moved by more than this (relative)
+    solver: str = "qpoases"           #: CasADi conic plugin: "qpoases" (dense active set) or "osqp"
+
+    def __post_init__(self):
+        ints = ("block", "coarse_block", "row_every", "max_rows")
+        for name in ints:
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a whole number >= 1")
+        if self.coarse_block % self.block:
+            raise SwingfreeError(f"MPCSettings.coarse_block = {self.coarse_block}: expected a multiple of "
+                                 f"block = {self.block}")
+        for name in ("fine_horizon", "w_swing", "w_jerk", "w_task", "slack_weight", "tail", "relinearise_every",
+                     "relinearise_end", "relinearise_theta"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+                raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number > 0")
+        for name in ("us_margin", "force_floor"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number >= 0")
+        if self.solver not in QP_SOLVERS:
+            raise SwingfreeError(f"MPCSettings.solver = {self.solver!r}: expected one of {list(QP_SOLVERS)}")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The nominal plan on the control grid: K periods of length h from t = 0 to t_f."""
+
+    h: float              #: control period [s]
+    zs: np.ndarray        #: period states at the grid times (K + 1, 15): the plan's task states, its passive motion
+    us: np.ndarray        #: the plan's task jerk per period (K, 3)
+    lo: np.ndarray        #: lower bounds of the task state (9,) (the request's mode and the limits)
+    hi: np.ndarray        #: upper bounds of the task state (9,)
+    ulo: np.ndarray       #: lower jerk bounds (3,)
+    uhi: np.ndarray       #: upper jerk bounds (3,)
+    free: tuple           #: the task coordinates that move (0 x_H, 1 y_H, 2 phi)
+    u_min: float          #: the floor on u_s^dyn
+    joint_speed: float    #: |theta2..4_d| limit [rad/s]
+
+    @property
+    def K(self) -> int:
+        return int(self.us.shape[0])
+
+
+def blocks(k: int, K: int, settings: MPCSettings, h: float) -> list:
+    """Jerk blocks (arrays of period indices) covering periods k + 1 .. K - 1, or None if fewer than 3."""
+    first = k + 1
+    if K - first < 3:
+        return None
+    fine_end = first + int(round(settings.fine_horizon / h))
+    cuts = [j for j in range(first + 1, K) if j >= K - 3 or j % settings.coarse_block == 0
+            or (j < fine_end and j % settings.block == 0)]
+    edges = [first, *cuts, K]
+    return [np.arange(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def tail_weight(step_model: StepModel, z_rest, theta, h: float, tail: float) -> np.ndarray:
+    """W (6, 6): the mean square swing of the free motion over ``tail`` seconds from a passive deviation e at rest
+    is e^T W e (linear model about the rest state ``z_rest``)."""
+    _, A, _, _ = step_model.step_jac(z_rest, np.zeros(3), theta, h)
+    _, C = step_model.outputs_jac(z_rest, theta)
+    Ap, row = np.asarray(A)[9:, 9:], np.asarray(C)[6, 9:]
+    W = np.zeros((6, 6))
+    m = max(1, int(round(tail / h)))
+    for _ in range(m):
+        row = row @ Ap
+        W += np.outer(row, row)
+    return W / m
+
+
+@dataclass
+class Linearisation:
+    """The time-varying linear model of the periods k0 .. K - 1."""
+
+    k0: int
+    theta: np.ndarray
+    zs: np.ndarray      #: linearisation states (n + 1, 15)
+    us: np.ndarray      #: linearisation jerks (n, 3)
+    A: np.ndarray       #: (n, 15, 15)
+    B: np.ndarray       #: (n, 15, 3)
+    y: np.ndarray       #: outputs at zs (n + 1, NY)
+    C: np.ndarray       #: their Jacobians (n + 1, NY, 15)
+    xp_rest: np.ndarray  #: passive rest state at the end pose for theta (6,)
+    W: np.ndarray       #: tail weight (6, 6)
+
+
+class TrackingMPC:
+    """The LTV MPC of a reference (see the module docstring); ``solve`` is one control update."""
+
+    def __init__(self, step_model: StepModel, reference: Reference, model, settings: MPCSettings | None = None):
+        self.sm, self.ref, self.model = step_model, reference, model
+        self.s = settings or MPCSettings()
+        self.free = list(reference.free)
+        self.usc = np.array([abs(v) if v else 1.0 for v in reference.uhi])
+        self.lin: Linearisation | None = None
+        self._rest_cache = {}
+        nb = len(blocks(0, reference.K, self.s, reference.h) or [])
+        self.nv = nb * len(self.free) + 2
+        self.nc = self.s.max_rows + 3 * len(self.free)
+        opts = {"printLevel": "none", "error_on_fail": False} if self.s.solver == "qpoases" else \
+            {"error_on_fail": False, "osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True}}
+        with _quiet_stdout():  # qpOASES prints its licence banner when it is made
+            self.qp = ca.conic("tracking_mpc", self.s.solver, {"h": ca.Sparsity.dense(self.nv, self.nv),
+                                                              "a": ca.Sparsity.dense(self.nc, self.nv)}, opts)
+        self.relinearisations = 0
+        self.failures = 0
+        self.ceiling = float("nan")  #: u_s at rest in the end pose with the last linearisation's parameters
+
+    # ------------------------------------------------------------------ linearisation
+    def _rest(self, theta):
+        key = tuple(np.round(theta, 12))
+        if key not in self._rest_cache:
+            ref = self.ref
+            z_end = ref.zs[-1, :9]
+            qa = np.asarray(self.model.ik_rates(z_end[0:3], np.zeros(3), np.zeros(3))[0]).ravel()
+            xp = rest_state(self.model, qa, theta)
+            W = tail_weight(self.sm, np.r_[z_end, xp], theta, ref.h, self.s.tail)
+            self._rest_cache = {key: (xp, W)}
+            y = np.asarray(self.sm.outputs(np.r_[z_end, xp], theta)).ravel()
+            self.ceiling = float(y[0])  # u_s at rest in the end pose for these parameters
+        return self._rest_cache[key]
+
+    def linearise(self, k: int, z_k, du_plan, theta) -> None:
+        """Renew the linear model at period k about the rollout from ``z_k`` with the corrections ``du_plan`` (K, 3)."""
+        ref = self.ref
+        n = ref.K - k
+        us = ref.us[k:] + du_plan[k:]
+        roll = self.sm.step.mapaccum(n)
+        zs = np.asarray(roll(np.asarray(z_k, float), us.T, np.tile(theta, (n, 1)).T, np.full((1, n), ref.h))).T
+        zs = np.vstack([z_k, zs])
+        _, A, B = self.sm.linearise(zs[:-1], us, theta, ref.h)
+        y, C = self.sm.output_rows(zs, theta)
+        xp_rest, W = self._rest(theta)
+        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W)
+        self.relinearisations += 1
+
+    def needs_linearisation(self, k: int, theta) -> bool:
+        lin, s, h = self.lin, self.s, self.ref.h
+        return (lin is None or np.max(np.abs(np.asarray(theta) / lin.theta - 1.0)) > s.relinearise_theta
+                or (k - lin.k0) * h >= s.relinearise_every - 1e-9 or (self.ref.K - k) * h <= s.relinearise_end)
+
+    # ------------------------------------------------------------------ the QP
+    def solve(self, k: int, z_k, du_plan, theta) -> tuple:
+        """One update at period k from the estimated state ``z_k`` (15,).
+
+        ``du_plan`` (K, 3) are the jerk corrections planned so far; period k's is
+        committed. Returns the new corrections (K, 3) (periods after k changed) and
+        a dict: status, slack, predicted residual swing [rad] (RMS of the tail), the wall times of the
+        linearisation, condensing and QP [s] and the QP's iterations.
+        """
+        bl = blocks(k, self.ref.K, self.s, self.ref.h)
+        if bl is None:
+            return du_plan, {"status": "frozen", "slack": 0.0}
+        t0 = time.perf_counter()
+        if self.needs_linearisation(k, theta):
+            self.linearise(k, z_k, du_plan, theta)
+        t1 = time.perf_counter()
+        qp, info = self._condense(k, np.asarray(z_k, float), du_plan, bl)
+        t2 = time.perf_counter()
+        if not all(np.all(~np.isnan(v)) for v in qp.values()):  # e.g. a state far outside the model's validity
+            self.failures += 1
+            return du_plan, {"status": "failed: the linearised QP is not finite", "slack": float("nan")}
+        sol = self.qp(**qp)
+        st = self.qp.stats()
+        info["times"] = (t1 - t0, t2 - t1, time.perf_counter() - t2)  # linearise, condense, QP [s]
+        info["iterations"] = int(st.get("iter_count", -1))
+        v = np.asarray(sol["x"]).ravel()
+        if not st.get("success", False) or not np.all(np.isfinite(v)):
+            self.failures += 1
+            return du_plan, {**info, "status": f"failed: {st.get('return_status', '')}", "slack": float("nan")}
+        out = du_plan.copy()
+        lin, nf = self.lin, len(self.free)
+        for b, js in enumerate(bl):
+            out[js[:, None], self.free] = lin.us[js - lin.k0][:, self.free] - self.ref.us[js][:, self.free] \
+                + self.usc[self.free] * v[b * nf:(b + 1) * nf]
+        tail = info["tail_const"] + info["tail_lin"] @ v + v @ info["tail_quad"] @ v
+        return out, {"status": "solved", "slack": float(v[-2] + v[-1]), "times": info["times"],
+                     "iterations": info["iterations"], "predicted_swing": math.sqrt(max(tail, 0.0))}
+
+    def _predict(self, k: int, z_k, du_plan, bl) -> tuple:
+        """Affine prediction of the state deviation from the linearisation: r (n + 1, 15) + S (n + 1, 15, nv) v."""
+        lin, ref, nf = self.lin, self.ref, len(self.free)
+        o = k - lin.k0
+        n = ref.K - k
+        col = np.full(n, -1)
+        for b, js in enumerate(bl):
+            col[js - k] = b
+        S = np.zeros((n + 1, NZ, self.nv))
+        r = np.zeros((n + 1, NZ))
+        r[0] = z_k - lin.zs[o]
+        du0 = ref.us[k] + du_plan[k] - lin.us[o]
+        Bf = lin.B[o:, :, self.free] * self.usc[self.free]
+        for i in range(n):
+            A = lin.A[o + i]
+            r[i + 1] = A @ r[i]
+            S[i + 1] = A @ S[i]
+            if i == 0:
+                r[1] += lin.B[o] @ du0
+            else:
+                b = col[i]
+                S[i + 1, :, b * nf:(b + 1) * nf] += Bf[i]
+        return r, S
+
+    def _condense(self, k: int, z_k, du_plan, bl) -> tuple:
+        lin, ref, s, nf = self.lin, self.ref, self.s, len(self.free)
+        o, n, T = k - lin.k0, ref.K - k, ref.K * ref.h
+        r, S = self._predict(k, z_k, du_plan, bl)
+        H = np.zeros((self.nv, self.nv))
+        g = np.zeros(self.nv)
+        # the swing after t_f
+        wt = s.w_swing / PSI_REF**2
+        Sp, ep = S[n, 9:], r[n, 9:] + lin.zs[o + n, 9:] - lin.xp_rest
+        tail_quad, tail_lin, tail_const = Sp.T @ lin.W @ Sp, 2 * Sp.T @ lin.W @ ep, float(ep @ lin.W @ ep)
+        H += 2 * wt * tail_quad
+        g += wt * tail_lin
+        # jerk corrections (relative to the plan), per block
+        for b, js in enumerate(bl):
+            c0 = (lin.us[js[0] - lin.k0] - ref.us[js[0]])[self.free] / self.usc[self.free]
+            w = 2 * s.w_jerk * len(js) * ref.h / T
+            idx = slice(b * nf, (b + 1) * nf)
+            H[idx, idx] += w * np.eye(nf)
+            g[idx] += w * c0
+        # task deviation from the plan at the row points
+        sel = np.unique(np.r_[np.arange(s.row_every, n + 1, s.row_every), n])
+        task = [c + off for c in self.free for off in (0, 3)]
+        wx = 2 * s.w_task * s.row_every * ref.h / T
+        St = S[sel][:, task, :] / TASK_REF[task][:, None]
+        et = (r[sel][:, task] + lin.zs[o + sel][:, task] - ref.zs[k + sel][:, task]) / TASK_REF[task]
+        H += wx * np.einsum("mic,mid->cd", St, St)
+        g += wx * np.einsum("mic,mi->c", St, et)
+        H[-2, -2] += 1.0
+        H[-1, -1] += 1.0
+        g[-2:] += s.slack_weight
+        rows, lba, uba = self._rows(o, k, sel, r, S)
+        # the task state ends at the plan's end at rest
+        end = [c + off for c in self.free for off in (0, 3, 6)]
+        eq = S[n][end]
+        rhs = ref.zs[-1, end] - lin.zs[o + n, end] - r[n, end]
+        A = np.zeros((self.nc, self.nv))
+        lo, hi = np.full(self.nc, -np.inf), np.full(self.nc, np.inf)
+        m = rows.shape[0]
+        A[:m], lo[:m], hi[:m] = rows, lba, uba
+        A[m:m + len(end)], lo[m:m + len(end)], hi[m:m + len(end)] = eq, rhs, rhs
+        lbx, ubx = np.zeros(self.nv), np.zeros(self.nv)
+        for b, js in enumerate(bl):
+            u_lin = lin.us[js - lin.k0][:, self.free]
+            lbx[b * nf:(b + 1) * nf] = np.max((ref.ulo[self.free] - u_lin) / self.usc[self.free], axis=0)
+            ubx[b * nf:(b + 1) * nf] = np.min((ref.uhi[self.free] - u_lin) / self.usc[self.free], axis=0)
+        norm = np.linalg.norm(A, axis=1)  # rows of unit norm: the active-set solver's tolerances are absolute
+        norm[norm == 0] = 1.0
+        A, lo, hi = A / norm[:, None], lo / norm, hi / norm
+        lbx = np.minimum(lbx, 0.0)  # the linearisation's jerk is within the limits; guard rounding
+        ubx = np.maximum(ubx, 0.0)
+        lbx[-2:], ubx[-2:] = 0.0, np.inf
+        qp = {"h": H, "g": g, "a": A, "lba": lo, "uba": hi, "lbx": lbx, "ubx": ubx}
+        return qp, {"tail_quad": tail_quad, "tail_lin": tail_lin, "tail_const": tail_const}
+
+    def _rows(self, o: int, k: int, sel, r, S) -> tuple:
+        """The soft inequality rows (A, lba, uba) at the row points, smallest margins first (``max_rows``)."""
+        lin, ref, s = self.lin, self.ref, self.s
+        y = lin.y[o + sel] + np.einsum("mij,mj->mi", lin.C[o + sel], r[sel])
+        G = np.einsum("mij,mjc->mic", lin.C[o + sel], S[sel])
+        weight = max(self.model.params.m5 * self.model.params.g, 1.0)
+        blocks_ = []   # (rows, lo, hi, margin): rows use slack column -2 (safety) or -1 (limits)
+        a = G[:, 0, :].copy()
+        a[:, -2] = 1.0
+        blocks_.append((a, ref.u_min + s.us_margin - y[:, 0], np.full(len(sel), np.inf), y[:, 0] - ref.u_min))
+        for i in (1, 2):
+            a = G[:, i, :] / weight
+            a[:, -2] = 1.0
+            blocks_.append((a, (s.force_floor - y[:, i]) / weight, np.full(len(sel), np.inf),
+                            (y[:, i] - s.force_floor) / weight))
+        lim = ref.joint_speed
+        for i in (3, 4, 5):
+            blocks_ += _two_sided(G[:, i, :], y[:, i], -lim, lim, lim)
+        zt = lin.zs[o + sel] + r[sel]
+        for c in self.free:
+            for off in (0, 3, 6):
+                j = c + off
+                span = max(ref.hi[j] - ref.lo[j], 1e-9) if np.isfinite(ref.hi[j] - ref.lo[j]) else 1.0
+                blocks_ += _two_sided(S[sel][:, j, :], zt[:, j], ref.lo[j], ref.hi[j], span)
+        A = np.vstack([b[0] for b in blocks_])
+        lo = np.concatenate([b[1] for b in blocks_])
+        hi = np.concatenate([b[2] for b in blocks_])
+        margin = np.concatenate([b[3] for b in blocks_])
+        keep = np.isfinite(lo) | np.isfinite(hi)
+        order = np.flatnonzero(keep)[np.argsort(margin[keep], kind="stable")][:s.max_rows]
+        return A[order], lo[order], hi[order]
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence the C library's standard output (file descriptor 1) for a moment."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no file descriptor 1 (embedded use): nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _two_sided(G, y, lo: float, hi: float, scale: float) -> list:
+    """Soft rows lo <= y + G v <= hi on the limit slack (column -1), each side with its own margin."""
+    out = []
+    if np.isfinite(lo):
+        a = G.copy()
+        a[:, -1] = 1.0
+        out.append((a, lo - y, np.full(y.size, np.inf), (y - lo) / scale))
+    if np.isfinite(hi):
+        a = G.copy()
+        a[:, -1] = -1.0
+        out.append((a, np.full(y.size, -np.inf), hi - y, (hi - y) / scale))
+    return out
