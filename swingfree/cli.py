@@ -1,4 +1,4 @@
-"""Command line: ``swingfree simulate|plan|compare|animate|load-chart|robustness|identify-tyres ...``.
+"""Command line: ``swingfree simulate|plan|compare|closed-loop|animate|load-chart|robustness|identify-tyres``.
 
 Every failure the user can cause (bad problem file, unreachable point,
 malformed CSV, infeasible plan) prints one clear line to stderr and exits
@@ -70,8 +70,8 @@ def _print_summary(summary: dict) -> None:
         print(f"min clearance   {summary['min_clearance_m']:.3f} m ({summary['clearance_at']}, "
               f"t = {summary['t_min_clearance']:.2f} s)")
     for r in summary.get("robust", []):
-        print(f"sling {r['sling_length_error']:+.0%}      residual swing {r['residual_swing_deg']:.3f} deg, "
-              f"min u_s^dyn {r['min_us_dyn']:.4f}")
+        what = f"sling {r['sling_length_error']:+.0%}" if r["sling_length_error"] else f"mass {r['mass_error']:+.0%}"
+        print(f"{what:15s} residual swing {r['residual_swing_deg']:.3f} deg, min u_s^dyn {r['min_us_dyn']:.4f}")
 
 
 def _cmd_plan(args) -> int:
@@ -89,8 +89,9 @@ def _cmd_plan(args) -> int:
     if args.dphi_deg is not None:
         changes["dphi"] = math.radians(args.dphi_deg)
     robust = () if args.robust_sling is None else tuple(args.robust_sling)
+    mass = () if args.robust_mass is None else tuple(args.robust_mass)
     settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree),
-                               solver=SolverOptions(solver=args.solver), robust_sling=robust)
+                               solver=SolverOptions(solver=args.solver), robust_sling=robust, robust_mass=mass)
     plan = plan_problem(problem, mode=args.mode, free_time=args.free_time or None, settings=settings, **changes)
     s = plan.solver
     print(f"status          {plan.status.value}: {plan.message}")
@@ -183,6 +184,21 @@ def _cmd_robustness(args) -> int:
         print(f"{name:18s}  made no motion: {message}")
     write(result, problem, args.out)
     print(f"written to {args.out}/samples.csv, summary.md, robustness.png")
+    return 0
+
+
+def _cmd_closed_loop(args) -> int:
+    from .closedloop import closed_loop_study
+    from .problem import load_problem
+
+    problem = load_problem(args.problem)
+    s = closed_loop_study(problem, args.out, seed=args.seed, robust_plan=not args.no_robust)
+    print(f"min u_s^dyn     {s['min_us_dyn']:.4f} at t = {s['t_min_us_dyn']:.2f} s")
+    print(f"residual swing  {s['residual_swing_deg']:.4f} deg")
+    print(f"max dy_A        {s['max_dy_A'] * 1e3:.2f} mm, lift-off {s['liftoff_time']:.3f} s")
+    print(f"updates         {s['updates']}: {s['update_ms_median']:.1f} ms median, {s['update_ms_max']:.1f} ms max")
+    print(f"estimates       sling {s['estimates']['sling_length']:.4f} m, mass {s['estimates']['mass']:.1f} kg")
+    print(f"written to {args.out}/summary.json, executed.csv, table.md")
     return 0
 
 
@@ -309,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative sling-length errors the plan must also bring to rest, e.g. -0.2,0.2 "
                         "(default: the problem's [plan] robust_sling)")
     p.add_argument("--animate", action="store_true", help="also write motion.gif (the quintic and the plan)")
+    p.add_argument("--robust-mass", type=_error_list, metavar="E1,E2",
+                   help="relative payload-mass errors the plan must also hold (floor, supports, rest), "
+                        "e.g. -0.15,0.15 (default: the problem's [plan] robust_mass)")
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("compare", help="run every planner on a problem and compare them on the full model")
@@ -338,6 +357,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=_folder, help="folder for samples.csv, summary.md and the plot")
     _cluster_options(p)
     p.set_defaults(func=_cmd_robustness)
+    p = sub.add_parser("closed-loop", help="run the controller on the problem's [plant] and compare it with the "
+                                          "open-loop motions")
+    p.add_argument("problem", type=_existing_file, help="problem file (TOML) with [plant], [disturbance], [sensors]")
+    p.add_argument("--out", required=True, type=_folder,
+                   help="folder for summary.json, executed.csv, table.csv/md, estimates.csv and closed_loop.png")
+    p.add_argument("--seed", type=_whole(0, 2**31 - 1), default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--no-robust", action="store_true", help="skip the robust plan's row of the table (it is slow)")
+    p.set_defaults(func=_cmd_closed_loop)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
     positive = _number(0.0, lo_open=True, what="a finite number > 0")

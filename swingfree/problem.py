@@ -19,6 +19,7 @@ Layout (all sections but [motion] optional)::
                   mass_change_time [s] and mass_fraction (sudden loss of payload)
     [plan]        options of the planners (``PlanOptions``; see swingfree.plan)
     [chart]       radii, heights [m], phi_deg, drop [m], duration [s], swing_deg of a load chart (swingfree.chart)
+    [plant], [disturbance], [sensors]  the closed loop's true machine, gust and sensors (``plant``)
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ import numpy as np
 from .errors import ParameterError, ProblemError, SwingfreeError
 from .model import EMPTY_HOOK_MASS, Excavator
 from .params import ExcavatorParams
+from .plant import SCHEMA as CLOSED_LOOP_SCHEMA
+from .plant import ClosedLoopSpec, closed_loop_spec
 from .scene import FACES, SLOTS, Scene, check_pose
 from .simulate import MassChange, SimulationSettings, SlackSling
 from .trajectories import LineTrajectory, Quintic, TaskSpaceTrajectory
@@ -113,6 +116,10 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
             isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
             ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
              "distinct numbers > -0.9, not 0")),
+        "robust_mass": (list, lambda v: len(set(v)) == len(v) and all(
+            isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
+            ("relative payload-mass errors the plan must also hold, e.g. [-0.15, 0.15]: "
+             "distinct numbers > -0.9, not 0")),
     },
     "chart": {
         "radii": (list, lambda v: _increasing(v, 0.0),
@@ -134,6 +141,7 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "swing_deg": (_NUM, lambda v: 0 <= v < 45, "half-width added to the initial swing [deg], in [0, 45)"),
         "seed": (int, lambda v: 0 <= v < 2**63, "seed of the draws, a whole number >= 0"),
     },
+    **CLOSED_LOOP_SCHEMA,
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
 
@@ -158,6 +166,7 @@ class PlanOptions:
     residual_swing: float | None = None    #: largest re-simulated swing allowed after the motion [rad]
     clearance: float = 0.0                 #: min distance of payload, sling and bucket from terrain and obstacles [m]
     robust_sling: tuple = ()               #: relative sling-length errors the plan must also bring to rest
+    robust_mass: tuple = ()                #: relative payload-mass errors the plan must also hold
 
     @classmethod
     def from_section(cls, section: dict, where: str = "") -> "PlanOptions":
@@ -167,8 +176,9 @@ class PlanOptions:
             values["dphi"] = math.radians(values.pop("dphi_deg"))
         if "residual_swing_deg" in values:
             values["residual_swing"] = math.radians(values.pop("residual_swing_deg"))
-        if "robust_sling" in values:
-            values["robust_sling"] = tuple(float(e) for e in values["robust_sling"])
+        for key in ("robust_sling", "robust_mass"):
+            if key in values:
+                values[key] = tuple(float(e) for e in values[key])
         opts = cls(**values)
         if opts.t_f_min >= opts.t_f_max:
             raise ProblemError(f"{where}[plan] t_f_min = {opts.t_f_min} must be below t_f_max = {opts.t_f_max}")
@@ -199,6 +209,7 @@ class Problem:
     task: tuple | None = None      #: a [task]: (start, end) poses (x_H, y_H, phi) [m, m, rad]; None for a [motion]
     scene: Scene | None = None     #: ground and obstacles to keep clear of (a [task] without [terrain]: flat ground)
     payload_radius: float = 0.0    #: bounding circle of the payload [m]
+    closed_loop: ClosedLoopSpec | None = None  #: [plant], [disturbance], [sensors] (None: none of them)
 
     @property
     def start_pose(self) -> tuple:
@@ -352,6 +363,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         payload_radius=float(sections["payload"].get("radius", 0.0)),
         chart=_chart(sections["chart"]),
         uncertainty=_uncertainty(sections["uncertainty"]),
+        closed_loop=closed_loop_spec({k: v for k, v in sections.items() if k in data}, motion["t_f"], t_end, where0),
     )
     _check_reach_and_clearance(problem, where0)
     return problem

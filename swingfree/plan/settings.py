@@ -152,15 +152,15 @@ class SolverOptions:
         return {f"ipopt.{k}": v for k, v in {**ours, **dict(self.extra)}.items()}
 
 
-def _sling_errors(value) -> tuple:
-    """``value`` as a tuple of distinct non-zero relative sling-length errors > -0.9, or an error."""
+def _sling_errors(value, name: str = "robust_sling") -> tuple:
+    """``value`` as a tuple of distinct non-zero relative errors > -0.9, or an error naming the field."""
     try:
         errors = tuple(float(e) for e in value)
     except (TypeError, ValueError):
         errors = None
     if errors is None or any(not e > -0.9 or e == 0.0 or not math.isfinite(e) for e in errors) \
             or len(set(errors)) != len(errors):
-        raise SwingfreeError(f"PlannerSettings.robust_sling must hold distinct non-zero relative errors > -0.9; "
+        raise SwingfreeError(f"PlannerSettings.{name} must hold distinct non-zero relative errors > -0.9; "
                              f"got {value!r}")
     return errors
 
@@ -177,6 +177,7 @@ class PlannerSettings:
     robust_sling: tuple = ()  #: relative sling-length errors the plan must also bring to rest, e.g. (-0.2, 0.2)
     scene_slots: int = 0      #: convex scene pieces the clearance rows have room for (0: no clearance rows)
     refine: int = 1           #: re-solves on a 1.5x finer grid after a resimulation_mismatch, warm-started
+    robust_mass: tuple = ()   #: relative payload-mass errors the plan must also hold (floor, supports, rest)
 
     def __post_init__(self):
         for name, kind in (("transcription", DirectCollocation), ("weights", Weights),
@@ -188,3 +189,4 @@ class PlannerSettings:
             value = getattr(self, name)
             _require(isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= hi, "PlannerSettings",
                      name, value, f"a whole number in [0, {hi}]")
+        object.__setattr__(self, "robust_mass", _sling_errors(self.robust_mass, "robust_mass"))
