@@ -168,23 +168,26 @@ def bench_control(problem_paths, repeat: int = 3) -> dict:
     for path in problem_paths:
         problem = load_problem(path)
         run_closed_loop(problem, make_controller(problem), seed=99)  # warm-up
-        walls, phases, iters, runs = [], [], [], []
+        walls, phases, iters, runs, renewed = [], [], [], [], []
         for seed in range(repeat):
             run = run_closed_loop(problem, make_controller(problem), seed=seed)
             walls.append(run.update_s * 1e3)
             hist = run.controller.history
             phases += [h["times"] for h in hist if h.get("times")]
+            renewed += [bool(h["relinearised"]) for h in hist if h.get("times")]
             iters += [h["iterations"] for h in hist if h.get("iterations") is not None]
             s = run_summary(run)
             runs.append({k: s[k] for k in ("update_ms_median", "update_ms_max", "residual_swing_deg", "min_us_dyn",
                                            "liftoff_time")})
         ms = np.concatenate(walls)
         ph = np.array(phases) * 1e3
+        new = np.array(renewed)
         out["problems"][problem.name] = {
             "updates": int(ms.size), "update_ms_median": float(np.median(ms)),
             "update_ms_p95": float(np.percentile(ms, 95)), "update_ms_max": float(np.max(ms)),
-            "linearise_ms_median_when_done": float(np.median(ph[ph[:, 0] > 0, 0])) if np.any(ph[:, 0] > 0) else 0.0,
-            "linearisations_per_run": float(np.mean(ph[:, 0] > 0) * ph.shape[0] / repeat),
+            "linearise_ms_median_when_done": float(np.median(ph[new, 0])) if new.any() else 0.0,
+            "linearise_ms_max": float(np.max(ph[:, 0])), "linearisations_per_run": float(new.sum() / repeat),
+            "mpc_ms_median_without_linearisation": float(np.median(ph[~new].sum(axis=1))) if (~new).any() else 0.0,
             "condense_ms_median": float(np.median(ph[:, 1])), "qp_ms_median": float(np.median(ph[:, 2])),
             "qp_ms_max": float(np.max(ph[:, 2])), "qp_iterations_median": float(np.median(iters)),
             "runs": runs,

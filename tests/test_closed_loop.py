@@ -67,6 +67,10 @@ def test_on_the_nominal_machine_the_closed_loop_is_the_open_loop_plan(tmp_path):
     assert got["liftoff_time"] == 0.0
     # the estimator stays where the truth is
     assert np.allclose(run.controller.theta[:2], problem.model.scenario_values[:2], rtol=1e-3)
+    # the commanded joints are C2 across periods: each period starts where the last one ends
+    for a, b in zip(run.commands[:-1], run.commands[1:]):
+        for end, start in zip(a.sample([a.t1]), b.sample([b.t0])):
+            assert np.max(np.abs(end - start)) < 1e-9
 
 
 @pytest.fixture(scope="module")

@@ -33,6 +33,13 @@ Why not re-plan by the full NLP in the loop: a warm re-plan takes 0.4-0.5 s on t
 machine, beyond the 200 ms worst case of one update; the MPC's re-linearisation
 about the estimated machine is one real-time SQP iteration of the same problem per
 period instead.
+
+Measured (2-core machine, 20 Hz; ``scripts/closed_loop_sweep.py``,
+``scripts/bench_control.py``): on the 12 corners of payload and sling +-15 %,
+stiffness +-30 %, damping -50 %, gusts +-8 deg/s, 0.1 deg noise and 50 ms delay
+whose end pose can hold the floor, 0.0001-0.018 deg of residual swing (the
+open-loop plan 1.4-9.9 deg), min u_s >= u_min + 0.038, no lift-off; updates
+9.5-12.7 ms median, 56-69 ms worst in the bench.
 """
 
 from __future__ import annotations
@@ -242,7 +249,8 @@ class Controller:
         self.history.append({"t": t_k, "theta": self.theta.copy(), "sigma": sig, "status": info["status"],
                              "slack": info.get("slack", 0.0), "predicted_swing": info.get("predicted_swing"),
                              "xp": xp_k, "joint_error": tracking, "times": info.get("times"),
-                             "iterations": info.get("iterations"), "ceiling": self.mpc.ceiling,
+                             "iterations": info.get("iterations"), "relinearised": info.get("relinearised", False),
+                             "ceiling": self.mpc.ceiling,
                              "wall": time.perf_counter() - t_start})
         return command
 

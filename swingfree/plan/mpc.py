@@ -18,8 +18,9 @@ trajectory of the machine with the current parameter estimates:
 The swing after t_f is evaluated exactly for the linear model: the free motion
 from the end state is ``A_rest^m`` of the period model at rest, so its mean square
 is a quadratic form of the end state (``tail_weight``). Rows are taken every
-``row_every`` periods and only where the linearised margin is small (at most
-``max_rows``, smallest margins first); the QP has a fixed size (unused blocks and
+``row_every`` periods, at most ``max_rows`` of them: the stability and support
+rows within ``near_margin`` of their bounds first, then such limit rows, then
+the others, each by smallest margin. The QP has a fixed size (unused blocks and
 rows are padded), so one qpOASES instance (``casadi.conic``) serves every period.
 
 Linearisation: about the rollout of the period model from the current estimate
@@ -65,7 +66,8 @@ class MPCSettings:
     coarse_block: int = 8             #: periods per jerk block beyond it (a multiple of ``block``)
     fine_horizon: float = 3.0         #: span of the fine blocks [s]
     row_every: int = 2                #: constraint and cost rows every this many periods
-    max_rows: int = 240               #: inequality rows per QP at most (the smallest margins are kept)
+    max_rows: int = 160               #: inequality rows per QP at most (the nearest to their bounds are kept)
+    near_margin: float = 0.3          #: a row is near its bound within this margin (u_s, N / payload weight, relative)
     w_swing: float = 10.0             #: weight of the mean square swing after t_f, in units of 1 mrad
     w_jerk: float = 1.0               #: weight of the mean square jerk correction / jerk limit
     w_task: float = 1.0               #: weight of the mean square task deviation from the plan / TASK_REF
@@ -77,6 +79,7 @@ class MPCSettings:
     relinearise_end: float = 2.0      #: ... and every period in the motion's last seconds [s]
     relinearise_theta: float = 0.003  #: ... and when an estimate moved by more than this (relative)
     solver: str = "qpoases"           #: CasADi conic plugin: "qpoases" (dense active set) or "osqp"
+    qp_time_limit: float = 0.1        #: qpOASES CPU time per QP [s]; a QP stopped by it keeps the last solution
 
     def __post_init__(self):
         ints = ("block", "coarse_block", "row_every", "max_rows")
@@ -88,6 +91,7 @@ class MPCSettings:
             raise SwingfreeError(f"MPCSettings.coarse_block = {self.coarse_block}: expected a multiple of "
                                  f"block = {self.block}")
         for name in ("fine_horizon", "w_swing", "w_jerk", "w_task", "slack_weight", "tail", "relinearise_every",
+                     "near_margin", "qp_time_limit",
                      "relinearise_end", "relinearise_theta"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
@@ -175,7 +179,8 @@ class TrackingMPC:
         nb = len(blocks(0, reference.K, self.s, reference.h) or [])
         self.nv = nb * len(self.free) + 2
         self.nc = self.s.max_rows + 3 * len(self.free)
-        opts = {"printLevel": "none", "error_on_fail": False} if self.s.solver == "qpoases" else \
+        opts = {"printLevel": "none", "error_on_fail": False, "CPUtime": self.s.qp_time_limit} \
+            if self.s.solver == "qpoases" else \
             {"error_on_fail": False, "osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True}}
         with _quiet_stdout():  # qpOASES prints its licence banner when it is made
             self.qp = ca.conic("tracking_mpc", self.s.solver, {"h": ca.Sparsity.dense(self.nv, self.nv),
@@ -230,7 +235,8 @@ class TrackingMPC:
         if bl is None:
             return du_plan, {"status": "frozen", "slack": 0.0}
         t0 = time.perf_counter()
-        if self.needs_linearisation(k, theta):
+        renewed = self.needs_linearisation(k, theta)
+        if renewed:
             self.linearise(k, z_k, du_plan, theta)
         t1 = time.perf_counter()
         qp, info = self._condense(k, np.asarray(z_k, float), du_plan, bl)
@@ -242,6 +248,7 @@ class TrackingMPC:
         st = self.qp.stats()
         info["times"] = (t1 - t0, t2 - t1, time.perf_counter() - t2)  # linearise, condense, QP [s]
         info["iterations"] = int(st.get("iter_count", -1))
+        info["relinearised"] = renewed
         v = np.asarray(sol["x"]).ravel()
         if not st.get("success", False) or not np.all(np.isfinite(v)):
             self.failures += 1
@@ -253,7 +260,8 @@ class TrackingMPC:
                 + self.usc[self.free] * v[b * nf:(b + 1) * nf]
         tail = info["tail_const"] + info["tail_lin"] @ v + v @ info["tail_quad"] @ v
         return out, {"status": "solved", "slack": float(v[-2] + v[-1]), "times": info["times"],
-                     "iterations": info["iterations"], "predicted_swing": math.sqrt(max(tail, 0.0))}
+                     "iterations": info["iterations"], "relinearised": renewed,
+                     "predicted_swing": math.sqrt(max(tail, 0.0))}
 
     def _predict(self, k: int, z_k, du_plan, bl) -> tuple:
         """Affine prediction of the state deviation from the linearisation: r (n + 1, 15) + S (n + 1, 15, nv) v."""
@@ -361,8 +369,12 @@ class TrackingMPC:
         lo = np.concatenate([b[1] for b in blocks_])
         hi = np.concatenate([b[2] for b in blocks_])
         margin = np.concatenate([b[3] for b in blocks_])
-        keep = np.isfinite(lo) | np.isfinite(hi)
-        order = np.flatnonzero(keep)[np.argsort(margin[keep], kind="stable")][:s.max_rows]
+        # near rows first: the stability and support rows, then the limit rows, then the far ones
+        safety = np.arange(margin.size) < 3 * len(sel)
+        near = margin < s.near_margin
+        priority = np.where(near, np.where(safety, 0, 1), 2)
+        keep = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
+        order = keep[np.lexsort((margin[keep], priority[keep]))][:s.max_rows]
         return A[order], lo[order], hi[order]
 
 
