@@ -1,6 +1,7 @@
 """Monte Carlo robustness: every planner's one motion run on machines drawn from the problem's uncertainty.
 
 Each planner of ``plan.registry.PLANNERS`` plans once, on the nominal machine;
+the closed loop (``closedloop``) runs its controller on every drawn machine;
 its motion (written as ``<planner>/plan.csv``, 200 Hz) is then simulated on
 every drawn machine - rebuilt exactly in the worker where that is cheap
 (``motion_spec``). A draw is uniform in each half-width of ``[uncertainty]`` around the
@@ -13,6 +14,7 @@ the same numbers serially and on any cluster; the simulations are tasks of
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from pathlib import Path
@@ -20,11 +22,13 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics, report, sweep
+from .closedloop import run_closed_loop, summarize_run
 from .errors import ProblemError
 from .model import EMPTY_HOOK_MASS, Excavator
 from .plan.registry import PLANNERS, run_all
 from .plan.result import PlanTrajectory
 from .plan.settings import PlannerSettings
+from .plant import ClosedLoopSpec, PlantSpec
 from .simulate import simulate
 from .trajectories import PLAN_COLUMNS, SampledTrajectory
 
@@ -96,6 +100,19 @@ def run_sample(problem_path: str, spec: tuple, values: dict) -> dict:
     return {k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")}
 
 
+def run_closed_loop_sample(problem_path: str, values: dict, seed: int) -> dict:
+    """A sweep task: the closed loop (``closedloop.run_closed_loop``) on one drawn machine, with the
+    problem's disturbance and sensors; the controller knows only the nominal machine."""
+    problem = sweep._problem(str(problem_path))
+    base = problem.closed_loop or ClosedLoopSpec()
+    plant = PlantSpec(values["mass"], values["sling_length"], values["stiffness"], values["damping"])
+    drawn = dataclasses.replace(problem, closed_loop=dataclasses.replace(base, plant=plant),
+                                initial_swing=values["swing"])
+    run = run_closed_loop(drawn, seed=seed)
+    s = summarize_run(run.result, run.result.t_motion)
+    return {k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")}
+
+
 def _motion(traj) -> tuple:
     ts = np.linspace(0.0, traj.t_motion, int(round(traj.t_motion * PLAN_RATE)) + 1)
     q, qd, qdd = traj.evaluate(ts)
@@ -113,7 +130,9 @@ def study(problem, samples: int, settings: sweep.SweepSettings | None = None, pl
         raise ProblemError(f"--samples must be a whole number >= 1, got {samples!r}")
     drawn = draws(problem, samples)
     motions, specs, failed = {}, {}, {}
-    for outcome in run_all(problem, planner_settings, names):
+    closed = names is None or "closed_loop" in names
+    open_names = None if names is None else tuple(n for n in names if n != "closed_loop")
+    for outcome in run_all(problem, planner_settings, open_names) if open_names != () else ():
         if outcome.success:
             motions[outcome.planner] = _motion(outcome.trajectory)
             specs[outcome.planner] = motion_spec(outcome)
@@ -121,9 +140,15 @@ def study(problem, samples: int, settings: sweep.SweepSettings | None = None, pl
             failed[outcome.planner] = outcome.message
     tasks = [(problem.source, specs[name], values) for name in specs for values in drawn]
     results = sweep.run(run_sample, tasks, settings, label="Monte Carlo runs")
+    labels = [name for name in specs for _ in drawn]
+    if closed:  # the closed loop on every drawn machine, with its own reproducible sensor noise
+        seeds = sweep.task_seeds(problem.uncertainty["seed"] + 1, samples)
+        results += sweep.run(run_closed_loop_sample, [(problem.source, v, s) for v, s in zip(drawn, seeds)],
+                             settings, label="Monte Carlo closed loops")
+        labels += ["closed_loop"] * samples
     rows = []
-    for k, ((_, _, values), res) in enumerate(zip(tasks, results)):
-        name = list(motions)[k // samples]
+    for k, (name, res) in enumerate(zip(labels, results)):
+        values = drawn[k % samples]
         rows.append({"sample": k % samples, "planner": name, "mass": values["mass"],
                      "sling_length": values["sling_length"], "stiffness": values["stiffness"],
                      "damping": values["damping"], "swing_deg": math.degrees(values["swing"]), **res})

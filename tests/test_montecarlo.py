@@ -97,3 +97,15 @@ def test_a_plan_rebuilt_in_a_worker_is_the_plan(problem):
     res = run_sample(str(PROBLEM), spec, nominal)
     assert res["min_us_dyn"] == pytest.approx(ocp.plan.resim_summary.min_us_dyn, abs=1e-6)
     assert res["residual_swing_deg"] < 0.01
+
+
+def test_the_closed_loop_runs_on_every_drawn_machine(problem):
+    """Two drawn machines: the controller, knowing only the nominal one, still ends without swing (the
+    issue's target is 0.2 deg; measured 0.0002 and 0.004 deg) and keeps the floor."""
+    result = study(problem, 2, SweepSettings(workers=1, progress=False), names=("closed_loop",))
+    rows = result["rows"]
+    assert [r["planner"] for r in rows] == ["closed_loop", "closed_loop"]
+    assert [r["mass"] for r in rows] == [d["mass"] for d in draws(problem, 2)]
+    for r in rows:
+        assert r["residual_swing_deg"] < 0.2 and r["liftoff_time"] == 0.0
+        assert r["min_us_dyn"] >= problem.plan.u_min
