@@ -144,18 +144,6 @@ class Scene:
         """Every polygon: the ground pieces, then the obstacles."""
         return (*self.ground, *self.obstacles)
 
-    def ground_height(self, x) -> np.ndarray:
-        """Height of the ground profile at ``x`` [m] (the highest where a wall stands)."""
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        prof = self.profile
-        out = np.full(x.shape, -np.inf)
-        for k in range(prof.shape[0] - 1):
-            (x0, y0), (x1, y1) = prof[k], prof[k + 1]
-            inside = (x >= x0) & (x <= x1)
-            y = y0 if x1 == x0 else y0 + (x - x0) * (y1 - y0) / (x1 - x0)
-            out = np.where(inside, np.maximum(out, np.maximum(y, y1) if x1 == x0 else y), out)
-        return out
-
     def clearances(self, bodies: dict) -> tuple[np.ndarray, list]:
         """Signed clearance of every body from every polygon.
 

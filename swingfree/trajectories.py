@@ -79,6 +79,12 @@ def _line_quintic(ik_rates: ca.Function) -> ca.Function:
     return ca.Function("line_quintic", [t, theta], list(joints))
 
 
+def joint_samples(fn, ts) -> tuple:
+    """(qa, qad, qadd), each (N, 3), of a joint-motion function ``fn(t) -> (qa, qad, qadd)`` at times ``ts``."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=float))
+    return tuple(np.asarray(v, dtype=float).T for v in fn(ts[None, :]))
+
+
 class TaskSpaceTrajectory:
     """H moves on a vertical line x_H = const with constant bucket angle phi, y_H(t) a ``Quintic``.
 
@@ -131,8 +137,7 @@ class TaskSpaceTrajectory:
 
     def evaluate(self, ts):
         """Joint samples (qa, qad, qadd), each shape (N, 3), at times ``ts`` (N,) [s]."""
-        ts = np.atleast_1d(np.asarray(ts, dtype=float))
-        return tuple(np.asarray(v, dtype=float).T for v in self._fn(ts[None, :]))
+        return joint_samples(self._fn, ts)
 
     def task(self, ts):
         """Cutting-edge height (y_H, y_H_d, y_H_dd), each shape (N,), at times ``ts``."""
@@ -173,8 +178,7 @@ class LineTrajectory:
 
     def evaluate(self, ts):
         """Joint samples (qa, qad, qadd), each shape (N, 3), at times ``ts`` (N,) [s]."""
-        ts = np.atleast_1d(np.asarray(ts, dtype=float))
-        return tuple(np.asarray(v, dtype=float).T for v in self._fn(ts[None, :]))
+        return joint_samples(self._fn, ts)
 
 
 class SampledTrajectory:

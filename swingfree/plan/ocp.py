@@ -54,7 +54,7 @@ from ..simulate import initial_state
 from .guess import clear_waypoints, initial_guess
 from .request import PlanRequest
 from .result import PlanResult, PlanStatus, PlanTrajectory, Prediction, SolverStats
-from .rows import CONSTANTS, constant_values
+from .rows import constant_values
 from .settings import PlannerSettings
 from .stagenlp import build_nlp, compiler_available
 from .transcription import NU, NX, Transcription
@@ -211,7 +211,7 @@ class Planner:
         stats_ = SolverStats(ret, int(stats.get("iter_count", -1)), self.build_time, solve_time,
                              "compiled" if self.compiled else "interpreted")
         traj = PlanTrajectory(t0, solution["t_f"], solution["xs"], solution["us"], model.ik_rates)
-        predicted = self._prediction(solution, model.scenario_values, violation, tr.params.scene(pvec))
+        predicted = self._prediction(solution, model.scenario_values, violation, pvec)
         if ret in SOLVED:
             verdict = verify(traj, model, req, predicted.min_us_dyn, tr.errors[1:], self.settings.verification,
                              tr.mass_errors)
@@ -228,21 +228,17 @@ class Planner:
         faces = face_table(polygons, self.transcription.slots, FACES)
         return np.r_[faces.ravel(), req.payload_radius]
 
-    def _prediction(self, solution, sp, violation, scene) -> Prediction:
+    def _prediction(self, solution, sp, violation, pvec) -> Prediction:
         """u_s and the swing at the collocation points, and the largest row violations."""
         tr = self.transcription
         xc, ac, uc = tr.collocation_states(solution)
-        pts = tr.point.map(xc.shape[0])(xc.T, ac.T, uc.T, sp, solution["z"], self._constants(), scene)
+        pts = tr.point.map(xc.shape[0])(xc.T, ac.T, uc.T, sp, solution["z"], tr.params.constants(pvec),
+                                        tr.params.scene(pvec))
         dyn = tr.layout.row_kind < 0
         return Prediction(min_us_dyn=float(np.min(np.asarray(pts[4]))),
                           max_swing_deg=float(np.degrees(np.max(np.abs(np.asarray(pts[5]))))),
                           max_defect=float(np.max(violation[dyn])),
                           max_path_violation=float(np.max(violation[~dyn])))
-
-    def _constants(self) -> np.ndarray:
-        """The constants part of the NLP parameters (``rows.CONSTANTS``)."""
-        values = constant_values(self.settings.weights, self.settings.limits)
-        return np.array([values[name] for name in CONSTANTS])
 
     def _result(self, verdict: Verdict, req, t0, solution, ceiling, predicted, stats, model) -> PlanResult:
         return PlanResult(status=verdict.status, message=verdict.message, suggestion=verdict.suggestion,

@@ -190,8 +190,9 @@ def path_rows(slots: int = 0, faces: int = 4) -> tuple:
 
 #: what to relax when no path row binds but the dynamics (the end at rest) cannot be met
 DYNAMICS_SUGGESTION = "lengthen t_f or relax the rate limits"
-#: the indices of the rows that depend on the passive motion
-PASSIVE_ROWS = tuple(i for i, row in enumerate(PATH_ROWS) if row.passive)
+def passive_indices(rows: tuple) -> list:
+    """The indices of the rows that depend on the passive motion (repeated for every extra model)."""
+    return [i for i, row in enumerate(rows) if row.passive]
 
 
 def row_index(name: str) -> int:

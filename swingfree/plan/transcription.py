@@ -38,6 +38,7 @@ from .rows import (
     NamedVector,
     ParameterLayout,
     PointValues,
+    passive_indices,
     path_bounds,
     path_expressions,
     path_rows,
@@ -171,7 +172,7 @@ class Layout:
         nx = 9 + 6 * n_models
         stride = nx + 3 * d * n_models + NU
         nodes = np.arange(n + 1)[:, None] * stride
-        passive = [i for i, row in enumerate(rows) if row.passive]
+        passive = passive_indices(rows)
         point_kind = np.r_[np.arange(len(rows)), np.tile(passive, n_models - 1)].astype(int)
         stage_kind = np.r_[np.full(nx + 3 * d * n_models, -1), np.tile(point_kind, d)]
         return cls(n=n, d=d, n_models=n_models, ix_x=nodes + np.arange(nx),
@@ -257,7 +258,7 @@ class Transcription:
         point = point_function(model, smoothing, rows, params.scene_size)
         node = np.hstack([layout.ix_x, np.full((n + 1, 2), [layout.ix_z, layout.ix_T])])
         stage_index = np.hstack([node[:n], layout.ix_ac, layout.ix_u, layout.ix_x[1:]])
-        passive = [i for i, row in enumerate(rows) if row.passive]
+        passive = passive_indices(rows)
         blocks = (Block(_stage_function(point, col, layout, params, passive), stage_index),
                   Block(_terminal_function(point, layout, params), node[n][None, :]))
         return cls(col, layout, params, errors, point, blocks, tuple(kin.reach(model.params)), rows, slots,
