@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import metrics, plots, report
+from .control import Command, Controller, ControllerSettings, Measurement
 from .model import Excavator
-from .plan.control import Command, Controller, ControllerSettings, Measurement
 from .plan.ocp import planner_for
 from .plan.request import PlanRequest
 from .plan.settings import PlannerSettings

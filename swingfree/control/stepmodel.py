@@ -31,7 +31,7 @@ import scipy.optimize
 
 from .. import kinematics as kin
 from ..model import SCENARIO_PARAMS, Excavator
-from .stagenlp import compiled_functions, compiler_available
+from ..plan.stagenlp import compiled_functions, compiler_available
 
 NZ = 15  #: period state: p, p_d, p_dd (task), xp (passive)
 NU = 3   #: task jerk

@@ -1,0 +1,14 @@
+"""The closed loop a machine's controller embeds: the nominal plan tracked on a machine that is not the model.
+
+- ``stepmodel``: the machine over one control period (compiled CasADi functions);
+- ``estimate``: the extended Kalman filter on the passive state, the scenario parameters and the sensor bias;
+- ``mpc``: the linear time-varying tracking MPC (one condensed QP per period);
+- ``controller``: ``Controller``, its ``Measurement`` and ``Command``, the last guard and the landing.
+"""
+
+from .controller import Command, Controller, ControllerSettings, Measurement
+from .estimate import EstimatorSettings, ParameterEstimator
+from .mpc import MPCSettings, TrackingMPC
+
+__all__ = ["Command", "Controller", "ControllerSettings", "EstimatorSettings", "MPCSettings", "Measurement",
+           "ParameterEstimator", "TrackingMPC"]
