@@ -188,18 +188,23 @@ def _cmd_robustness(args) -> int:
 
 
 def _cmd_closed_loop(args) -> int:
-    from .closedloop import closed_loop_study
+    from .closedloop import STATUSES
+    from .loopstudy import closed_loop_study
     from .problem import load_problem
 
     problem = load_problem(args.problem)
     s = closed_loop_study(problem, args.out, seed=args.seed, robust_plan=not args.no_robust)
+    print(f"status          {s['status']}" + (f": {s['message']}" if s["message"] else ""))
     print(f"min u_s^dyn     {s['min_us_dyn']:.4f} at t = {s['t_min_us_dyn']:.2f} s")
     print(f"residual swing  {s['residual_swing_deg']:.4f} deg")
     print(f"max dy_A        {s['max_dy_A'] * 1e3:.2f} mm, lift-off {s['liftoff_time']:.3f} s")
-    print(f"updates         {s['updates']}: {s['update_ms_median']:.1f} ms median, {s['update_ms_max']:.1f} ms max")
-    print(f"estimates       sling {s['estimates']['sling_length']:.4f} m, mass {s['estimates']['mass']:.1f} kg")
-    print(f"written to {args.out}/summary.json, executed.csv, table.md")
-    return 0
+    print(f"updates         {s['updates']}: {s['update_ms_median']:.1f} ms median, {s['update_ms_max']:.1f} ms max, "
+          f"{s['overruns']} overruns")
+    e = s["estimates"]
+    print(f"estimates       sling {e['sling_length']:.4f} m, mass {e['mass']:.1f} kg, "
+          f"sensor bias {e['sensor_bias_deg']:.3f} deg, lag {e['actuator_lag_s']:.3f} s")
+    print(f"written to {args.out}/summary.json, executed.csv, commanded.csv, table.md")
+    return STATUSES[s["status"]]
 
 
 class PlanFailed(SwingfreeError):
@@ -361,8 +366,11 @@ def build_parser() -> argparse.ArgumentParser:
                                           "open-loop motions")
     p.add_argument("problem", type=_existing_file, help="problem file (TOML) with [plant], [disturbance], [sensors]")
     p.add_argument("--out", required=True, type=_folder,
-                   help="folder for summary.json, executed.csv, table.csv/md, estimates.csv and closed_loop.png")
-    p.add_argument("--seed", type=_whole(0, 2**31 - 1), default=0, help="seed of the sensor noise (default 0)")
+                   help="folder for summary.json, executed.csv, commanded.csv, table.csv/md, estimates.csv and "
+                        "closed_loop.png; exit status 0 ok, 3 aborted, 4 unsafe or overturned, 5 plant or "
+                        "controller failed, 2 bad input")
+    p.add_argument("--seed", type=_whole(0, 2**32 - 1), default=None,
+                   help="seed of the sensor noise (default: the [sensors] seed)")
     p.add_argument("--no-robust", action="store_true", help="skip the robust plan's row of the table (it is slow)")
     p.set_defaults(func=_cmd_closed_loop)
 

@@ -1,73 +1,123 @@
-"""The closed-loop harness: the controller against the full unilateral model of the true machine.
+"""The closed-loop bench: the controller against the full unilateral model of the true machine.
 
-The plant is ``simulate`` on the machine of the problem's ``[plant]`` section (the
-controller is told only ``[payload]`` and ``[supports]``), simulated period by
-period from its current passive state (``x0``, ``t0``) with the command of that
-period as the trajectory. A measurement is the plant's passive state at
-``t_k - delay`` (interpolated in the simulator's 200 Hz samples, exact on their
-grid), with white noise on the sling angle; the update's wall time is measured,
-and the command it returns is executed one period later. The ``[disturbance]``
-adds its rate to theta5_d at its time (the period is split there). After the
-motion and the controller's three-period landing the end pose is held to the
-end of the run. A run on which the machine overturns ends there.
+The plant is the machine of the problem's ``[plant]`` section (the controller is built
+from the nominal sections only): its scenario values, its initial swing, and what the
+model lacks — joints that lag and saturate, an elastic sling — simulated period by
+period from its current state with the command of that period as the servos' set-points.
 
-``executed.csv`` holds the commanded actuated motion at 200 Hz (the columns of
-``plan.csv``): re-simulating it on the plant (``resimulate``) gives the summary again.
+Sensors (``[sensors]``): at each update the bench reads the plant at ``t_k - delay``
+(interpolated in the simulator's 200 Hz samples) as a machine's sensors would: the base's
+pitch and pitch rate (IMU), the sling angle with its bias, the three joint encoders, each
+with its white noise (one generator, seeded). The update's wall time is measured; with
+``latency = "fixed"`` its command is executed in the next period whatever it took, with
+``"measured"`` at the first period boundary after its compute time (the last ready jerk
+is continued until then). An update longer than its period is an overrun (counted).
+
+The ``[disturbance]``: the sling's rate jumps at its time (the period is split there), and
+a horizontal force acts on the payload over its interval (in the plant). After the motion
+and the controller's three-period landing the end pose is held to the end of the run.
+A run on which the machine overturns, or whose plant integration or controller fails,
+ends there with what was executed up to then.
+
+Outcomes (``STATUSES``): ``ok``; ``aborted`` (stopped safely by the limiter); ``unsafe``
+(a lift-off or the floor u_min violated); ``overturned``; ``plant_failed``;
+``controller_failed``.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import metrics, plots, report
-from .control import Command, Controller, ControllerSettings, Measurement
+from . import metrics
+from .control import Command, Controller, ControllerSettings, LagSettings, Measurement
+from .errors import SimulationError
 from .model import Excavator
-from .plan.ocp import planner_for
 from .plan.request import PlanRequest
-from .plan.settings import PlannerSettings
+from .plant import Sensors
 from .simulate import SimulationResult, initial_state, simulate
-from .trajectories import PLAN_COLUMNS, SampledTrajectory
+from .trajectories import PLAN_COLUMNS
 
-SUMMARY_KEYS = ("min_us_dyn", "t_min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time", "update_ms_median",
-                "update_ms_max", "updates", "estimates")
-EXECUTED_RATE = 200.0  #: samples per second of executed.csv [Hz]
-#: relative errors a robust plan is made for when the problem's [plan] names none
-ROBUST_SLING = (-0.15, 0.15)
+#: outcome -> exit status of ``swingfree closed-loop``
+STATUSES = {"ok": 0, "aborted": 3, "unsafe": 4, "overturned": 4, "plant_failed": 5, "controller_failed": 5}
+#: the keys of summary.json
+SUMMARY_KEYS = ("status", "message", "min_us_dyn", "t_min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time",
+                "update_ms_median", "update_ms_p99", "update_ms_max", "updates", "overruns", "qp_failures",
+                "guarded", "estimates")
+EXECUTED_RATE = 200.0  #: samples per second of executed.csv and commanded.csv [Hz]
 
 
 def plant_model(problem) -> Excavator:
-    """The true machine: the problem's model with the [plant] values."""
+    """The true machine's rigid-body model: the problem's model with the [plant] scenario values."""
     spec = problem.closed_loop
     changes = spec.plant.overrides() if spec is not None and spec.plant is not None else {}
     return Excavator.from_params(problem.model.params.replace(**changes)) if changes else problem.model
 
 
-def _sensors(problem):
-    from .plant import Sensors
+def _spec(problem):
+    from .plant import ClosedLoopSpec
 
-    spec = problem.closed_loop
-    return spec.sensors if spec is not None else Sensors()
-
-
-def _disturbance(problem):
-    spec = problem.closed_loop
-    return spec.disturbance if spec is not None else None
+    return problem.closed_loop if problem.closed_loop is not None else ClosedLoopSpec()
 
 
-def advance(plant: Excavator, trajectory, t0: float, t1: float, x0, disturbance, settings) -> tuple:
-    """Simulate the plant from ``t0`` to ``t1`` [s]; the disturbance's jump is applied when its time falls in
-    (t0, t1] (or at t0 = 0). Returns (results, passive state at t1)."""
-    out, x, t = [], np.asarray(x0, float).copy(), t0
-    cuts = [disturbance.time] if disturbance is not None and t0 < disturbance.time < t1 else []
+class IdealPlant:
+    """The true machine with ideal joints and a rigid sling: ``simulate`` on its passive state."""
+
+    def __init__(self, model: Excavator, settings):
+        self.model, self.settings = model, settings
+
+    def initial_state(self, qa0, swing: float = 0.0, swing_rate: float = 0.0) -> np.ndarray:
+        return initial_state(self.model, qa0, swing, swing_rate)
+
+    @staticmethod
+    def passive(x) -> np.ndarray:
+        return np.asarray(x, float)[:6].copy()
+
+    @staticmethod
+    def with_passive(x, xp) -> np.ndarray:
+        return np.asarray(xp, float).copy()
+
+    def advance(self, set_points, t0: float, t1: float, x) -> tuple:
+        r = simulate(self.model, set_points, t1, x0=x, t0=t0, settings=self.settings)
+        return r, np.r_[r.q[-1, [0, 4, 5]], r.qd[-1, [0, 4, 5]]]
+
+
+def true_plant(problem):
+    """The plant of a problem: its true machine with the [plant]'s actuators, sling and the payload force."""
+    spec = _spec(problem)
+    plant, dist = spec.plant, spec.disturbance
+    extended = (plant is not None and (not plant.ideal_actuators or plant.sling_stiffness is not None)) \
+        or (dist is not None and dist.force != 0.0)
+    if extended:
+        raise SimulationError("the [plant]'s actuators, elastic sling and the [disturbance]'s force need the "
+                              "extended plant (swingfree.plantmodel)")
+    return IdealPlant(plant_model(problem), problem.simulation)
+
+
+def true_initial_swing(problem) -> float:
+    """The plant's initial swing [rad]: [plant] swing_deg, else the problem's [initial] one."""
+    plant = _spec(problem).plant
+    return plant.swing if plant is not None and plant.swing is not None else problem.initial_swing
+
+
+def advance(plant, trajectory, t0: float, t1: float, x, disturbance) -> tuple:
+    """The plant from ``t0`` to ``t1`` [s]; the disturbance's rate jump is applied when its time falls in
+    (t0, t1]. Returns (results, plant state at t1)."""
+    out, t = [], t0
+    jump = disturbance is not None and disturbance.swing_rate != 0.0
+    cuts = [disturbance.time] if jump and t0 < disturbance.time < t1 else []
     for t_stop in [*cuts, t1]:
-        r = simulate(plant, trajectory, t_stop, x0=x, t0=t, settings=settings)
+        r, x = plant.advance(trajectory, t, t_stop, x)
         out.append(r)
-        x = np.r_[r.q[-1, [0, 4, 5]], r.qd[-1, [0, 4, 5]]]
-        if disturbance is not None and abs(t_stop - disturbance.time) < 1e-12:
-            x[4] += disturbance.swing_rate
+        if jump and abs(t_stop - disturbance.time) < 1e-12:
+            xp = plant.passive(x)
+            xp[4] += disturbance.swing_rate
+            x = plant.with_passive(x, xp)
+        if any(e.kind == "overturned" for e in r.events):
+            break
         t = t_stop
     return out, x
 
@@ -83,81 +133,156 @@ def concatenate(results: list, t_motion: float) -> SimulationResult:
     return SimulationResult(**cat, t_motion=float(t_motion), events=events)
 
 
-def simulate_on_plant(problem, trajectory, t_end: float, plant: Excavator | None = None) -> SimulationResult:
-    """A trajectory on the true machine from its rest state at the start with the initial swing, disturbed."""
-    plant = plant or plant_model(problem)
+def simulate_on_plant(problem, trajectory, t_end: float, plant=None) -> SimulationResult:
+    """A trajectory (the servos' set-points) on the true machine from rest with its initial swing, disturbed."""
+    plant = plant or true_plant(problem)
     qa0 = trajectory.evaluate([0.0])[0][0]
-    x0 = initial_state(plant, qa0, problem.initial_swing, problem.initial_swing_rate)
-    results, _ = advance(plant, trajectory, 0.0, t_end, x0, _disturbance(problem), problem.simulation)
+    x0 = plant.initial_state(qa0, true_initial_swing(problem), problem.initial_swing_rate)
+    results, _ = advance(plant, trajectory, 0.0, t_end, x0, _spec(problem).disturbance)
     return concatenate(results, trajectory.t_motion)
+
+
+class SensorBench:
+    """The machine's sensors on the simulated plant (see the module docstring)."""
+
+    def __init__(self, sensors: Sensors, seed: int):
+        self.sensors = sensors
+        self.rng = np.random.default_rng(seed)
+
+    def read(self, results: list, t: float, first: SimulationResult | None = None) -> Measurement:
+        """The measurement of time ``t`` [s] from the simulated pieces (``first``: the state before any)."""
+        r = next((r for r in reversed(results) if r.ts[0] <= t + 1e-12), results[0] if results else first)
+        q = np.array([np.interp(t, r.ts, r.q[:, i]) for i in range(6)])
+        pitch_rate = float(np.interp(t, r.ts, r.qd[:, 0]))
+        s, n = self.sensors, self.rng.normal
+        return Measurement(t, q[0] + n(0.0, s.pitch_noise) if s.pitch_noise else q[0],
+                           pitch_rate + n(0.0, s.pitch_rate_noise) if s.pitch_rate_noise else pitch_rate,
+                           q[4] + s.swing_bias + (n(0.0, s.swing_noise) if s.swing_noise else 0.0),
+                           q[1:4] + (n(0.0, s.joint_noise, 3) if s.joint_noise else 0.0))
+
+
+def _at_rest(plant, qa0, x) -> SimulationResult:
+    """A one-sample result of the plant's state x (what the sensors see before the first period)."""
+    xp = plant.passive(x)
+    q = np.r_[xp[0], qa0, xp[1], xp[2]][None, :]
+    qd = np.r_[xp[3], 0.0, 0.0, 0.0, xp[4], xp[5]][None, :]
+    z = np.zeros((1, 2))
+    return SimulationResult(np.zeros(1), q, qd, np.zeros_like(qd), np.ones(1), np.ones(1), z, z, np.zeros((1, 3)),
+                            np.zeros(1), z, z, t_motion=0.0, events=[])
 
 
 @dataclass
 class ClosedLoopRun:
     """One closed-loop lift."""
 
-    result: SimulationResult    #: the plant's motion (t_motion: the plan's end t_f)
+    result: SimulationResult    #: the plant's motion (t_motion: the plan's end t_f), to where it ended
     controller: Controller      #: the controller, with its history of estimates
-    commands: list              #: every executed ``Command``
+    commands: list              #: every executed ``Command`` (the servos' set-points)
     update_s: np.ndarray        #: wall time of each update [s]
-    plant: Excavator            #: the true machine
-
-
-def _measure(results: list, t: float, x_start, qa_start, rng, noise: float) -> tuple:
-    """The plant's passive state and actuated joints at time t (from the simulated pieces), with noise on the
-    sling angle."""
-    xp, qa = np.asarray(x_start, float).copy(), np.asarray(qa_start, float).copy()
-    for r in reversed(results):
-        if r.ts[0] <= t + 1e-12:
-            cols = [r.q[:, 0], r.q[:, 4], r.q[:, 5], r.qd[:, 0], r.qd[:, 4], r.qd[:, 5]]
-            xp = np.array([np.interp(t, r.ts, c) for c in cols])
-            qa = np.array([np.interp(t, r.ts, r.q[:, i]) for i in (1, 2, 3)])
-            break
-    if noise > 0:
-        xp[1] += rng.normal(0.0, noise)
-    return xp, qa
+    plant: object               #: the true machine (``true_plant``)
+    status: str = "ok"          #: the outcome (``STATUSES``)
+    message: str = ""           #: why, for any status but ok
+    overruns: int = 0           #: updates that took longer than their period
 
 
 def make_controller(problem, settings: ControllerSettings | None = None) -> Controller:
-    """The controller of a problem: nominal model, its request, the [sensors] rate and noise."""
-    sensors = _sensors(problem)
+    """The controller of a problem, from its nominal sections only: the told machine, its request (with the
+    told initial swing) and the [sensors]' rate and noise levels (not their bias)."""
+    sensors = _spec(problem).sensors
     base = settings or ControllerSettings()
-    est = replace(base.estimator, swing_noise=max(sensors.swing_noise, 1e-4))
+    est = replace(base.estimator, swing_noise=max(sensors.swing_noise, 1e-4),
+                  pitch_noise=max(sensors.pitch_noise, 1e-6), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-5))
+    lag: LagSettings = replace(base.lag, joint_noise=sensors.joint_noise)
     return Controller(problem.model, PlanRequest.from_problem(problem),
-                      replace(base, period=sensors.period, estimator=est))
+                      replace(base, period=sensors.period, estimator=est, lag=lag))
 
 
-def run_closed_loop(problem, controller: Controller | None = None, seed: int = 0) -> ClosedLoopRun:
-    """The closed loop of ``problem`` on its [plant] (see the module docstring)."""
-    import time
+def _executed(latency: str, ctl: Controller, commands: list, ready: list, k: int) -> Command:
+    """The command the servos execute in period k + 1: the controller's (fixed latency), or the last one
+    ready by then (measured latency), continued from where period k ends if it was made for another period."""
+    if latency == "fixed":
+        return ctl.commands[k + 1]
+    made = max(i for i, r in enumerate(ready) if r <= k + 1)
+    c, prev = ctl.commands[made], commands[-1]
+    if made == k + 1 and np.allclose(c.task, prev.end_task, rtol=0.0, atol=1e-12):
+        return c
+    return Command(prev.t1, prev.t1 + ctl.period, prev.end_task, c.jerk, c.ik_rates, c.guarded, c.lead)
 
-    plant = plant_model(problem)
+
+def run_closed_loop(problem, controller: Controller | None = None, seed: int | None = None) -> ClosedLoopRun:
+    """The closed loop of ``problem`` on its true plant (see the module docstring).
+
+    ``seed`` overrides the [sensors] seed of the noise.
+    """
+    spec = _spec(problem)
+    plant = true_plant(problem)
     ctl = controller or make_controller(problem)
-    sensors, dist = _sensors(problem), _disturbance(problem)
-    rng = np.random.default_rng(seed)
+    sensors, dist = spec.sensors, spec.disturbance
+    bench = SensorBench(sensors, sensors.seed if seed is None else seed)
     h, K = ctl.period, ctl.reference.K
     qa0 = ctl.first_command.sample([0.0])[0][0]
-    x = initial_state(plant, qa0, problem.initial_swing, problem.initial_swing_rate)
-    x_start, results, walls, commands = x.copy(), [], [], [ctl.first_command]
+    x = plant.initial_state(qa0, true_initial_swing(problem), problem.initial_swing_rate)
+    first = _at_rest(plant, qa0, x)
+    results, walls, commands, ready = [], [], [ctl.first_command], [0]
+    status, message, executed = "ok", "", 0
     for k in range(K + 3):
         t_m = max(k * h - sensors.delay, 0.0)
-        y, qa = _measure(results, t_m, x_start, qa0, rng, sensors.swing_noise)
         t = time.perf_counter()
-        nxt = ctl.update(Measurement(t_m, y, qa))
+        try:
+            ctl.update(bench.read(results, t_m, first))
+        except Exception as exc:  # noqa: BLE001 - any failure of the controller is an outcome of the run
+            status, message = "controller_failed", f"the controller failed at t = {k * h:.2f} s: {exc}"
+            break
         walls.append(time.perf_counter() - t)
+        ready.append(k + max(1, math.ceil(walls[-1] / h - 1e-9)))
         cmd = commands[k]
-        pieces, x = advance(plant, cmd, cmd.t0, cmd.t1, x, dist, problem.simulation)
+        executed += 1
+        try:
+            pieces, x = advance(plant, cmd, cmd.t0, cmd.t1, x, dist)
+        except SimulationError as exc:
+            status, message = "plant_failed", f"the plant's simulation failed at t = {cmd.t0:.2f} s: {exc}"
+            break
         results += pieces
-        commands.append(nxt)
-        if any(e.kind == "overturned" for r in pieces for e in r.events):  # the run ends with the machine
-            return ClosedLoopRun(concatenate(results, K * h), ctl, commands[:-1], np.array(walls), plant)
-    last = commands[-1]
-    t_end = max(problem.t_end, last.t0 + 1e-3)
-    hold = Command(last.t0, t_end, last.task, np.zeros(3), last.ik_rates)
-    pieces, _ = advance(plant, hold, hold.t0, t_end, x, dist, problem.simulation)
-    results += pieces
-    commands[-1] = hold
-    return ClosedLoopRun(concatenate(results, K * h), ctl, commands, np.array(walls), plant)
+        if any(e.kind == "overturned" for r in pieces for e in r.events):
+            status, message = "overturned", f"the machine overturned at t = {results[-1].ts[-1]:.2f} s"
+            break
+        commands.append(_executed(sensors.latency, ctl, commands, ready, k))
+    else:
+        last = commands[-1]
+        t_end = max(problem.t_end, last.t0 + 1e-3)
+        hold = Command(last.t0, t_end, last.task, np.zeros(3), last.ik_rates, lead=last.lead)
+        commands[-1] = hold
+        executed += 1
+        try:
+            pieces, _ = advance(plant, hold, hold.t0, t_end, x, dist)
+            results += pieces
+        except SimulationError as exc:
+            status, message = "plant_failed", f"the plant's simulation failed at t = {hold.t0:.2f} s: {exc}"
+    result = concatenate(results or [first], K * h)
+    walls = np.array(walls)
+    if status == "ok":
+        status, message = judge(result, ctl)
+    return ClosedLoopRun(result, ctl, commands[:max(executed, 1)], walls, plant, status, message,
+                         int(np.sum(walls > h)))
+
+
+def judge(result: SimulationResult, ctl: Controller) -> tuple:
+    """The outcome of a run that went to its end: (status, message)."""
+    if ctl.failure is not None:
+        return "controller_failed", ctl.failure
+    liftoffs = [e for e in result.events if e.kind == "liftoff"]
+    if getattr(ctl, "aborted", False):
+        if liftoffs:
+            lift = liftoffs[0]
+            return "unsafe", f"aborted by the limiter, but support {lift.support} lifted at {lift.t:.2f} s"
+        return "aborted", "stopped safely by the stability limiter"
+    if liftoffs:
+        return "unsafe", f"support {liftoffs[0].support} lifted off at t = {liftoffs[0].t:.2f} s"
+    i = int(np.argmin(result.us_dyn))
+    if result.us_dyn[i] < ctl.reference.u_min - 1e-9:
+        return "unsafe", (f"u_s^dyn = {result.us_dyn[i]:.4f} at t = {result.ts[i]:.2f} s is below the floor "
+                          f"u_min = {ctl.reference.u_min}")
+    return "ok", ""
 
 
 def summarize_run(result: SimulationResult, t_f: float) -> dict:
@@ -166,23 +291,27 @@ def summarize_run(result: SimulationResult, t_f: float) -> dict:
     return {k: s[k] for k in ("min_us_dyn", "t_min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")}
 
 
-def _row(name: str, result: SimulationResult, t_f: float, note: str = "") -> dict:
-    """A row of the comparison table: the motion metrics, and whether the machine overturned."""
-    status = "overturned" if any(e.kind == "overturned" for e in result.events) else "ok"
-    return {"planner": name, "status": status, **summarize_run(result, t_f), "note": note}
-
-
 def run_summary(run: ClosedLoopRun) -> dict:
-    """summary.json: exactly ``SUMMARY_KEYS``."""
-    theta = run.controller.theta
-    ms = run.update_s * 1e3
-    return {**summarize_run(run.result, run.result.t_motion), "update_ms_median": float(np.median(ms)),
-            "update_ms_max": float(np.max(ms)), "updates": int(ms.size),
-            "estimates": {"sling_length": float(theta[1]), "mass": float(theta[0])}}
+    """summary.json: the motion's metrics, the outcome, the update times and the final estimates."""
+    ctl = run.controller
+    theta = ctl.theta
+    ms = run.update_s * 1e3 if run.update_s.size else np.full(1, np.nan)
+    return {"status": run.status, "message": run.message,
+            **summarize_run(run.result, ctl.reference.K * ctl.period),
+            "update_ms_median": float(np.median(ms)), "update_ms_p99": float(np.percentile(ms, 99)),
+            "update_ms_max": float(np.max(ms)), "updates": int(run.update_s.size), "overruns": run.overruns,
+            "qp_failures": int(ctl.mpc.failures), "guarded": int(ctl.guarded),
+            "estimates": {"sling_length": float(theta[1]), "mass": float(theta[0]), "stiffness": float(theta[2]),
+                          "damping": float(theta[3]), "sensor_bias_deg": math.degrees(ctl.bias),
+                          "actuator_lag_s": float(ctl.lag.tau)}}
 
 
-def executed_columns(commands: list, rate: float = EXECUTED_RATE) -> dict:
-    """The commanded actuated motion sampled at ``rate`` [Hz] over every command (PLAN_COLUMNS)."""
+def _columns(ts, q, qd, qdd) -> dict:
+    return dict(zip(PLAN_COLUMNS, np.column_stack([ts, q, qd, qdd]).T))
+
+
+def commanded_columns(commands: list, rate: float = EXECUTED_RATE) -> dict:
+    """The servos' set-points sampled at ``rate`` [Hz] over every executed command (PLAN_COLUMNS)."""
     t1 = commands[-1].t1
     ts = np.arange(int(math.floor(t1 * rate + 1e-9)) + 1) / rate
     idx = np.minimum(np.searchsorted([c.t1 for c in commands], ts - 1e-12), len(commands) - 1)
@@ -190,82 +319,9 @@ def executed_columns(commands: list, rate: float = EXECUTED_RATE) -> dict:
     for i in np.unique(idx):
         sel = idx == i
         q[sel], qd[sel], qdd[sel] = commands[i].sample(ts[sel])
-    return dict(zip(PLAN_COLUMNS, np.column_stack([ts, q, qd, qdd]).T))
+    return _columns(ts, q, qd, qdd)
 
 
-def resimulate(problem, path, t_f: float) -> dict:
-    """Re-simulate an executed.csv on the problem's plant: the motion metrics of the summary."""
-    traj = SampledTrajectory.from_csv(path)
-    return summarize_run(simulate_on_plant(problem, traj, max(problem.t_end, traj.t_motion)), t_f)
-
-
-def _open_loop_rows(problem, run: ClosedLoopRun, robust_plan: bool = True) -> tuple:
-    """Quintic, the controller's nominal plan and a robust plan, each on the plant (label -> result, rows)."""
-    ctl = run.controller
-    t_end = problem.t_end
-    trajectories = {"quintic": problem.trajectory, "open_loop_plan": ctl.plan.trajectory()}
-    sling = problem.plan.robust_sling or ROBUST_SLING
-    mass = problem.plan.robust_mass
-    rows, runs = [], {}
-    for name, traj in trajectories.items():
-        r = simulate_on_plant(problem, traj, t_end, run.plant)
-        runs[name] = r
-        rows.append(_row(name, r, ctl.reference.K * ctl.period))
-    note = f"robust to sling {list(sling)}" + (f", mass {list(mass)}" if mass else "")
-    if not robust_plan:
-        rows.append({"planner": "robust_plan", "status": "skipped", "note": note})
-        return runs, rows
-    robust_settings = PlannerSettings(transcription=ctl.plan_settings.transcription, robust_sling=sling,
-                                      robust_mass=mass)
-    robust = planner_for(problem.model, robust_settings).plan(ctl.request, model=problem.model)
-    if robust.success:
-        r = simulate_on_plant(problem, robust.trajectory(), t_end, run.plant)
-        runs["robust_plan"] = r
-        rows.append(_row("robust_plan", r, ctl.reference.K * ctl.period, note))
-    else:
-        rows.append({"planner": "robust_plan", "status": "failed", "note": f"{note}: {robust.message}"})
-    return runs, rows
-
-
-def closed_loop_study(problem, out_dir, controller: Controller | None = None, seed: int = 0,
-                      robust_plan: bool = True) -> dict:
-    """Run the closed loop and its open-loop peers on the plant; write every output into ``out_dir``.
-
-    Files (written only after everything was computed): summary.json, executed.csv, table.csv, table.md,
-    estimates.csv and closed_loop.png.
-    """
-    from pathlib import Path
-
-    run = run_closed_loop(problem, controller, seed)
-    summary = run_summary(run)
-    runs, rows = _open_loop_rows(problem, run, robust_plan)
-    ceiling = run.controller.mpc.ceiling
-    warn = f"; the estimated ceiling {ceiling:.4f} is below u_min" if ceiling < run.controller.reference.u_min else ""
-    rows.append({**_row("closed_loop", run.result, run.result.t_motion,
-                        f"estimates: L = {summary['estimates']['sling_length']:.4f} m, "
-                        f"m5 = {summary['estimates']['mass']:.1f} kg{warn}"),
-                 **{k: summary[k] for k in ("update_ms_median", "update_ms_max")}})
-    runs["closed_loop"] = run.result
-    hist = run.controller.history
-    est = {"t": np.array([hh["t"] for hh in hist]), "mass": np.array([hh["theta"][0] for hh in hist]),
-           "sling_length": np.array([hh["theta"][1] for hh in hist]),
-           "stiffness": np.array([hh["theta"][2] for hh in hist]), "damping": np.array([hh["theta"][3] for hh in hist]),
-           "update_ms": run.update_s * 1e3}
-    out = Path(out_dir)
-    columns = ["planner", "status", "min_us_dyn", "t_min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time",
-               "update_ms_median", "update_ms_max", "note"]
-    table = report.markdown_table(rows, [
-        ("planner", "planner", ""), ("status", "status", ""), ("min_us_dyn", "min u_s^dyn", ".4f"),
-        ("t_min_us_dyn", "at t [s]", ".2f"), ("residual_swing_deg", "residual swing [deg]", ".4f"),
-        ("max_dy_A", "max dy_A [m]", ".4f"), ("liftoff_time", "lift-off [s]", ".2f"),
-        ("update_ms_median", "update median [ms]", ".1f"), ("update_ms_max", "update max [ms]", ".1f"),
-        ("note", "note", "")])
-    truth = run.plant.params
-    report.write_json(out / "summary.json", summary)
-    report.write_csv(out / "executed.csv", executed_columns(run.commands))
-    report.write_csv_rows(out / "table.csv", rows, columns)
-    report.write_atomic(out / "table.md", f"### {problem.name} (closed loop on the [plant])\n\n{table}")
-    report.write_csv(out / "estimates.csv", est)
-    plots.closed_loop(runs, est, {"mass": truth.m5, "sling_length": truth.L6x}, run.result.t_motion,
-                      out / "closed_loop.png", f"{problem.name}: on the true machine")
-    return summary
+def executed_columns(result: SimulationResult) -> dict:
+    """The plant's actual joint motion (PLAN_COLUMNS) at the simulator's samples."""
+    return _columns(result.ts, result.q[:, 1:4], result.qd[:, 1:4], result.qdd[:, 1:4])

@@ -102,15 +102,17 @@ def run_sample(problem_path: str, spec: tuple, values: dict) -> dict:
 
 def run_closed_loop_sample(problem_path: str, values: dict, seed: int) -> dict:
     """A sweep task: the closed loop (``closedloop.run_closed_loop``) on one drawn machine, with the
-    problem's disturbance and sensors; the controller knows only the nominal machine."""
+    problem's disturbance, sensors and [plant] actuators; the controller knows only the nominal machine and the
+    told initial swing (the drawn one is the plant's)."""
     problem = sweep._problem(str(problem_path))
     base = problem.closed_loop or ClosedLoopSpec()
-    plant = PlantSpec(values["mass"], values["sling_length"], values["stiffness"], values["damping"])
-    drawn = dataclasses.replace(problem, closed_loop=dataclasses.replace(base, plant=plant),
-                                initial_swing=values["swing"])
+    plant = dataclasses.replace(base.plant or PlantSpec(), mass=values["mass"], sling_length=values["sling_length"],
+                                stiffness=values["stiffness"], damping=values["damping"], swing=values["swing"])
+    drawn = dataclasses.replace(problem, closed_loop=dataclasses.replace(base, plant=plant))
     run = run_closed_loop(drawn, seed=seed)
     s = summarize_run(run.result, run.result.t_motion)
-    return {k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")}
+    return {"status": run.status, **{k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A",
+                                                        "liftoff_time")}}
 
 
 def _motion(traj) -> tuple:

@@ -1,21 +1,35 @@
 """The closed-loop sections of a problem file: the true machine, a disturbance and the sensors.
 
 ``[plant]`` is the machine the lift really happens on; the controller is told only
-``[payload]`` and ``[supports]``. Every key of these sections is optional (what is
-absent is nominal), checked on loading like the rest of the file::
+the nominal sections (``[payload]``, ``[supports]``, ``[initial]``, ``[sensors]``'
+noise levels — never the bias). Every key of these sections is optional (what is
+absent is nominal or ideal), checked on loading like the rest of the file::
 
     [plant]          # the true machine
-    mass = 2300.0            # kg
-    sling_length = 1.7       # m
-    stiffness = 5.5e6        # N/m
-    damping = 30.0e3         # Ns/m
-    [disturbance]    # a gust or a bump: the sling's angular rate jumps at `time`
-    time = 4.0               # s
-    swing_rate_deg_s = -6.0  # deg/s added to the rate of theta5
-    [sensors]
-    rate_hz = 20.0           # control and measurement rate (default 20)
-    swing_noise_deg = 0.1    # white noise on the measured sling angle (default 0)
-    delay_s = 0.05           # measurement delay (default 0)
+    mass = 2300.0                    # kg
+    sling_length = 1.7               # m
+    stiffness = 5.5e6                # N/m
+    damping = 30.0e3                 # Ns/m
+    swing_deg = -8.0                 # the true initial swing [deg] (default: [initial] swing_deg)
+    actuator_time_constant_s = 0.15  # each joint a first-order position servo [s] (0: ideal)
+    joint_speed_limit = [0.6, 0.8, 1.0]  # |q_d| of theta2..4 clipped there [rad/s] (none)
+    sling_stiffness = 2.0e6          # an elastic sling [N/m] (rigid)
+    [disturbance]    # a gust: the sling's rate jumps at `time`, and/or a force on the payload from `time`
+    time = 4.0                       # s
+    swing_rate_deg_s = -6.0          # deg/s added to the rate of theta5
+    force_N = 300.0                  # horizontal force on the payload [N] (+x: away from the machine) ...
+    duration_s = 1.5                 # ... over this interval [s]
+    [sensors]        # one rate for every sensor
+    rate_hz = 20.0                   # control and measurement rate (default 20)
+    delay_s = 0.05                   # measurement delay (default 0)
+    swing_noise_deg = 0.2            # sling-angle sensor at the boom tip: white noise (default 0) ...
+    swing_bias_deg = 0.3             # ... and a constant bias, unknown to the controller (default 0)
+    pitch_noise_deg = 0.02           # base IMU: pitch angle noise (default 0) ...
+    pitch_rate_noise_deg_s = 0.1     # ... and pitch rate noise (default 0)
+    joint_noise_deg = 0.05           # boom, stick and bucket encoders (default 0)
+    seed = 0                         # noise seed (default 0; the CLI's --seed overrides it)
+    latency = "fixed"                # "fixed": a command applies one period after its update; "measured":
+                                     # at the first period boundary after its measured compute time
 """
 
 from __future__ import annotations
@@ -26,6 +40,17 @@ from dataclasses import dataclass
 from .errors import ProblemError
 
 _NUM = (int, float)
+LATENCIES = ("fixed", "measured")
+
+
+def _speeds(v) -> bool:
+    return len(v) == 3 and all(isinstance(x, _NUM) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+                               for x in v)
+
+
+def _noise(limit: float):
+    return lambda v: 0 <= v <= limit
+
 
 #: section -> key -> (types, check, description), as ``problem._SCHEMA``
 SCHEMA: dict[str, dict[str, tuple]] = {
@@ -34,49 +59,86 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "sling_length": (_NUM, lambda v: v > 0, "true sling length [m], > 0"),
         "stiffness": (_NUM, lambda v: v > 0, "true support stiffness [N/m], > 0"),
         "damping": (_NUM, lambda v: v >= 0, "true support damping [Ns/m], >= 0"),
+        "swing_deg": (_NUM, lambda v: -60 <= v <= 60, "true initial swing [deg], in [-60, 60]"),
+        "actuator_time_constant_s": (_NUM, lambda v: 0 <= v <= 2.0,
+                                     "time constant of the joints' position servos [s], in [0, 2] (0: ideal)"),
+        "joint_speed_limit": (list, _speeds, "speed limits of theta2..4 [rad/s]: three finite numbers > 0"),
+        "sling_stiffness": (_NUM, lambda v: 1e4 <= v <= 1e10, "axial stiffness of the sling [N/m], in [1e4, 1e10]"),
     },
     "disturbance": {
-        "time": (_NUM, lambda v: v >= 0 and math.isfinite(v), "time of the jump of the sling's rate [s], >= 0"),
+        "time": (_NUM, lambda v: v >= 0 and math.isfinite(v), "time of the gust [s], >= 0"),
         "swing_rate_deg_s": (_NUM, math.isfinite, "rate added to theta5 at that time [deg/s]"),
+        "force_N": (_NUM, lambda v: math.isfinite(v) and abs(v) <= 1e6,
+                    "horizontal force on the payload [N], |force| <= 1e6"),
+        "duration_s": (_NUM, lambda v: 0 < v <= 1e3, "duration of the force [s], in (0, 1000]"),
     },
     "sensors": {
         "rate_hz": (_NUM, lambda v: 1.0 <= v <= 1000.0, "control and measurement rate [Hz], in [1, 1000]"),
-        "swing_noise_deg": (_NUM, lambda v: 0 <= v <= 10, "sling-angle noise std [deg], in [0, 10]"),
         "delay_s": (_NUM, lambda v: v >= 0 and math.isfinite(v), "measurement delay [s], >= 0"),
+        "swing_noise_deg": (_NUM, _noise(10), "sling-angle noise std [deg], in [0, 10]"),
+        "swing_bias_deg": (_NUM, lambda v: -10 <= v <= 10, "sling-angle sensor bias [deg], in [-10, 10]"),
+        "pitch_noise_deg": (_NUM, _noise(5), "base pitch noise std [deg], in [0, 5]"),
+        "pitch_rate_noise_deg_s": (_NUM, _noise(20), "base pitch-rate noise std [deg/s], in [0, 20]"),
+        "joint_noise_deg": (_NUM, _noise(5), "boom/stick/bucket encoder noise std [deg], in [0, 5]"),
+        "seed": (int, lambda v: 0 <= v < 2**32, "noise seed, a whole number in [0, 2^32)"),
+        "latency": (str, lambda v: v in LATENCIES, f"one of {list(LATENCIES)}"),
     },
 }
 
 
 @dataclass(frozen=True)
 class PlantSpec:
-    """The true machine's scenario values; None keeps the nominal one."""
+    """The true machine: its scenario values (None keeps the nominal one) and what the model lacks."""
 
     mass: float | None = None          #: payload mass m5 [kg]
     sling_length: float | None = None  #: sling length L6x [m]
     stiffness: float | None = None     #: support stiffness k [N/m]
     damping: float | None = None       #: support damping b [Ns/m]
+    swing: float | None = None         #: the true initial swing [rad] (None: the problem's [initial] one)
+    actuator_time_constant: float = 0.0   #: time constant of the joints' position servos [s] (0: ideal)
+    joint_speed_limit: tuple | None = None  #: |q_d| limits of theta2..4 [rad/s] (None: none)
+    sling_stiffness: float | None = None  #: axial sling stiffness [N/m] (None: rigid)
 
     def overrides(self) -> dict:
         """The ``ExcavatorParams`` fields it changes."""
         names = {"mass": "m5", "sling_length": "L6x", "stiffness": "k", "damping": "b"}
-        return {names[k]: float(v) for k, v in vars(self).items() if v is not None}
+        return {names[k]: float(getattr(self, k)) for k in names if getattr(self, k) is not None}
+
+    @property
+    def ideal_actuators(self) -> bool:
+        """The joints follow their set-points exactly."""
+        return self.actuator_time_constant == 0.0 and self.joint_speed_limit is None
 
 
 @dataclass(frozen=True)
 class Disturbance:
-    """At ``time`` [s] the sling's angular rate jumps by ``swing_rate`` [rad/s]."""
+    """At ``time`` [s] the sling's angular rate jumps by ``swing_rate`` [rad/s]; a horizontal ``force`` [N] acts
+    on the payload over [time, time + duration]."""
 
-    time: float        #: [s]
-    swing_rate: float  #: [rad/s]
+    time: float              #: [s]
+    swing_rate: float = 0.0  #: [rad/s]
+    force: float = 0.0       #: [N], +x: away from the machine
+    duration: float = 0.0    #: [s]
+
+    @property
+    def t_end(self) -> float:
+        """When it is over [s]."""
+        return self.time + self.duration
 
 
 @dataclass(frozen=True)
 class Sensors:
-    """What the loop measures and how."""
+    """What the loop measures and how (noise standard deviations; angles in rad)."""
 
-    rate_hz: float = 20.0     #: control and measurement rate [Hz]
-    swing_noise: float = 0.0  #: std of the white noise on the measured sling angle [rad]
-    delay: float = 0.0        #: measurement delay [s]
+    rate_hz: float = 20.0       #: control and measurement rate [Hz]
+    swing_noise: float = 0.0    #: sling-angle sensor white noise [rad]
+    delay: float = 0.0          #: measurement delay [s]
+    swing_bias: float = 0.0     #: sling-angle sensor bias [rad] (the controller is not told)
+    pitch_noise: float = 0.0    #: base IMU pitch noise [rad]
+    pitch_rate_noise: float = 0.0  #: base IMU pitch-rate noise [rad/s]
+    joint_noise: float = 0.0    #: joint encoder noise [rad]
+    seed: int = 0               #: noise seed
+    latency: str = "fixed"      #: "fixed" or "measured" (``LATENCIES``)
 
     @property
     def period(self) -> float:
@@ -93,6 +155,39 @@ class ClosedLoopSpec:
     sensors: Sensors = Sensors()               #: the sensors (defaults without a [sensors] section)
 
 
+def _sensors(sens: dict) -> Sensors:
+    rad = {k: math.radians(sens.get(f"{k}_deg", 0.0)) for k in ("swing_noise", "swing_bias", "pitch_noise",
+                                                                  "joint_noise")}
+    return Sensors(float(sens.get("rate_hz", 20.0)), rad["swing_noise"], float(sens.get("delay_s", 0.0)),
+                   rad["swing_bias"], rad["pitch_noise"], math.radians(sens.get("pitch_rate_noise_deg_s", 0.0)),
+                   rad["joint_noise"], int(sens.get("seed", 0)), str(sens.get("latency", "fixed")))
+
+
+def _disturbance(dist: dict, t_end: float, where: str) -> Disturbance:
+    if "time" not in dist or not ({"swing_rate_deg_s", "force_N"} & set(dist)):
+        raise ProblemError(f"{where}[disturbance] needs time and swing_rate_deg_s and/or force_N (with duration_s)")
+    if ("force_N" in dist) != ("duration_s" in dist):
+        raise ProblemError(f"{where}[disturbance] force_N and duration_s go together: give both or neither")
+    if not dist["time"] < t_end:
+        raise ProblemError(f"{where}[disturbance] time = {dist['time']} is out of range: expected a time "
+                           f"before the end of the run ({t_end} s)")
+    return Disturbance(float(dist["time"]), math.radians(dist.get("swing_rate_deg_s", 0.0)),
+                       float(dist.get("force_N", 0.0)), float(dist.get("duration_s", 0.0)))
+
+
+def _plant(plant: dict) -> PlantSpec:
+    names = {"mass": "mass", "sling_length": "sling_length", "stiffness": "stiffness", "damping": "damping",
+             "sling_stiffness": "sling_stiffness"}
+    values = {field: float(plant[key]) for key, field in names.items() if key in plant}
+    if "swing_deg" in plant:
+        values["swing"] = math.radians(plant["swing_deg"])
+    if "actuator_time_constant_s" in plant:
+        values["actuator_time_constant"] = float(plant["actuator_time_constant_s"])
+    if "joint_speed_limit" in plant:
+        values["joint_speed_limit"] = tuple(float(v) for v in plant["joint_speed_limit"])
+    return PlantSpec(**values)
+
+
 def closed_loop_spec(sections: dict, t_f: float, t_end: float, where: str = "") -> ClosedLoopSpec | None:
     """The closed-loop spec from the validated sections present in the file (None if it has none of them).
 
@@ -103,8 +198,7 @@ def closed_loop_spec(sections: dict, t_f: float, t_end: float, where: str = "") 
     if not any(k in sections for k in SCHEMA):
         return None
     plant, dist, sens = (sections.get(k, {}) for k in ("plant", "disturbance", "sensors"))
-    sensors = Sensors(float(sens.get("rate_hz", 20.0)), math.radians(sens.get("swing_noise_deg", 0.0)),
-                      float(sens.get("delay_s", 0.0)))
+    sensors = _sensors(sens)
     if sensors.delay >= t_f:
         raise ProblemError(f"{where}[sensors] delay_s = {sensors.delay} is out of range: expected a delay shorter "
                            f"than the motion ({t_f} s)")
@@ -112,14 +206,6 @@ def closed_loop_spec(sections: dict, t_f: float, t_end: float, where: str = "") 
     if abs(periods - round(periods)) > 1e-6 * max(periods, 1.0) or round(periods) < 3:
         raise ProblemError(f"{where}[sensors] rate_hz = {sensors.rate_hz}: the motion ({t_f} s) must last a whole "
                            f"number (>= 3) of control periods")
-    disturbance = None
-    if dist:
-        missing = [k for k in ("time", "swing_rate_deg_s") if k not in dist]
-        if missing:
-            raise ProblemError(f"{where}[disturbance] lacks {missing}; required: time, swing_rate_deg_s")
-        if not dist["time"] < t_end:
-            raise ProblemError(f"{where}[disturbance] time = {dist['time']} is out of range: expected a time "
-                               f"before the end of the run ({t_end} s)")
-        disturbance = Disturbance(float(dist["time"]), math.radians(dist["swing_rate_deg_s"]))
-    spec_plant = PlantSpec(**{k: float(v) for k, v in plant.items()}) if "plant" in sections else None
+    disturbance = _disturbance(dist, t_end, where) if dist else None
+    spec_plant = _plant(plant) if "plant" in sections else None
     return ClosedLoopSpec(spec_plant, disturbance, sensors)

@@ -150,7 +150,7 @@ def _closed_loop_row(problem) -> tuple:
 
     run = run_closed_loop(problem)
     s = metrics.summarize(run.result)
-    row = {"planner": "closed_loop", "status": "overturned" if s.overturned else "ok",
+    row = {"planner": "closed_loop", "status": run.status,
            "planning_wall_s": run_summary(run)["update_ms_median"] / 1e3, **{k: s[k] for k in COMPARE_KEYS},
            **{f"peak_{k}": v for k, v in s.peak_torques.items()},
            **{f"peak_{k}": v for k, v in s.peak_joint_speeds.items()},

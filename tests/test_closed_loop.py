@@ -10,7 +10,8 @@ import pytest
 
 from swingfree import load_problem
 from swingfree.cli import main
-from swingfree.closedloop import SUMMARY_KEYS, resimulate, run_closed_loop, simulate_on_plant, summarize_run
+from swingfree.closedloop import SUMMARY_KEYS, run_closed_loop, simulate_on_plant, summarize_run
+from swingfree.loopstudy import resimulate
 from swingfree.errors import ProblemError
 
 #: a shorter Fig. 5b-like lift (8 s, 6 deg of initial swing) so that a closed loop takes a few seconds
@@ -44,8 +45,12 @@ time = 3.0
 swing_rate_deg_s = -6.0
 [sensors]
 rate_hz = 20.0
-swing_noise_deg = 0.1
 delay_s = 0.05
+swing_noise_deg = 0.2
+swing_bias_deg = 0.3
+pitch_noise_deg = 0.02
+pitch_rate_noise_deg_s = 0.1
+joint_noise_deg = 0.05
 """
 
 
@@ -67,6 +72,7 @@ def test_on_the_nominal_machine_the_closed_loop_is_the_open_loop_plan(tmp_path):
     assert got["liftoff_time"] == 0.0
     # the estimator stays where the truth is
     assert np.allclose(run.controller.theta[:2], problem.model.scenario_values[:2], rtol=1e-3)
+    assert run.status == "ok" and run.controller.lag.tau < 1e-3  # the ideal arm is identified as one
     # the commanded joints are C2 across periods: each period starts where the last one ends
     for a, b in zip(run.commands[:-1], run.commands[1:]):
         for end, start in zip(a.sample([a.t1]), b.sample([b.t0])):
@@ -137,9 +143,22 @@ def test_executed_motion_re_simulates_to_the_summary(mismatch):
     ("[sensors]\ndelay_s = 9.0\n", r"\[sensors\] delay_s = 9.0 is out of range: expected a delay shorter than"),
     ("[sensors]\nswing_noise_deg = -0.1\n", r"\[sensors\] swing_noise_deg = -0.1 is out of range"),
     ("[sensors]\nrate_hz = 7.3\n", r"\[sensors\] rate_hz = 7.3: the motion \(8.0 s\) must last a whole number"),
-    ("[plant]\ncolour = 1.0\n", r"unknown key \[plant\] 'colour'; allowed: \['damping', 'mass'"),
+    ("[plant]\ncolour = 1.0\n", r"unknown key \[plant\] 'colour'; allowed: \['actuator_time_constant_s', 'damping'"),
     ("[plant]\nmass = -5.0\n", r"\[plant\] mass = -5.0 is out of range: expected true payload mass"),
-    ("[disturbance]\ntime = 3.0\n", r"\[disturbance\] lacks \['swing_rate_deg_s'\]"),
+    ("[disturbance]\ntime = 3.0\n", r"\[disturbance\] needs time and swing_rate_deg_s and/or force_N"),
+    ("[disturbance]\ntime = 3.0\nforce_N = 300.0\n", r"force_N and duration_s go together"),
+    ("[disturbance]\ntime = 3.0\nforce_N = 300.0\nduration_s = -1.0\n", r"duration_s = -1.0 is out of range"),
+    ("[sensors]\nlatency = \"late\"\n", r"\[sensors\] latency = 'late' is out of range: expected one of \['fixed'"),
+    ("[sensors]\nseed = 1.5\n", r"\[sensors\] seed = 1.5: wrong type"),
+    ("[sensors]\nswing_bias_deg = 20.0\n", r"\[sensors\] swing_bias_deg = 20.0 is out of range"),
+    ("[sensors]\npitch_noise_deg = -1.0\n", r"\[sensors\] pitch_noise_deg = -1.0 is out of range"),
+    ("[sensors]\npitch_rate_noise_deg_s = 30.0\n", r"pitch_rate_noise_deg_s = 30.0 is out of range"),
+    ("[sensors]\njoint_noise_deg = 9.0\n", r"\[sensors\] joint_noise_deg = 9.0 is out of range"),
+    ("[plant]\nactuator_time_constant_s = -0.1\n", r"actuator_time_constant_s = -0.1 is out of range"),
+    ("[plant]\njoint_speed_limit = [0.6, 0.8]\n", r"joint_speed_limit = \[0.6, 0.8\] is out of range: expected"),
+    ("[plant]\njoint_speed_limit = 0.6\n", r"joint_speed_limit = 0.6: wrong type"),
+    ("[plant]\nsling_stiffness = 0.0\n", r"sling_stiffness = 0.0 is out of range"),
+    ("[plant]\nswing_deg = 90.0\n", r"\[plant\] swing_deg = 90.0 is out of range"),
     ("[disturbance]\ntime = 30.0\nswing_rate_deg_s = 1.0\n", r"\[disturbance\] time = 30.0 is out of range"),
 ])
 def test_bad_closed_loop_sections_name_the_field(tmp_path, capsys, edit, message):
@@ -159,7 +178,7 @@ def test_shipped_closed_loop_problems_have_a_plant():
     for name in ("closed_loop_fig5b", "closed_loop_heavy"):
         spec = load_problem(ROOT / "problems" / f"{name}.toml").closed_loop
         assert spec.plant is not None and spec.disturbance is not None
-        assert spec.sensors.delay == 0.05 and spec.sensors.swing_noise == pytest.approx(math.radians(0.1))
+        assert spec.sensors.delay == 0.05 and spec.sensors.swing_noise > 0
 
 
 def test_compare_gains_the_closed_loop_row_on_a_plant(tmp_path):

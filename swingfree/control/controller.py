@@ -1,27 +1,34 @@
 """A controller a machine's loop calls: it keeps the lift swing-free and tip-safe when the machine is not the model.
 
-Design (measured in ``scripts/bench_control.py`` and ``swingfree closed-loop``):
+Design (measured in ``scripts/bench_control.py``, ``scripts/closed_loop_realism.py`` and ``swingfree closed-loop``):
 
 1. **The plan.** At construction the planner makes the nominal plan on a grid whose
    intervals are whole numbers of control periods (``aligned_intervals``); it is the
    reference (``mpc.Reference``). On the nominal machine the controller only replays it.
-2. **Estimation** (``estimate.ParameterEstimator``): each period an extended Kalman
-   filter on the passive state and the relative errors of the payload mass, sling
-   length, tyre stiffness and damping takes the measurement (base IMU theta1, s;
-   sling-angle sensor theta5; their rates). Measurements may be late by a delay:
-   the filter runs at the measurement's time and its state is carried forward to
-   the present through the commands already executed (``forecast``).
-3. **Tracking MPC** (``mpc.TrackingMPC``): one condensed QP per period (qpOASES via
+2. **Measurements** (``Measurement``) are what a machine's sensors give: the base's
+   pitch and pitch rate (IMU), the sling angle at the boom tip (with an unknown bias)
+   and the three joint encoders, all at one rate and possibly late by a delay. The heave,
+   its rate and the swing rate are not measured. A measurement that is not finite stops
+   the controller: it brakes the arm to rest and holds (``failure``).
+3. **Estimation** (``estimate.ParameterEstimator``): each period an extended Kalman
+   filter on the passive state, the relative errors of the payload mass, sling length,
+   tyre stiffness and damping, and the sensor's bias takes the measurement. It runs at
+   the measurement's time; its state is carried forward to the present through the
+   commands already executed (``forecast``).
+4. **The arm's lag** (``actuators``): the joints are servos that lag their set-points;
+   the controller identifies the lag online from the encoders and sends set-points led
+   by it, so the joints follow the desired motion its model assumes.
+5. **Tracking MPC** (``mpc.TrackingMPC``): one condensed QP per period (qpOASES via
    ``casadi.conic``) on the deviation from the plan, linearised about the rollout of
    the estimated machine, minimises the swing left after t_f, keeps u_s >= u_min and
    both supports loaded, and ends the task motion exactly at the plan's end. Its
    jerk corrections are piecewise constant on blocks of periods.
-4. **The command** of a period is the task jerk (plan + correction) on a task state
-   that continues the last one, so the commanded joints are C2 across periods
+6. **The command** of a period is the task jerk (plan + correction) on a task state
+   that continues the last one, so the desired joints are C2 across periods
    (piecewise-cubic task states through the exact IK). It takes effect one period
    after the update that made it, as in a real loop: the update at t_k decides the
    period [t_{k+1}, t_{k+2}].
-5. **Last guard** (``_guard``): before a command leaves, the jerk is clipped to its
+7. **Last guard** (``_guard``): before a command leaves, the jerk is clipped to its
    limits and, if the period would break a joint-speed, task-rate, task-acceleration
    or pose bound, the correction is halved (then dropped, then the safest candidate
    is taken); every such change is counted in ``Controller.guarded``.
@@ -33,13 +40,6 @@ Why not re-plan by the full NLP in the loop: a warm re-plan takes 0.4-0.5 s on t
 machine, beyond the 200 ms worst case of one update; the MPC's re-linearisation
 about the estimated machine is one real-time SQP iteration of the same problem per
 period instead.
-
-Measured (2-core machine, 20 Hz; ``scripts/closed_loop_sweep.py``,
-``scripts/bench_control.py``): on the 12 corners of payload and sling +-15 %,
-stiffness +-30 %, damping -50 %, gusts +-8 deg/s, 0.1 deg noise and 50 ms delay
-whose end pose can hold the floor, 0.0001-0.018 deg of residual swing (the
-open-loop plan 1.4-9.9 deg), min u_s >= u_min + 0.038, no lift-off; updates
-9.5-12.7 ms median, 56-69 ms worst in the bench.
 """
 
 from __future__ import annotations
@@ -48,7 +48,6 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 
-import casadi as ca
 import numpy as np
 
 from .. import kinematics as kin
@@ -58,9 +57,14 @@ from ..plan.ocp import planner_for
 from ..plan.request import PlanRequest
 from ..plan.settings import PlannerSettings
 from ..plan.transcription import state_bounds
+from .actuators import LagIdentifier, LagSettings
+from .command import Command
 from .estimate import EstimatorSettings, ParameterEstimator
 from .mpc import MPCSettings, Reference, TrackingMPC
-from .stepmodel import StepModel
+from .stepmodel import StepModel, rest_state
+
+#: periods over which a failed controller brakes the arm to rest
+BRAKE_PERIODS = 6
 
 
 @dataclass(frozen=True)
@@ -71,12 +75,13 @@ class ControllerSettings:
     estimate: bool = True                #: estimate payload, sling and tyres online (False: trust the model)
     mpc: MPCSettings = field(default_factory=MPCSettings)              #: the tracking MPC
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)  #: the estimator's prior and noise
+    lag: LagSettings = field(default_factory=LagSettings)              #: the joints' servo lag and its lead
     compiled: bool | None = None         #: compile the period model to C (None: if a compiler exists)
 
     def __post_init__(self):
         if not (isinstance(self.period, (int, float)) and math.isfinite(self.period) and 1e-3 <= self.period <= 1.0):
             raise SwingfreeError(f"ControllerSettings.period = {self.period!r}: expected a period in [0.001, 1] s")
-        for name, kind in (("mpc", MPCSettings), ("estimator", EstimatorSettings)):
+        for name, kind in (("mpc", MPCSettings), ("estimator", EstimatorSettings), ("lag", LagSettings)):
             if not isinstance(getattr(self, name), kind):
                 raise SwingfreeError(f"ControllerSettings.{name}: expected a {kind.__name__}")
 
@@ -86,58 +91,27 @@ class Measurement:
     """What the machine's sensors report, sampled at time ``t`` [s]."""
 
     t: float            #: sample time [s] (it may lag the update's time by the sensors' delay)
-    xp: np.ndarray      #: theta1 [rad], theta5 [rad], s [m] and their rates, (6,)
-    qa: np.ndarray | None = None  #: actuated joints theta2..4 [rad]: recorded (their tracking error in ``history``);
-    #: the model's actuated joints follow the set-points exactly, so the controller plans from its own commands
-
-
-@dataclass(frozen=True)
-class Command:
-    """The set-points of one period: constant task jerk from a task state; joints through the IK."""
-
-    t0: float             #: start of the period [s]
-    t1: float             #: end [s]
-    task: np.ndarray      #: task state (p, p_d, p_dd) at t0 (9,)
-    jerk: np.ndarray      #: task jerk (3,) [m/s^3, m/s^3, rad/s^3]
-    ik_rates: object = field(repr=False)  #: the model's IK (pose, rate, acc) -> joints
-    guarded: bool = False  #: the last guard changed it
-
-    def task_at(self, ts) -> tuple:
-        """Task pose, rate and acceleration, each (N, 3), at times ``ts`` within the period."""
-        s = (np.atleast_1d(np.asarray(ts, float)) - self.t0)[:, None]
-        x, u = self.task, self.jerk
-        return (x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6, x[3:6] + x[6:9] * s + u * s**2 / 2,
-                x[6:9] + u * s)
-
-    def sample(self, ts) -> tuple:
-        """Joint set-points (q, q_d, q_dd), each (N, 3) [rad, rad/s, rad/s^2], at times ``ts``."""
-        p, v, a = self.task_at(ts)
-        return tuple(np.asarray(o, float).T for o in self.ik_rates(p.T, v.T, a.T))
-
-    # a trajectory the simulator accepts (one period)
-    @property
-    def t_motion(self) -> float:
-        return self.t1
+    pitch: float        #: the base's pitch theta1 [rad] (IMU)
+    pitch_rate: float   #: its rate [rad/s] (IMU)
+    swing: float        #: the sling angle theta5 [rad] as the sensor at the boom tip reads it (bias included)
+    joints: np.ndarray  #: theta2..4 [rad] (encoders), (3,)
 
     @property
-    def breakpoints(self) -> tuple:
-        return (self.t0, self.t1)
+    def values(self) -> np.ndarray:
+        """pitch, pitch rate, swing (3,): what the estimator takes."""
+        return np.array([self.pitch, self.pitch_rate, self.swing], dtype=float)
 
-    def evaluate(self, ts) -> tuple:
-        return self.sample(ts)
-
-    def symbolic(self, t):
-        """The period's joints as CasADi expressions of ``t`` (the simulator compiles them)."""
-        s = t - self.t0
-        x, u = ca.DM(self.task), ca.DM(self.jerk)
-        p = x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6
-        v = x[3:6] + x[6:9] * s + u * s**2 / 2
-        return tuple(self.ik_rates(p, v, x[6:9] + u * s))
-
-    @property
-    def end_task(self) -> np.ndarray:
-        """Task state at t1 (9,): where the next period starts."""
-        return np.hstack([c[0] for c in self.task_at([self.t1])])
+    def problem(self) -> str | None:
+        """None if every channel is a finite number, else what is wrong (one line)."""
+        try:
+            values = np.r_[self.t, self.values, np.asarray(self.joints, dtype=float).ravel()]
+        except (TypeError, ValueError):
+            return f"measurement at t = {self.t}: a channel is not a number"
+        if values.size != 7:
+            return f"measurement at t = {self.t}: expected 3 joints, got {values.size - 4}"
+        names = ("t", "pitch", "pitch_rate", "swing", "theta2", "theta3", "theta4")
+        bad = [n for n, v in zip(names, values) if not math.isfinite(v)]
+        return f"measurement at t = {self.t}: not finite: {', '.join(bad)}" if bad else None
 
 
 def aligned_intervals(t_f: float, period: float, target: int) -> int:
@@ -176,7 +150,7 @@ class Controller:
     model : Excavator
         The nominal machine: what the controller is told (payload, sling, tyres).
     request : PlanRequest
-        The lift.
+        The lift (its initial swing is the told one: the estimator's prior).
     settings : ControllerSettings
     planner_settings : PlannerSettings
         For the nominal plan; its grid is replaced by one aligned with the period.
@@ -205,10 +179,13 @@ class Controller:
         self.mpc = TrackingMPC(self.step_model, ref, model, s.mpc)
         self.theta_nominal = model.scenario_values.copy()
         self.estimator: ParameterEstimator | None = None
+        self.lag = LagIdentifier(s.lag)
         self.du = np.zeros((ref.K, 3))
-        self.commands = [Command(0.0, h, ref.zs[0, :9].copy(), ref.us[0].copy(), model.ik_rates)]
-        self.history = []    #: one dict per update: t, theta, sigma, status, slack, swing estimate
+        self.commands = [Command(0.0, h, ref.zs[0, :9].copy(), ref.us[0].copy(), model.ik_rates,
+                                 lead=self.lag.tau)]
+        self.history = []    #: one dict per update: t, theta, sigma, bias, lag, status, slack, swing estimate
         self.guarded = 0     #: commands changed by the last guard
+        self.failure: str | None = None  #: why the controller stopped (None: it runs)
         self._t_filter = None
 
     # ------------------------------------------------------------------ the loop
@@ -226,6 +203,11 @@ class Controller:
         """The current estimate of (m5 [kg], L6x [m], k [N/m], b [Ns/m])."""
         return self.estimator.theta if (self.estimator is not None and self.settings.estimate) else self.theta_nominal
 
+    @property
+    def bias(self) -> float:
+        """The estimated bias of the sling-angle sensor [rad]."""
+        return self.estimator.bias if self.estimator is not None else 0.0
+
     def update(self, measurement: Measurement) -> Command:
         """One control update at t_k = k h (k: the number of updates so far); returns the command of period k + 1."""
         t_start = time.perf_counter()
@@ -234,19 +216,21 @@ class Controller:
         if not measurement.t <= t_k + 1e-9:
             raise SwingfreeError(f"measurement from t = {measurement.t} s at the update of t = {t_k} s: "
                                  "a measurement cannot come from the future")
-        xp_k = self._estimate(measurement, t_k)
-        tracking = float("nan")
-        if measurement.qa is not None:
-            tracking = float(np.max(np.abs(np.asarray(measurement.qa, float)
-                                           - self._commanded_joints(measurement.t))))
-        z_k = np.r_[self.commands[k].task, xp_k]
-        info = {"status": "hold", "slack": 0.0}
-        if k < ref.K:
-            self.du, info = self.mpc.solve(k, z_k, self.du, self.theta)
+        if self.failure is None:
+            self.failure = measurement.problem()
+        info, xp_k, tracking = {"status": "failed" if self.failure else "hold", "slack": 0.0}, None, float("nan")
+        if self.failure is None:
+            tracking = float(np.max(np.abs(np.asarray(measurement.joints, float)
+                                           - self._desired_joints(measurement.t))))
+            self.lag.observe(measurement.t, measurement.joints, self._setpoint_integral)
+            xp_k = self._estimate(measurement, t_k)
+            if k < ref.K:
+                self.du, info = self.mpc.solve(k, np.r_[self.commands[k].task, xp_k], self.du, self.theta)
         command = self._next_command(k + 1)
         self.commands.append(command)
         sig = self.estimator.sigma if self.estimator is not None else np.zeros(4)
-        self.history.append({"t": t_k, "theta": self.theta.copy(), "sigma": sig, "status": info["status"],
+        self.history.append({"t": t_k, "theta": self.theta.copy(), "sigma": sig, "bias": self.bias,
+                             "lag": self.lag.tau, "status": info["status"],
                              "slack": info.get("slack", 0.0), "predicted_swing": info.get("predicted_swing"),
                              "xp": xp_k, "joint_error": tracking, "times": info.get("times"),
                              "iterations": info.get("iterations"), "relinearised": info.get("relinearised", False),
@@ -255,53 +239,79 @@ class Controller:
         return command
 
     # ------------------------------------------------------------------ internals
+    def _command_at(self, t: float) -> Command:
+        return self.commands[min(int(math.floor(t / self.period + 1e-9)), len(self.commands) - 1)]
+
     def _pieces(self, t_a: float, t_b: float) -> list:
         """The executed commands between t_a and t_b as (task state, jerk, duration) pieces."""
-        h, out, t = self.period, [], t_a
+        out, t = [], t_a
         while t < t_b - 1e-12:
-            j = min(int(math.floor(t / h + 1e-9)), len(self.commands) - 1)
-            c = self.commands[j]
-            t_next = min(c.t1, t_b) if j < len(self.commands) - 1 else t_b
+            c = self._command_at(t)
+            t_next = min(c.t1, t_b) if c is not self.commands[-1] else t_b
             p, v, a = c.task_at([t])
             out.append((np.r_[p[0], v[0], a[0]], c.jerk, t_next - t))
             t = t_next
         return out
 
-    def _commanded_joints(self, t: float) -> np.ndarray:
-        j = min(int(math.floor(t / self.period + 1e-9)), len(self.commands) - 1)
-        return self.commands[j].sample([t])[0][0]
+    def _desired_joints(self, t: float) -> np.ndarray:
+        return self._command_at(t).desired([t])[0][0]
+
+    def _setpoint_integral(self, t_a: float, t_b: float) -> np.ndarray:
+        """Integral of the set-points sent over [t_a, t_b] (3,) [rad s]."""
+        total, t = np.zeros(3), t_a
+        while t < t_b - 1e-12:
+            c = self._command_at(t)
+            t_next = min(c.t1, t_b) if c is not self.commands[-1] else t_b
+            total += c.setpoint_integral(t, t_next)
+            t = t_next
+        return total
+
+    def _start_estimator(self, m: Measurement) -> None:
+        """The filter's prior from the first measurement and the told machine and lift."""
+        s = self.settings
+        est = s.estimator
+        if not s.estimate:  # the parameters are trusted: no room for them to move
+            est = replace(est, sigma_mass=1e-9, sigma_sling=1e-9, sigma_stiffness=1e-9, sigma_damping=1e-9,
+                          drift=1e-12)
+        heave = rest_state(self.model, m.joints, self.theta_nominal)[2]
+        xp0 = np.array([m.pitch, m.swing, heave, m.pitch_rate, self.request.initial_swing_rate, 0.0])
+        self.estimator = ParameterEstimator(self.step_model, self.theta_nominal, xp0, est)
+        self._t_filter = m.t
 
     def _estimate(self, m: Measurement, t_k: float) -> np.ndarray:
         """The passive state at t_k from the measurement (filtered, delay compensated)."""
-        xp = np.asarray(m.xp, dtype=float)
-        if not self.settings.estimate:
-            return xp if m.t >= t_k - 1e-12 else self._forecast_model(xp, m.t, t_k)
         if self.estimator is None:
-            self.estimator = ParameterEstimator(self.step_model, self.theta_nominal, xp, self.settings.estimator)
-            self._t_filter = m.t
+            self._start_estimator(m)
         else:
             if m.t > self._t_filter:
                 self.estimator.predict(self._pieces(self._t_filter, m.t))
                 self._t_filter = m.t
-            self.estimator.update(xp)
+            self.estimator.update(m.values)
         return self.estimator.forecast(self._pieces(self._t_filter, t_k))
-
-    def _forecast_model(self, xp, t_a, t_b):
-        for task, jerk, dt in self._pieces(t_a, t_b):
-            xp = np.asarray(self.step_model.step(np.r_[task, xp], jerk, self.theta_nominal, dt)).ravel()[9:]
-        return xp
 
     def _next_command(self, j: int) -> Command:
         """The command of period j, from the task state where period j - 1 ends."""
         h, ref = self.period, self.reference
         x0 = self.commands[j - 1].end_task
-        if j < ref.K:
+        if self.failure is not None:
+            u, guarded = _brake(x0, h, BRAKE_PERIODS, ref), False
+        elif j < ref.K:
             u, guarded = _guard(x0, ref.us[j], self.du[j], ref, h, self.model, self.limits)
             self.du[j] = u - ref.us[j]
         else:
             u, guarded = _land(x0, ref.zs[-1, :9], ref.K + 3 - j, h), False
         self.guarded += int(guarded)
-        return Command(j * h, (j + 1) * h, x0, u, self.model.ik_rates, guarded)
+        return Command(j * h, (j + 1) * h, x0, u, self.model.ik_rates, guarded, self.lag.tau)
+
+
+def _brake(x0, h: float, periods: int, ref: Reference) -> np.ndarray:
+    """Jerk of the next period of a stop: the task rate and acceleration brought to zero over ``periods``
+    constant-jerk periods (least squares, the pose left free), clipped to the jerk limits."""
+    phi = np.array([[1.0, h], [0.0, 1.0]])
+    gamma = np.array([h * h / 2, h])
+    M = np.column_stack([np.linalg.matrix_power(phi, periods - 1 - i) @ gamma for i in range(periods)])
+    free = np.linalg.matrix_power(phi, periods) @ np.vstack([x0[3:6], x0[6:9]])
+    return np.clip(np.linalg.lstsq(M, -free, rcond=None)[0][0], ref.ulo, ref.uhi)
 
 
 def _land(x0, end, steps_left: int, h: float) -> np.ndarray:

@@ -1,28 +1,33 @@
-"""Online estimation of what the controller does not know: the passive state and the scenario parameters.
+"""Online estimation of what the controller does not know: the passive state, the scenario parameters and the
+sling-angle sensor's bias.
 
-An extended Kalman filter on ``[xp, e]``: the passive state
-``xp = [theta1, theta5, s, theta1_d, theta5_d, s_d]`` and the relative errors
+An extended Kalman filter on ``[xp, e, b]``: the passive state
+``xp = [theta1, theta5, s, theta1_d, theta5_d, s_d]``, the relative errors
 ``e`` of the payload mass, the sling length and the tyres' stiffness and
 damping, ``theta = theta_nominal (1 + e)`` (``model.SCENARIO_PARAMS`` order:
-m5, L6x, k, b). The process model is the controller's own period model
-(``stepmodel.StepModel``): the passive dynamics under the commanded task
-motion, with the parameters as inputs; its Jacobians with respect to xp and
-theta come from the same compiled function, so the filter costs three small
-matrix products per period.
+m5, L6x, k, b), and the bias ``b`` [rad] of the sling-angle sensor. The process
+model is the controller's own period model (``stepmodel.StepModel``): the
+passive dynamics under the commanded task motion, with the parameters as inputs;
+its Jacobians with respect to xp and theta come from the same compiled function,
+so the filter costs three small matrix products per period.
 
-What makes each parameter observable:
+What is measured (``MEASURED``): the base's pitch theta1 and pitch rate (an IMU)
+and the sling angle theta5 plus the bias (a sensor at the boom tip). The heave s,
+its rate and the swing rate are not measured: the model reconstructs them.
 
+What makes each unknown observable:
+
+- the bias: the payload swings about the vertical, which the model knows from the
+  joints, whatever the sensor says;
 - the sling length: the payload's pendulum (its frequency sqrt(g / L) and how the hook's
   acceleration drives it);
-- the payload mass and the tyre stiffness together: the static pitch and heave of the
-  base (force and moment balance on the two tyres give both, because the payload hangs
-  away from the machine's centre of mass) and the base's response to the arm's motion;
-- the damping: the decay of the base's pitch and heave oscillation (weakly, while the
-  arm accelerates).
+- the payload mass and the tyre stiffness together: the base's static pitch and its
+  response to the arm's motion and to the swing;
+- the damping: the decay of the base's pitch oscillation (weakly).
 
-A gust (a jump of the sling's rate) is not a parameter change: when the swing-rate
-innovation exceeds ``gate`` standard deviations (and ``gust_floor``) its prior variance is raised to the
-innovation's square before the update, so the state jumps and the parameters do not.
+A gust (a jump of the sling's rate) is not a parameter change: when the swing-angle
+innovation exceeds ``gate`` standard deviations (and ``gust_floor``) the prior variance of
+the swing rate is raised before the update, so the state moves and the parameters do not.
 """
 
 from __future__ import annotations
@@ -37,8 +42,11 @@ from .stepmodel import NTH, StepModel
 
 NXP = 6            #: passive state
 NE = NTH           #: relative parameter errors
-NS = NXP + NE      #: filter state
+BIAS = NXP + NE    #: index of the sensor bias in the filter state
+NS = NXP + NE + 1  #: filter state
 SWING_RATE = 4     #: index of theta5_d in xp
+#: measured entries of the filter state: theta1, theta1_d and theta5 (+ the bias)
+MEASURED = (0, 3, 1)
 
 
 def _positive(owner: str, obj, names) -> None:
@@ -56,27 +64,41 @@ class EstimatorSettings:
     sigma_sling: float = 0.2         #: initial standard deviation of the sling length error
     sigma_stiffness: float = 0.3     #: initial standard deviation of the tyre stiffness error
     sigma_damping: float = 0.5       #: initial standard deviation of the tyre damping error
+    sigma_bias: float = 0.0175       #: initial standard deviation of the sling-angle sensor's bias [rad] (1 deg)
+    sigma_heave: float = 0.005       #: initial standard deviation of the unmeasured heave s [m] and its rate [m/s]
+    sigma_swing_rate: float = 0.05   #: initial standard deviation of the unmeasured swing rate [rad/s]
     drift: float = 1e-3              #: random walk of each parameter error [1/sqrt(s)]
     swing_noise: float = 1e-3        #: standard deviation of the measured sling angle [rad] (floor 1e-4)
-    base_noise: float = 1e-5         #: standard deviation of the measured theta1 [rad] and s [m]
-    rate_noise: float = 1e-4         #: standard deviation of the measured rates [rad/s, m/s]
-    state_noise: float = 1e-5        #: process noise of the passive rates per period [rad/s, m/s] (model error)
-    gate: float = 6.0                #: swing-rate innovation [standard deviations] above which it counts as a gust
-    gust_floor: float = 0.01         #: ... and at least this large [rad/s]
+    pitch_noise: float = 1e-5        #: standard deviation of the measured theta1 [rad] (floor 1e-6)
+    pitch_rate_noise: float = 1e-4   #: standard deviation of the measured theta1_d [rad/s] (floor 1e-5)
+    state_noise: float = 1e-5        #: process noise of the base's rates per period [rad/s, m/s] (model error)
+    swing_state_noise: float = 2e-4  #: process noise of the swing rate per period [rad/s] (unmeasured forces)
+    gate: float = 4.0                #: swing-angle innovation [standard deviations] above which it counts as a gust
+    gust_floor: float = 0.005        #: ... and at least this large [rad]
+    state_only: float = 3.0          #: above this many standard deviations the update corrects the state only
 
     def __post_init__(self):
         _positive("EstimatorSettings", self, ("sigma_mass", "sigma_sling", "sigma_stiffness", "sigma_damping",
-                                              "drift", "swing_noise", "base_noise", "rate_noise", "state_noise",
-                                              "gate", "gust_floor"))
+                                              "sigma_bias", "sigma_heave", "sigma_swing_rate", "drift",
+                                              "swing_noise", "pitch_noise", "pitch_rate_noise", "state_noise",
+                                              "swing_state_noise", "gate", "gust_floor", "state_only"))
 
     @property
     def sigmas(self) -> np.ndarray:
         """Initial standard deviations of e (m5, L6x, k, b)."""
         return np.array([self.sigma_mass, self.sigma_sling, self.sigma_stiffness, self.sigma_damping])
 
+    @property
+    def noise(self) -> np.ndarray:
+        """Standard deviations of the measured values (``MEASURED`` order), with their floors."""
+        return np.array([max(self.pitch_noise, 1e-6), max(self.pitch_rate_noise, 1e-5), max(self.swing_noise, 1e-4)])
+
 
 class ParameterEstimator:
-    """Extended Kalman filter on the passive state and the relative parameter errors.
+    """Extended Kalman filter on the passive state, the relative parameter errors and the sensor bias.
+
+    A gust's prior: an unexplained swing angle of ``a`` [rad] gives the swing rate a variance of
+    ``(model_rate a)^2`` (``model_rate`` about the pendulum's frequency [rad/s]).
 
     Parameters
     ----------
@@ -85,24 +107,34 @@ class ParameterEstimator:
     theta_nominal : array (4,)
         The parameters the controller was given (m5 [kg], L6x [m], k [N/m], b [Ns/m]).
     xp0 : array (6,)
-        The first measured passive state.
+        The prior of the passive state: the first measured theta1, theta1_d and theta5 (biased), the static
+        heave of the told machine, no heave rate and the told initial swing rate.
     settings : EstimatorSettings
     """
+
+    model_rate = 3.0  #: [rad/s]
 
     def __init__(self, step_model: StepModel, theta_nominal, xp0, settings: EstimatorSettings | None = None):
         self.model = step_model
         self.settings = s = settings or EstimatorSettings()
         self.theta_nominal = np.asarray(theta_nominal, dtype=float)
-        self.x = np.r_[np.asarray(xp0, dtype=float), np.zeros(NE)]
-        self.P = np.diag(np.r_[np.full(3, s.base_noise**2), np.full(3, s.rate_noise**2), s.sigmas**2])
-        self.R = np.diag(np.square([s.base_noise, max(s.swing_noise, 1e-4), s.base_noise,
-                                    s.rate_noise, s.rate_noise, s.rate_noise]))
-        self.gusts = 0  #: updates whose swing-rate innovation was treated as a gust
+        self.x = np.r_[np.asarray(xp0, dtype=float), np.zeros(NE), 0.0]
+        noise = s.noise
+        self.R = np.diag(noise**2)
+        sd = np.array([noise[0], np.hypot(noise[2], s.sigma_bias), s.sigma_heave, noise[1], s.sigma_swing_rate,
+                       s.sigma_heave])
+        self.P = np.diag(np.r_[sd**2, s.sigmas**2, s.sigma_bias**2])
+        self.P[1, BIAS] = self.P[BIAS, 1] = -s.sigma_bias**2  # theta5 = measured - bias
+        self.H = np.zeros((len(MEASURED), NS))
+        for row, i in enumerate(MEASURED):
+            self.H[row, i] = 1.0
+        self.H[2, BIAS] = 1.0
+        self.gusts = 0  #: updates whose swing-angle innovation was treated as a gust
 
     @property
     def theta(self) -> np.ndarray:
         """The estimated parameters (m5, L6x, k, b) in SI units."""
-        return self.theta_nominal * (1.0 + self.x[NXP:])
+        return self.theta_nominal * (1.0 + self.x[NXP:NXP + NE])
 
     @property
     def xp(self) -> np.ndarray:
@@ -110,9 +142,19 @@ class ParameterEstimator:
         return self.x[:NXP].copy()
 
     @property
+    def bias(self) -> float:
+        """The estimated sling-angle sensor bias [rad]."""
+        return float(self.x[BIAS])
+
+    @property
     def sigma(self) -> np.ndarray:
         """Standard deviations of the relative parameter errors (4,)."""
-        return np.sqrt(np.diag(self.P)[NXP:])
+        return np.sqrt(np.diag(self.P)[NXP:NXP + NE])
+
+    @property
+    def theta_covariance(self) -> np.ndarray:
+        """Covariance (4, 4) of the relative parameter errors e."""
+        return self.P[NXP:NXP + NE, NXP:NXP + NE].copy()
 
     def predict(self, pieces) -> None:
         """Propagate the filter through commanded pieces ``(task state (9,), jerk (3,), duration [s])``."""
@@ -122,28 +164,41 @@ class ParameterEstimator:
             A, Pth = np.asarray(A), np.asarray(Pth)
             F = np.eye(NS)
             F[:NXP, :NXP] = A[9:, 9:]
-            F[:NXP, NXP:] = Pth[9:, :] * self.theta_nominal
+            F[:NXP, NXP:NXP + NE] = Pth[9:, :] * self.theta_nominal
             self.x[:NXP] = np.asarray(zn).ravel()[9:]
-            q = np.r_[np.zeros(3), np.full(3, s.state_noise**2), np.full(NE, s.drift**2 * dt)]
+            q = np.r_[np.zeros(3), s.state_noise**2, s.swing_state_noise**2, s.state_noise**2,
+                      np.full(NE, s.drift**2 * dt), 0.0]
             self.P = F @ self.P @ F.T + np.diag(q)
 
+    def innovation(self, y) -> np.ndarray:
+        """Measured minus predicted values (3,) of ``MEASURED`` for a measurement ``y`` (3,)."""
+        return np.asarray(y, dtype=float) - self.H @ self.x
+
     def update(self, y) -> None:
-        """Correct with a measured passive state ``y`` (6,) (theta1, theta5, s and their rates)."""
-        innov = np.asarray(y, dtype=float) - self.x[:NXP]
-        i = SWING_RATE
-        var = self.P[i, i] + self.R[i, i]
-        gust = max(self.settings.gate**2 * var, self.settings.gust_floor**2)
-        if innov[i] ** 2 > gust:  # a gust: let the state jump, not the parameters
-            self.P[i, :] *= 0.0
-            self.P[:, i] *= 0.0
-            self.P[i, i] = innov[i] ** 2
+        """Correct with the measured theta1 [rad], theta1_d [rad/s] and (biased) theta5 [rad], ``y`` (3,)."""
+        innov = self.innovation(y)
+        S = self.H @ self.P @ self.H.T + self.R
+        gust = max(self.settings.gate**2 * S[2, 2], self.settings.gust_floor**2)
+        if innov[2] ** 2 > gust:  # a gust: let the swing move, not the parameters
+            for i, scale in ((1, 1.0), (SWING_RATE, self.model_rate)):
+                self.P[i, :] *= 0.0
+                self.P[:, i] *= 0.0
+                self.P[i, i] = (innov[2] * scale) ** 2
             self.gusts += 1
-        S = self.P[:NXP, :NXP] + self.R
-        gain = np.linalg.solve(S, self.P[:NXP, :]).T  # (NS, 6)
+            S = self.H @ self.P @ self.H.T + self.R
+        gain = np.linalg.solve(S, self.H @ self.P).T  # (NS, 3)
+        if innov[2] ** 2 > self.settings.state_only**2 * S[2, 2]:  # unexplained: the state moves, not the unknowns
+            gain[NXP:] = 0.0
         self.x = self.x + gain @ innov
-        self.P = self.P - gain @ self.P[:NXP, :]
+        IKH = np.eye(NS) - gain @ self.H  # Joseph form: right for any gain
+        self.P = IKH @ self.P @ IKH.T + gain @ self.R @ gain.T
         self.P = 0.5 * (self.P + self.P.T)
-        self.x[NXP:] = np.clip(self.x[NXP:], -0.8, 2.0)
+        self.x[NXP:NXP + NE] = np.clip(self.x[NXP:NXP + NE], -0.8, 2.0)
+
+    def nees(self, truth) -> float:
+        """Normalised estimation error squared of the filter state against ``truth`` (NS,)."""
+        e = np.asarray(truth, dtype=float) - self.x
+        return float(e @ np.linalg.solve(self.P, e))
 
     def forecast(self, pieces) -> np.ndarray:
         """The passive state (6,) after the commanded ``pieces`` from the filter's estimate (which is kept)."""

@@ -1,0 +1,102 @@
+"""What the controller sends each period: a task-space cubic and the joint set-points it makes.
+
+A ``Command`` holds the task state (pose, rate, acceleration) at the period's start and a
+constant task jerk, so the *desired* joints (``desired``) are the exact IK of a cubic and
+C2 across periods. What the joints' servos receive (``sample``, ``evaluate``, ``symbolic``:
+the set-points) is the desired motion led by the lag the controller compensates
+(``actuators``): ``q_set = q + lead q_d``, with its rate and acceleration (the IK's third
+derivative comes from CasADi's forward mode). With ``lead = 0`` the set-points are the
+desired motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+_SETPOINTS: dict = {}
+
+
+def setpoint_function(ik_rates: ca.Function) -> ca.Function:
+    """(p, p_d, p_dd, jerk, lead) -> (q_set, q_set_d, q_set_dd), each (3,), for the IK ``ik_rates`` (cached)."""
+    key = id(ik_rates)
+    if key not in _SETPOINTS:
+        p, v, a, u = (ca.SX.sym(n, 3) for n in ("p", "v", "a", "u"))
+        lead = ca.SX.sym("lead")
+        q, qd, qdd = ik_rates(p, v, a)
+        x = ca.vertcat(p, v, a)
+        qddd = ca.jtimes(qdd, x, ca.vertcat(v, a, u))
+        fn = ca.Function("setpoints", [p, v, a, u, lead], [q + lead * qd, qd + lead * qdd, qdd + lead * qddd])
+        _SETPOINTS[key] = (ik_rates, fn)  # the IK is kept alive with its key
+    return _SETPOINTS[key][1]
+
+
+@dataclass(frozen=True)
+class Command:
+    """The set-points of one period: constant task jerk from a task state; joints through the IK."""
+
+    t0: float             #: start of the period [s]
+    t1: float             #: end [s]
+    task: np.ndarray      #: task state (p, p_d, p_dd) at t0 (9,) [m, rad and their rates]
+    jerk: np.ndarray      #: task jerk (3,) [m/s^3, m/s^3, rad/s^3]
+    ik_rates: object = field(repr=False)  #: the model's IK (pose, rate, acc) -> joints
+    guarded: bool = False  #: the last guard changed it
+    lead: float = 0.0      #: the servo lag the set-points compensate [s]
+
+    def task_at(self, ts) -> tuple:
+        """Task pose, rate and acceleration, each (N, 3), at times ``ts`` within the period."""
+        s = (np.atleast_1d(np.asarray(ts, float)) - self.t0)[:, None]
+        x, u = self.task, self.jerk
+        return (x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6, x[3:6] + x[6:9] * s + u * s**2 / 2,
+                x[6:9] + u * s)
+
+    def desired(self, ts) -> tuple:
+        """The joints the controller wants (q, q_d, q_dd), each (N, 3) [rad, rad/s, rad/s^2], at ``ts``."""
+        p, v, a = self.task_at(ts)
+        return tuple(np.asarray(o, float).T for o in self.ik_rates(p.T, v.T, a.T))
+
+    def sample(self, ts) -> tuple:
+        """Joint set-points (q, q_d, q_dd), each (N, 3) [rad, rad/s, rad/s^2], at times ``ts`` within the period."""
+        if self.lead == 0.0:
+            return self.desired(ts)
+        p, v, a = self.task_at(ts)
+        u = np.broadcast_to(self.jerk[:, None], (3, p.shape[0]))
+        fn = setpoint_function(self.ik_rates)
+        return tuple(np.asarray(o, float).T for o in fn(p.T, v.T, a.T, u, self.lead))
+
+    # a trajectory the simulator accepts (one period)
+    @property
+    def t_motion(self) -> float:
+        return self.t1
+
+    @property
+    def breakpoints(self) -> tuple:
+        return (self.t0, self.t1)
+
+    def evaluate(self, ts) -> tuple:
+        return self.sample(ts)
+
+    def symbolic(self, t):
+        """The period's set-points as CasADi expressions of ``t`` (the simulator compiles them)."""
+        s = t - self.t0
+        x, u = ca.DM(self.task), ca.DM(self.jerk)
+        p = x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6
+        v = x[3:6] + x[6:9] * s + u * s**2 / 2
+        a = x[6:9] + u * s
+        if self.lead == 0.0:
+            return tuple(self.ik_rates(p, v, a))
+        return tuple(setpoint_function(self.ik_rates)(p, v, a, u, self.lead))
+
+    def setpoint_integral(self, t_a: float, t_b: float) -> np.ndarray:
+        """Integral of the set-points q_set (3,) [rad s] over [t_a, t_b] within the period (Simpson, 5 points)."""
+        ts = np.linspace(t_a, t_b, 5)
+        q = self.sample(ts)[0]
+        w = np.array([1.0, 4.0, 2.0, 4.0, 1.0]) * (t_b - t_a) / 12.0
+        return w @ q
+
+    @property
+    def end_task(self) -> np.ndarray:
+        """Task state at t1 (9,): where the next period starts."""
+        return np.hstack([c[0] for c in self.task_at([self.t1])])
