@@ -3,7 +3,6 @@ bad closed-loop sections refused."""
 
 import csv
 import json
-import math
 
 import numpy as np
 import pytest
@@ -11,8 +10,8 @@ import pytest
 from swingfree import load_problem
 from swingfree.cli import main
 from swingfree.closedloop import SUMMARY_KEYS, run_closed_loop, simulate_on_plant, summarize_run
-from swingfree.loopstudy import resimulate
 from swingfree.errors import ProblemError
+from swingfree.loopstudy import resimulate
 
 #: a shorter Fig. 5b-like lift (8 s, 6 deg of initial swing) so that a closed loop takes a few seconds
 LIFT = """
