@@ -80,7 +80,8 @@ def concatenate(results: list, t_motion: float) -> SimulationResult:
            for name in ("ts", "q", "qd", "qdd", "us_dyn", "us_static", "normal_forces", "dy", "tau", "swing", "h",
                         "h_cmd")}
     events = sorted([e for r in results for e in r.events], key=lambda e: e.t)
-    return SimulationResult(**cat, t_motion=float(t_motion), events=events)
+    extra = {n: np.concatenate([r.extra[n][k] for r, k in zip(results, keep)]) for n in results[0].extra}
+    return SimulationResult(**cat, t_motion=float(t_motion), events=events, extra=extra)
 
 
 def simulate_on_plant(problem, trajectory, t_end: float, plant: Excavator | None = None) -> SimulationResult:

@@ -48,7 +48,7 @@ class SymbolicModel:
     Js: ca.SX             #: d dy / dq, (2, n)
 
 
-def build_symbolic(p: ExcavatorParams, surge: bool = False) -> SymbolicModel:
+def build_symbolic(p: ExcavatorParams, surge: bool = False, stretch: bool = False) -> SymbolicModel:
     """Derive the Lagrangian model for parameters ``p``.
 
     Parameters
@@ -59,13 +59,22 @@ def build_symbolic(p: ExcavatorParams, surge: bool = False) -> SymbolicModel:
         Append a 7th coordinate x, a horizontal translation of the whole
         machine. The paper's model has none (it is constrained to zero); the
         tests use it as an independent oracle for the horizontal ground reaction.
+    stretch : bool
+        Append a coordinate eps (the last one), the stretch of an elastic sling:
+        the payload R hangs at L6x + eps from the lifting point P along the sling
+        (``plantmodel``). Its spring (potential k_s eps^2 / 2) is applied by the caller.
     """
-    n = 7 if surge else 6
+    n = 6 + int(surge) + int(stretch)
     q = ca.SX.sym("q", n)
     qd = ca.SX.sym("qd", n)
     qdd = ca.SX.sym("qdd", n)
     x0 = q[6] if surge else 0.0
-    pts = {name: (xy[0] + x0, xy[1]) for name, xy in kin.points(p, q, kin.CA).items()}
+    rigid = kin.points(p, q, kin.CA)
+    if stretch:  # R on the sling P -> R at the stretched length
+        a = kin.absolute_angles(q)["bucket"] + p.delta + q[4]
+        length = p.L6x + q[n - 1]
+        rigid["R"] = (rigid["P"][0] + length * ca.cos(a), rigid["P"][1] + length * ca.sin(a))
+    pts = {name: (xy[0] + x0, xy[1]) for name, xy in rigid.items()}
     centres = {body: pts[kin.BODY_CENTRES[body]] for body in kin.BODIES}
     angles = kin.absolute_angles(q)
 

@@ -65,12 +65,12 @@ class Piece:
     """What one integrated piece gives back (see the module docstring)."""
 
     t_end: float                 #: where the piece stopped [s]
-    x_end: np.ndarray            #: passive state there, (6,)
+    x_end: np.ndarray            #: state there, (6,) (or the extended plant's (n_x,))
     stop: str                    #: "bound", "contact", "overturn" or "sling"
     flips: tuple = ()            #: supports (0 = A, 1 = B) whose gap crossed zero at t_end
     liftoffs: list = field(default_factory=list)  #: (t [s], support) where dy crossed zero upwards
     ts: np.ndarray = None        #: output sample times strictly inside the piece, (n,)
-    xs: np.ndarray = None        #: passive states there, (n, 6)
+    xs: np.ndarray = None        #: states there, (n, 6) (or (n, n_x))
     rows: np.ndarray = None      #: output rows there, (n, len(outputs.ROWS))
     nfev: int = 0                #: right-hand side evaluations
 
@@ -124,15 +124,27 @@ class CvodesMachine:
     the right-hand side and the output rows are compiled to C once (CasADi's JIT).
     """
 
-    def __init__(self, geometry: Excavator, motion: ca.Function, rtol: float, atol: float, compiled: bool):
-        t, xp, mode = ca.SX.sym("t"), ca.SX.sym("xp", 6), ca.SX.sym("mode", 2)
-        sp, theta = ca.SX.sym("sp", len(SCENARIO_PARAMS)), ca.SX.sym("theta", motion.nnz_in(1))
-        qa, qad, qadd = motion(t, theta)
-        self.n_theta, self.compiled = motion.nnz_in(1), bool(compiled)
+    def __init__(self, geometry: Excavator, motion: ca.Function, rtol: float, atol: float, compiled: bool,
+                 extension=None):
+        n_motion, n_ext = motion.nnz_in(1), 0 if extension is None else extension.n_values
+        self.n_x = 6 if extension is None else extension.n_x  #: state size (an extension appends states)
+        t, xp, mode = ca.SX.sym("t"), ca.SX.sym("xp", self.n_x), ca.SX.sym("mode", 2)
+        sp, theta = ca.SX.sym("sp", len(SCENARIO_PARAMS)), ca.SX.sym("theta", n_motion + n_ext)
+        self.n_theta, self.compiled = n_motion + n_ext, bool(compiled)
         jit = _jit_options() if compiled else {}
         args = [t, xp, mode, sp, theta]
-        self.rhs = ca.Function("rhs", args, [geometry.parametric["passive_rhs"](xp, qa, qad, qadd, mode, sp)], jit)
-        rows = ca.Function("rows", args, [out.parametric_rows(geometry)(xp, qa, qad, qadd, mode, sp)], jit)
+        if extension is None:
+            qa, qad, qadd = motion(t, theta)
+            xp_dot = geometry.parametric["passive_rhs"](xp, qa, qad, qadd, mode, sp)
+            row = out.parametric_rows(geometry)(xp, qa, qad, qadd, mode, sp)
+            self.extra_names = ()
+        else:  # the extension's equations under the motion's set-points; its values follow the motion's theta
+            xp_dot, row = extension.equations(geometry, t, xp, mode, sp, theta[n_motion:], *motion(t, theta[:n_motion]))
+            self.extra_names = tuple(extension.extra_names)
+        #: output rows per sample: ``outputs.ROWS``, then ``extra_names``
+        self.n_rows = len(out.ROWS) + len(self.extra_names)
+        self.rhs = ca.Function("rhs", args, [xp_dot], jit)
+        rows = ca.Function("rows", args, [row], jit)
         self.rows_map = MappedFunction(rows)
         self.rows_one = DirectBuffer(rows)
         self.opts = {"reltol": rtol, "abstol": atol, "linear_multistep_method": "adams",
@@ -147,7 +159,7 @@ class CvodesMachine:
             if len(self._integrators) >= 32:  # keep the 32 last used sizes
                 self._integrators.pop(next(iter(self._integrators)))
             sym = ca.MX.sym if self.compiled else ca.SX.sym  # SX inlines the right-hand side; MX calls the compiled one
-            x, p, tau = sym("x", 6), sym("p", 4 + len(SCENARIO_PARAMS) + self.n_theta), sym("tau")
+            x, p, tau = sym("x", self.n_x), sym("p", 4 + len(SCENARIO_PARAMS) + self.n_theta), sym("tau")
             k = 4 + len(SCENARIO_PARAMS)
             dae = {"t": tau, "x": x, "p": p, "ode": p[1] * self.rhs(p[0] + tau * p[1], x, p[2:4], p[4:k], p[k:])}
             grid = np.arange(1, n + 1) / n
@@ -167,14 +179,16 @@ def compiler() -> str | None:
 
 
 @functools.lru_cache(maxsize=16)
-def machine(geometry: Excavator, motion: ca.Function, rtol: float, atol: float, compiled: bool) -> CvodesMachine:
-    """The shared ``CvodesMachine`` of a geometry and a parametric joint motion (compiled if asked and possible)."""
+def machine(geometry: Excavator, motion: ca.Function, rtol: float, atol: float, compiled: bool,
+            extension=None) -> CvodesMachine:
+    """The shared ``CvodesMachine`` of a geometry, a parametric joint motion and an optional (hashable)
+    extension of the plant (compiled if asked and possible)."""
     if compiled:
         try:
-            return CvodesMachine(geometry, motion, rtol, atol, True)
+            return CvodesMachine(geometry, motion, rtol, atol, True, extension)
         except RuntimeError:  # the compiler failed: CasADi's virtual machine gives the same numbers
             pass
-    return CvodesMachine(geometry, motion, rtol, atol, False)
+    return CvodesMachine(geometry, motion, rtol, atol, False, extension)
 
 
 class CvodesEngine:
@@ -194,31 +208,36 @@ class CvodesEngine:
     compiled : bool or None
         Compile the shared right-hand side and outputs to C (None: if a compiler is found).
         Motions without ``parametric`` run on CasADi's virtual machine.
+    extension : object or None
+        Extra plant coordinates (``plantmodel.Extension``); None: the passive six of the nominal model.
+    extension_values : (extension.n_values,) array
+        The extension's numbers (appended to the motion's theta).
     """
 
     def __init__(self, model: Excavator, trajectory, rtol: float, atol: float, h: float, chunk: int = 256,
-                 compiled: bool | None = None):
+                 compiled: bool | None = None, extension=None, extension_values=()):
         geometry = Excavator.from_params(model.geometry())
         param = getattr(trajectory, "parametric", lambda: None)()
         if param is not None:
             motion, theta = param
             compiled = compiler() is not None if compiled is None else bool(compiled)
-            self._m = machine(geometry, motion, rtol, atol, compiled)
+            self._m = machine(geometry, motion, rtol, atol, compiled, extension)
         else:
             t = ca.SX.sym("t")
             sym = trajectory.symbolic(t)
             if sym is None:
                 raise NoClosedForm("the cvodes engine needs a trajectory with a closed form (symbolic)")
             motion, theta = ca.Function("motion", [t, ca.SX.sym("theta", 0)], list(sym)), np.zeros(0)
-            self._m = CvodesMachine(geometry, motion, rtol, atol, False)
+            self._m = CvodesMachine(geometry, motion, rtol, atol, False, extension)
         self.model, self.h, self.chunk = model, float(h), int(chunk)
+        self.n_x, self.extra_names = self._m.n_x, self._m.extra_names
         self._sp = np.asarray(model.scenario_values, dtype=float)
-        self._theta = np.asarray(theta, dtype=float)
+        self._theta = np.r_[np.asarray(theta, dtype=float), np.asarray(extension_values, dtype=float)]
         self._p_tail = np.r_[self._sp, self._theta]
         self.nfev = 0
 
     def integrate(self, t_a: float, x_a, span: float, n: int, mode) -> np.ndarray:
-        """States (n, 6) at t_a + span k / n, k = 1..n, from state x_a at t_a."""
+        """States (n, n_x) at t_a + span k / n, k = 1..n, from state x_a at t_a."""
         if span <= 0.0:
             return np.tile(np.asarray(x_a, dtype=float), (n, 1))
         fn = self._m.integrator(n)
@@ -228,7 +247,7 @@ class CvodesEngine:
             raise SimulationError(f"CVODES failed integrating from t = {t_a:.4f} s: "
                                   f"{str(exc).splitlines()[-1]}") from exc
         self.nfev += int(fn.stats().get("nfevals", 0))
-        return xf.reshape(n, 6).copy()
+        return xf.reshape(n, self.n_x).copy()
 
     def rows(self, ts, xs, mode) -> np.ndarray:
         """Output rows (n, len(ROWS)) of n samples in one contact mode."""
@@ -245,8 +264,8 @@ class CvodesEngine:
     def piece(self, t: float, x, t_stop: float, inside, spec: EventSpec) -> Piece:
         """Integrate from (t, x) to ``t_stop`` or the first terminal event; samples at ``inside``."""
         targets = np.append(np.asarray(inside, dtype=float), t_stop)
-        xs = np.empty((targets.size, 6))
-        rows = np.empty((targets.size, len(out.ROWS)))
+        xs = np.empty((targets.size, self.n_x))
+        rows = np.empty((targets.size, self._m.n_rows))
         x = np.asarray(x, dtype=float)
         prev_e = spec.values(self.rows_one(t, x, spec.mode)[None, :], x[None, :])[0]
         size = self.chunk

@@ -79,6 +79,7 @@ class SimulationResult:
     h_cmd : (N, 2) cutting edge H in the undeformed base frame: the commanded path [m]
     t_motion : end of the prescribed motion [s]
     events : contact changes, in time order
+    extra : name -> (N,) series of an extended plant (``plantmodel.PlantModel``), e.g. "sling_stretch" [m]
     """
 
     ts: np.ndarray
@@ -96,6 +97,8 @@ class SimulationResult:
     t_motion: float
     events: list = field(default_factory=list)
     stats: dict = field(default_factory=dict)
+    #: name -> (N,) series of an extended plant's own coordinates and outputs (``plantmodel``), else empty
+    extra: dict = field(default_factory=dict)
 
     def columns(self) -> dict:
         """Name -> (N,) array of every series, SI and radians (for CSV output)."""
@@ -114,6 +117,7 @@ class SimulationResult:
             "tau2": self.tau[:, 0], "tau3": self.tau[:, 1], "tau4": self.tau[:, 2],
             "swing_deg": np.degrees(self.swing),
         })
+        cols.update(self.extra)
         return cols
 
 
@@ -211,7 +215,8 @@ def _output_grid(t0: float, t_end: float, rate: float) -> np.ndarray:
 
 def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
              x0=None, initial_swing: float = 0.0, initial_swing_rate: float = 0.0,
-             settings: SimulationSettings | None = None, t0: float = 0.0, events=()) -> SimulationResult:
+             settings: SimulationSettings | None = None, t0: float = 0.0, events=(), engine_factory=None,
+             bounds=()) -> SimulationResult:
     """Simulate the excavator for a prescribed motion of theta2..theta4.
 
     Call as ``simulate(problem)`` with a ``problem.Problem``, or as
@@ -230,6 +235,11 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
     settings : SimulationSettings
     events : sequence of MassChange and at most one SlackSling
         Hybrid events of the payload.
+    engine_factory : callable (model, trajectory, settings, h) -> engine, optional
+        The integrator of the pieces (``plantmodel`` passes an extended plant's; its state
+        then has ``engine.n_x`` entries, the passive six first). Default: CVODES or scipy.
+    bounds : sequence of float
+        Further times [s] where a piece must end (a discontinuity of the right-hand side).
 
     Returns
     -------
@@ -261,10 +271,11 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
     fine = max(1, math.ceil(settings.check_rate / settings.output_rate - 1e-9)) if settings.method == "cvodes" else 1
     h = 1.0 / (settings.output_rate * fine)
     grid = _output_grid(float(t0), float(t_end), settings.output_rate * fine)
-    engine = _engine(model, trajectory, settings, h)
+    make = engine_factory or _engine
+    engine = make(model, trajectory, settings, h)
     x = np.asarray(x0, dtype=float).copy()
     t = float(t0)
-    bounds = sorted({b for b in trajectory.breakpoints if t0 < b < t_end}
+    bounds = sorted({b for b in (*trajectory.breakpoints, *bounds) if t0 < b < t_end}
                     | {c.t for c in changes if t0 < c.t < t_end} | {float(t_end)})
     mode = _decide_mode(engine, t, x, np.ones(2), model.params.k) if settings.unilateral else np.ones(2)
     samples = []    # (times, states, rows, sling taut) per piece
@@ -294,7 +305,7 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
         if piece.stop == "sling":
             x = _tighten(loaded, trajectory, t_new, x, rest)
             rest = None
-            engine = _engine(loaded, trajectory, settings, h)
+            engine = make(loaded, trajectory, settings, h)
             log.append(ContactEvent(t_new, "sling", "tightening"))
         elif piece.stop == "contact":  # flip the mode of each support whose gap crossed
             dy = engine.rows_one(t_new, x, mode)[out.DY]
@@ -309,12 +320,12 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
             if change.t == t_new and piece.stop == "bound":
                 loaded = loaded.with_payload_fraction(change.fraction)
                 if rest is None:
-                    engine = _engine(loaded, trajectory, settings, h)
+                    engine = make(loaded, trajectory, settings, h)
                 log.append(ContactEvent(t_new, "payload", f"mass x {change.fraction:g}"))
         t = t_new
     samples.append((np.array([t_end]), x[None, :].copy(), engine.rows_one(t_end, x, mode)[None, :], rest is None))
     log.sort(key=lambda e: e.t)
-    result = _assemble(trajectory, samples, float(t_end), log, n_pieces, n_rhs)
+    result = _assemble(trajectory, samples, float(t_end), log, n_pieces, n_rhs, getattr(engine, "extra_names", ()))
     return result if fine == 1 else _thin(result, float(t0), settings.output_rate)
 
 
@@ -329,8 +340,9 @@ def _tighten(loaded: Excavator, trajectory, t, x, rest) -> np.ndarray:
 
 
 
-def _assemble(trajectory, samples, t_end, events, n_pieces, n_rhs) -> SimulationResult:
-    """The result from the samples of every piece (times, states, output rows, sling taut)."""
+def _assemble(trajectory, samples, t_end, events, n_pieces, n_rhs, extra_names=()) -> SimulationResult:
+    """The result from the samples of every piece (times, states, output rows, sling taut); the rows after
+    ``outputs.ROWS`` are the series ``extra_names``."""
     ts = np.concatenate([s[0] for s in samples])
     xs = np.vstack([s[1] for s in samples])
     rows = np.vstack([s[2] for s in samples])
@@ -346,6 +358,7 @@ def _assemble(trajectory, samples, t_end, events, n_pieces, n_rhs) -> Simulation
         normal_forces=rows[:, out.NORMAL], dy=rows[:, out.DY], tau=rows[:, out.TAU], swing=swing,
         h=rows[:, out.H], h_cmd=rows[:, out.H_CMD], t_motion=float(trajectory.t_motion), events=events,
         stats={"segments": n_pieces, "rhs_evaluations": int(n_rhs)},
+        extra={name: rows[:, len(out.ROWS) + i].copy() for i, name in enumerate(extra_names)},
     )
 
 
@@ -356,4 +369,4 @@ def _thin(result: SimulationResult, t0: float, rate: float) -> SimulationResult:
     keep[-1] = True
     arrays = {f: getattr(result, f)[keep] for f in ("ts", "q", "qd", "qdd", "us_dyn", "us_static", "normal_forces",
                                                      "dy", "tau", "swing", "h", "h_cmd")}
-    return dataclasses.replace(result, **arrays)
+    return dataclasses.replace(result, **arrays, extra={k: v[keep] for k, v in result.extra.items()})

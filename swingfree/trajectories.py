@@ -79,6 +79,20 @@ def _line_quintic(ik_rates: ca.Function) -> ca.Function:
     return ca.Function("line_quintic", [t, theta], list(joints))
 
 
+@functools.lru_cache(maxsize=32)
+def jerk_segment(ik_rates: ca.Function) -> ca.Function:
+    """(t, theta = [t0, pose, pose_d, pose_dd (3 each), jerk (3)]) -> (qa, qad, qadd): a task-space motion of
+    constant jerk from a task state at t0 through the IK (the closed loop's ``Command`` of one period).
+
+    One Function serves every period, so the simulator shares its compiled integrators between them.
+    """
+    t, theta = ca.SX.sym("t"), ca.SX.sym("theta", 13)
+    s, x, u = t - theta[0], theta[1:10], theta[10:13]
+    p = x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6
+    v = x[3:6] + x[6:9] * s + u * s**2 / 2
+    return ca.Function("jerk_segment", [t, theta], list(ik_rates(p, v, x[6:9] + u * s)))
+
+
 def joint_samples(fn, ts) -> tuple:
     """(qa, qad, qadd), each (N, 3), of a joint-motion function ``fn(t) -> (qa, qad, qadd)`` at times ``ts``."""
     ts = np.atleast_1d(np.asarray(ts, dtype=float))

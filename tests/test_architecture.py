@@ -24,6 +24,7 @@ LAYERS = (
     ("outputs",),
     ("engines",),
     ("simulate",),
+    ("plantmodel",),
     ("metrics", "identify", "validation", "scene", "plant"),
     ("problem",),
     ("report",),
