@@ -112,3 +112,155 @@ def test_bad_actuator_values_are_refused():
     with pytest.raises(ParameterError, match="cvodes"):
         from swingfree.model import Excavator
         PlantModel(Excavator.paper(), ActuatorModel(0.1), settings=SimulationSettings(method="DOP853"))
+
+
+# ---------------------------------------------------------------------- elastic sling
+K_SLING = 2.0e6  #: N/m, the issue's sling
+
+
+def _at_rest(problem, pm, t_end, x0):
+    q0 = problem.trajectory.evaluate([0.0])[0][0]
+    return pm.advance(JointRamp(q0, np.zeros(3), np.zeros(3), t_end), 0.0, t_end, x0)
+
+
+def test_sling_static_stretch_is_an_equilibrium(fig5b):
+    """At rest the stretch is m5 g / k_s and stays there (the state does not move)."""
+    pm = PlantModel(fig5b.model, sling_stiffness=K_SLING, settings=fig5b.simulation)
+    p = fig5b.model.params
+    x0 = pm.initial_state(fig5b.trajectory.evaluate([0.0])[0][0])
+    assert pm.n_state == 8 and x0[6] == pytest.approx(p.m5 * p.g / K_SLING, rel=1e-12)
+    r, x1 = _at_rest(fig5b, pm, 2.0, x0)
+    assert np.max(np.abs(r.extra["sling_stretch"] - p.m5 * p.g / K_SLING)) < 1e-9
+    np.testing.assert_allclose(r.extra["sling_tension"], p.m5 * p.g, rtol=1e-6)
+    assert np.max(np.abs(x1 - x0)) < 1e-9 and not r.events
+
+
+def _linear_oracle(model, qa0, k_s):
+    """Mass and stiffness (4, 4) of (theta1, theta5, s, eps) about the rest state, from the *rigid* model with the
+    statically stretched sling: M_rigid plus the payload's axial coupling m5 e . dP/dq (e = down the sling),
+    K_rigid (finite differences of gravity and supports) plus k_s; e is normal to dR/dtheta1,5, so no more terms."""
+    from swingfree import kinematics as kin
+    from swingfree.model import Excavator
+
+    p = model.params
+    rig = Excavator.from_params(p.replace(L6x=p.L6x + p.m5 * p.g / k_s))
+    q = rig.equilibrium(qa0)
+    passive, h = [0, 4, 5], 1e-6
+
+    def forces(qq):
+        return (rig.support_generalized_forces(qq, np.zeros(6), unilateral=False) - rig.bias(qq, np.zeros(6)))[passive]
+
+    m, k = np.zeros((4, 4)), np.zeros((4, 4))
+    m[:3, :3], m[3, 3], k[3, 3] = rig.mass_matrix(q)[np.ix_(passive, passive)], p.m5, k_s
+    for j, c in enumerate(passive):
+        dq = np.zeros(6)
+        dq[c] = h
+        k[:3, j] = -(forces(q + dq) - forces(q - dq)) / (2 * h)
+        dpy = (kin.points(p, q + dq)["P"][1] - kin.points(p, q - dq)["P"][1]) / (2 * h)
+        m[3, j] = m[j, 3] = -p.m5 * dpy
+    return m, k
+
+
+def test_sling_axial_frequency_and_energy_against_the_linear_oracle(fig5b):
+    """Started on the oracle's axial mode (1 mm), the stretch oscillates at its frequency (within 1e-4, the
+    brief asks 1 %); with every damper off and bilateral supports the energy is conserved."""
+    import scipy.linalg
+
+    from swingfree.model import Excavator
+
+    model = Excavator.from_params(fig5b.model.params.replace(b=0.0))
+    qa0 = fig5b.trajectory.evaluate([0.0])[0][0]
+    m, k = _linear_oracle(model, qa0, K_SLING)
+    w2, modes = scipy.linalg.eigh(k, m)
+    axial = int(np.argmax(np.abs(modes[3]) / np.linalg.norm(modes, axis=0)))
+    omega = math.sqrt(w2[axial])
+    assert omega > 1.2 * math.sqrt(K_SLING / model.params.m5)  # the machine's compliance matters: not one mass
+    pm = PlantModel(model, sling_stiffness=K_SLING, settings=SimulationSettings(unilateral=False),
+                    sling_damping_ratio=0.0)
+    x0 = pm.initial_state(qa0)
+    x = x0.copy()
+    x[[0, 1, 2, 6]] += modes[:, axial] / modes[3, axial] * 1e-3
+    r, _ = _at_rest(fig5b, pm, 3.0, x)
+    e = r.extra["sling_stretch"] - x0[6]
+    i = np.flatnonzero((e[1:] > 0) != (e[:-1] > 0))
+    tz = r.ts[i] + (r.ts[i + 1] - r.ts[i]) * e[i] / (e[i] - e[i + 1])
+    assert tz.size > 20
+    assert math.pi * (tz.size - 1) / (tz[-1] - tz[0]) == pytest.approx(omega, rel=1e-4)
+    # energy, nonlinear: 5 deg of swing and 5 mm of stretch
+    x = pm.with_passive(x0, x0[:6] + np.array([0.0, math.radians(5.0), 0.0, 0.0, 0.0, 0.0]))
+    x[6] += 5e-3
+    r, _ = _at_rest(fig5b, pm, 4.0, x)
+    energy = pm.energy(r)
+    swing_energy = model.params.m5 * model.params.g * model.params.L6x * (1 - math.cos(math.radians(5.0)))
+    assert np.ptp(r.extra["sling_stretch"]) > 9e-3 and np.ptp(r.swing) > math.radians(9.0)
+    assert np.ptp(energy) < 1e-6 * swing_energy
+
+
+def test_stiff_sling_converges_to_the_rigid_one(fig5b):
+    """The Fig. 5b quintic over 15 s: the elastic plant's motion approaches the rigid one as 1 / k_s."""
+    tr = fig5b.trajectory
+    qa0 = tr.evaluate([0.0])[0][0]
+    rigid = PlantModel(fig5b.model, settings=fig5b.simulation)
+    r0, _ = rigid.advance(tr, 0.0, 15.0, rigid.initial_state(qa0, fig5b.initial_swing))
+    diffs = {}
+    for k_s in (1e7, 1e8):
+        pm = PlantModel(fig5b.model, sling_stiffness=k_s, settings=fig5b.simulation)
+        r, _ = pm.advance(tr, 0.0, 15.0, pm.initial_state(qa0, fig5b.initial_swing))
+        late = r.ts > 1.0  # after the axial ring-down of the released initial swing
+        diffs[k_s] = (np.max(np.abs(r.swing - r0.swing)), np.max(np.abs(r.q[:, 0] - r0.q[:, 0])),
+                      np.max(np.abs(r.us_dyn - r0.us_dyn)[late]), abs(r.us_dyn.min() - r0.us_dyn.min()))
+    stiff, soft = np.array(diffs[1e8]), np.array(diffs[1e7])
+    assert np.all(stiff < [1e-3, 1e-5, 2e-3, 1e-4]), stiff  # measured: 5.1e-4 rad, 5.5e-6 rad, 1.1e-3, 3.2e-5
+    assert np.all(stiff < 0.2 * soft), (stiff, soft)
+
+
+def test_slack_sling_carries_nothing_and_is_reported(fig5b):
+    """Started 5 mm short of taut, the payload falls freely (R(t) = R(0) - g t^2 / 2 e_y from rest) until the
+    sling tightens; a 'taut' event is logged there and the tension is zero while slack."""
+    from swingfree import kinematics as kin
+
+    p = fig5b.model.params
+    pm = PlantModel(fig5b.model, sling_stiffness=K_SLING, settings=fig5b.simulation)
+    x = pm.initial_state(fig5b.trajectory.evaluate([0.0])[0][0])
+    x[6] = -5e-3
+    r, _ = _at_rest(fig5b, pm, 0.1, x)
+    taut = [e for e in r.events if e.support == "sling"]
+    assert taut and taut[0].kind == "taut" and 0.02 < taut[0].t < math.sqrt(2 * 5e-3 / p.g)
+    slack = r.extra["sling_stretch"] <= 0
+    assert slack[0] and np.all(r.extra["sling_tension"][slack] == 0.0) and r.extra["sling_tension"].max() > p.m5 * p.g
+    px, py = kin.points(p, r.q.T)["P"]
+    length = p.L6x + r.extra["sling_stretch"]
+    angle = r.q[:, 0] + r.q[:, 1] + r.q[:, 2] + r.q[:, 3] + p.delta + r.q[:, 4]
+    rx, ry = px + length * np.cos(angle), py + length * np.sin(angle)
+    t = r.ts[slack]
+    np.testing.assert_allclose(rx[slack], rx[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ry[slack], ry[0] - p.g * t**2 / 2, rtol=0, atol=1e-9)
+    assert np.all(r.ts[slack] < taut[0].t) and np.all(r.ts[~slack] > taut[0].t)
+
+
+# ---------------------------------------------------------------------- payload force
+def test_payload_force_swings_the_pendulum_as_the_closed_form(fig5b):
+    """100 N for 0.5 s on the payload hanging at rest: theta5's swing is the small-angle pendulum's response
+    phi'' + g/L phi = F(t) / (m5 L) to the ramped force (Duhamel, closed form), within 1 % of its peak on a
+    machine with 100x stiffer supports (on the nominal one the pivot's own motion makes it about 10 %)."""
+    from swingfree.model import Excavator
+    from swingfree.plantmodel import FORCE_RAMP, PayloadForce
+
+    p = fig5b.model.params
+    force, t0, duration = 100.0, 1.0, 0.5
+    pm = PlantModel(Excavator.from_params(p.replace(k=100 * p.k)), forces=(PayloadForce(t0, duration, force),),
+                    settings=fig5b.simulation)
+    r, _ = _at_rest(fig5b, pm, 8.0, pm.initial_state(fig5b.trajectory.evaluate([0.0])[0][0]))
+    w = math.sqrt(p.g / p.L6x)
+
+    def ramp_response(tt):
+        return np.where(tt > 0, tt - np.sin(w * tt) / w, 0.0)
+
+    t = r.ts
+    phi = force / (p.m5 * p.L6x * FORCE_RAMP * w**2) * (
+        ramp_response(t - t0) - ramp_response(t - t0 - FORCE_RAMP) - ramp_response(t - t0 - duration)
+        + ramp_response(t - t0 - duration - FORCE_RAMP))
+    assert np.max(np.abs(r.swing[t < t0])) < 1e-12
+    assert np.trapezoid(r.extra["payload_force"], t) == pytest.approx(force * duration, rel=1e-9)
+    assert np.max(np.abs(r.swing - phi)) < 0.01 * np.max(np.abs(phi))
+    assert np.max(np.abs(phi)) > 4e-3
