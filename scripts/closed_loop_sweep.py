@@ -1,15 +1,21 @@
-"""The closed loop on the corners of the issue's mismatch box (#11), with the open-loop plan beside it.
+"""The closed loop on the corners of the mismatch box (#11, #16), with the open-loop plan beside it.
 
-Plants: payload mass and sling length +-15 %, tyre stiffness +-30 %, damping -50 %,
-a gust of +-8 deg/s at 4 s (sign alternating), 0.1 deg of sling-angle noise and 50 ms of
-delay, on the two closed-loop example lifts (their [plant], [disturbance] and [sensors]
-replaced). Writes results/closed_loop/sweep.json and sweep.md.
-Usage: python scripts/closed_loop_sweep.py [--report]
+Plants: payload mass and sling length +-15 %, tyre stiffness +-30 %, damping -50 %, on the two
+closed-loop example lifts (their [plant], [disturbance] and [sensors] replaced), on two benches:
+
+- ``ideal``: ideal joints, a rigid sling, a gust of +-8 deg/s at 4 s (sign alternating), 0.1 deg of
+  sling-angle noise and 50 ms of delay (what #11 measured, with today's sensors: no rates measured);
+- ``real`` (#16's targets): the arm a 0.2 s servo, an elastic sling of 2e6 N/m, a gust of +-300 N on
+  the payload for 1.5 s from 4 s, every sensor noisy (0.2 deg swing noise with a 0.3 deg bias,
+  0.02 deg pitch, 0.1 deg/s pitch rate, 0.05 deg encoders) and 50 ms of delay.
+
+Writes results/closed_loop/sweep_<bench>.json and sweep_<bench>.md.
+Usage: python scripts/closed_loop_sweep.py [--bench ideal|real] [--report]
 """
 
+import argparse
 import itertools
 import json
-import sys
 import time
 import tomllib
 from pathlib import Path
@@ -32,7 +38,11 @@ ROOT = Path(__file__).resolve().parents[1]
 BASES = ("closed_loop_fig5b", "closed_loop_heavy")
 
 
-def variants(data: dict):
+REAL_SENSORS = {"rate_hz": 20.0, "delay_s": 0.05, "swing_noise_deg": 0.2, "swing_bias_deg": 0.3,
+                "pitch_noise_deg": 0.02, "pitch_rate_noise_deg_s": 0.1, "joint_noise_deg": 0.05}
+
+
+def variants(data: dict, bench: str = "ideal"):
     """The corner problems of one base lift."""
     told = data["payload"]["mass"], data["payload"]["sling_length"], data["supports"]["stiffness"]
     damping = data["supports"]["damping"]
@@ -40,8 +50,14 @@ def variants(data: dict):
         d = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
         d["plant"] = {"mass": told[0] * (1 + dm), "sling_length": told[1] * (1 + dl),
                       "stiffness": told[2] * (1 + dk), "damping": 0.5 * damping}
-        d["disturbance"] = {"time": 4.0, "swing_rate_deg_s": 8.0 if i % 2 else -8.0}
-        d["sensors"] = {"rate_hz": 20.0, "swing_noise_deg": 0.1, "delay_s": 0.05}
+        sign = 1.0 if i % 2 else -1.0
+        if bench == "real":
+            d["plant"].update(actuator_time_constant_s=0.2, sling_stiffness=2.0e6)
+            d["disturbance"] = {"time": 4.0, "force_N": 300.0 * sign, "duration_s": 1.5}
+            d["sensors"] = dict(REAL_SENSORS)
+        else:
+            d["disturbance"] = {"time": 4.0, "swing_rate_deg_s": 8.0 * sign}
+            d["sensors"] = {"rate_hz": 20.0, "swing_noise_deg": 0.1, "delay_s": 0.05}
         yield (dm, dl, dk), d
 
 
@@ -52,72 +68,82 @@ def ceiling(problem) -> float:
     return plant.stability(q, np.zeros(6), np.zeros(6))
 
 
-def main():
+def main(bench: str):
     rows = []
     for base in BASES:
         data = tomllib.loads((ROOT / "problems" / f"{base}.toml").read_text())
-        for (dm, dl, dk), d in variants(data):
+        for (dm, dl, dk), d in variants(data, bench):
             problem = problem_from_dict(d, source=f"{base} variant")
             t = time.perf_counter()
             ctl = make_controller(problem)
             row = {"lift": base, "mass": f"{dm:+.0%}", "sling": f"{dl:+.0%}", "stiffness": f"{dk:+.0%}",
-                   "damping": "-50%", "gust_deg_s": d["disturbance"]["swing_rate_deg_s"], "u_min": problem.plan.u_min,
+                   "damping": "-50%", "gust": _gust(d["disturbance"]), "u_min": problem.plan.u_min,
                    "true_ceiling": ceiling(problem)}
             try:
                 ol = summarize_run(simulate_on_plant(problem, ctl.plan.trajectory(), problem.t_end), problem.t_f)
             except SwingfreeError as exc:
                 ol = {"residual_swing_deg": float("nan"), "min_us_dyn": float("nan"), "liftoff_time": float("nan")}
                 row["note"] = f"open loop: {exc}"
-            try:
-                run = run_closed_loop(problem, ctl)
-            except SwingfreeError as exc:  # e.g. the integrator gives up on a machine rocking over its front tyre
-                rows.append({**row, "open_residual_deg": ol["residual_swing_deg"], "open_min_us": ol["min_us_dyn"],
-                             "open_liftoff_s": ol["liftoff_time"], "note": f"closed loop: {exc}"})
-                print(f"{base} m{row['mass']} L{row['sling']} k{row['stiffness']}: {exc}")
-                continue
+            run = run_closed_loop(problem, ctl)
             s = run_summary(run)
-            truth = run.plant.params
+            truth = run.plant.model.params
             rows.append({
-                **row,
+                **row, "status": s["status"],
                 "open_residual_deg": ol["residual_swing_deg"], "open_min_us": ol["min_us_dyn"],
                 "open_liftoff_s": ol["liftoff_time"], "residual_deg": s["residual_swing_deg"],
                 "min_us": s["min_us_dyn"], "max_dy_A": s["max_dy_A"], "liftoff_s": s["liftoff_time"],
                 "update_ms_median": s["update_ms_median"], "update_ms_max": s["update_ms_max"],
-                "sling_error": s["estimates"]["sling_length"] / truth.L6x - 1,
-                "mass_error": s["estimates"]["mass"] / truth.m5 - 1, "qp_failures": run.controller.mpc.failures,
-                "guarded": run.controller.guarded, "wall_s": time.perf_counter() - t})
+                "overruns": s["overruns"], "sling_error": s["estimates"]["sling_length"] / truth.L6x - 1,
+                "mass_error": s["estimates"]["mass"] / truth.m5 - 1,
+                "bias_error_deg": s["estimates"]["sensor_bias_deg"] - d["sensors"].get("swing_bias_deg", 0.0),
+                "lag_s": s["estimates"]["actuator_lag_s"], "qp_failures": s["qp_failures"], "guarded": s["guarded"],
+                "note": s["message"], "wall_s": time.perf_counter() - t})
             r = rows[-1]
-            print(f"{base} m{r['mass']} L{r['sling']} k{r['stiffness']}: residual {r['residual_deg']:.4f} deg "
-                  f"(open {r['open_residual_deg']:.2f}), min u_s {r['min_us']:.4f} (ceiling {r['true_ceiling']:.4f}),"
-                  f" lift-off {r['liftoff_s']:.2f} s, update {r['update_ms_median']:.1f}/{r['update_ms_max']:.1f} ms")
-    write_json(ROOT / "results" / "closed_loop" / "sweep.json", rows)
-    report(rows)
+            print(f"{base} m{r['mass']} L{r['sling']} k{r['stiffness']}: {r['status']}, residual "
+                  f"{r['residual_deg']:.4f} deg (open {r['open_residual_deg']:.2f}), min u_s {r['min_us']:.4f} "
+                  f"(ceiling {r['true_ceiling']:.4f}), lift-off {r['liftoff_s']:.2f} s, "
+                  f"update {r['update_ms_median']:.1f}/{r['update_ms_max']:.1f} ms")
+    write_json(ROOT / "results" / "closed_loop" / f"sweep_{bench}.json", rows)
+    report(rows, bench)
 
 
-def report(rows: list) -> None:
+def _gust(dist: dict) -> str:
+    if "force_N" in dist:
+        return f"{dist['force_N']:+.0f} N for {dist['duration_s']:g} s"
+    return f"{dist['swing_rate_deg_s']:+.0f} deg/s"
+
+
+def report(rows: list, bench: str) -> None:
     """sweep.md and a summary line: the targets on the plants whose ceiling leaves room for the floor."""
     fmt = [("lift", "lift", ""), ("mass", "mass", ""), ("sling", "sling", ""), ("stiffness", "k", ""),
-           ("gust_deg_s", "gust [deg/s]", ".0f"), ("true_ceiling", "true ceiling", ".4f"),
+           ("gust", "gust", ""), ("status", "closed loop", ""), ("true_ceiling", "true ceiling", ".4f"),
            ("open_residual_deg", "open-loop residual [deg]", ".2f"), ("open_min_us", "open-loop min u_s", ".4f"),
            ("open_liftoff_s", "open-loop lift-off [s]", ".2f"), ("residual_deg", "closed residual [deg]", ".4f"),
            ("min_us", "closed min u_s", ".4f"), ("liftoff_s", "closed lift-off [s]", ".2f"),
            ("update_ms_median", "update median [ms]", ".1f"), ("update_ms_max", "update max [ms]", ".1f"),
            ("sling_error", "L estimate error", ".2%"), ("mass_error", "m5 estimate error", ".2%"),
+           ("bias_error_deg", "bias error [deg]", ".3f"), ("lag_s", "lag estimate [s]", ".3f"),
            ("note", "note", "")]
-    write_atomic(ROOT / "results" / "closed_loop" / "sweep.md", markdown_table(rows, fmt))
+    write_atomic(ROOT / "results" / "closed_loop" / f"sweep_{bench}.md", markdown_table(rows, fmt))
     ok = [r for r in rows if r["true_ceiling"] >= r["u_min"] + 0.01]
     ran = [r for r in rows if "update_ms_median" in r]
+    bad = [f"{r['lift']} m{r['mass']} L{r['sling']} k{r['stiffness']}: {r['status']}"
+           for r in ok if r["status"] != "ok"]
     worst = max(r["residual_deg"] for r in ok)
     margin = min(r["min_us"] - r["u_min"] for r in ok)
     lift = max(r["liftoff_s"] for r in ok)
     medians = [r["update_ms_median"] for r in ran]
     print(f"{len(ok)} of {len(rows)} plants leave room for the floor: worst residual {worst:.4f} deg, "
           f"min u_s - u_min >= {margin:+.4f}, lift-off {lift:.2f} s; update medians {min(medians):.1f}"
-          f"-{max(medians):.1f} ms, max {max(r['update_ms_max'] for r in ran):.1f} ms")
+          f"-{max(medians):.1f} ms, max {max(r['update_ms_max'] for r in ran):.1f} ms; not ok: {bad or 'none'}")
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--report"]:  # only rewrite sweep.md and the summary from sweep.json
-        report(json.loads((ROOT / "results" / "closed_loop" / "sweep.json").read_text()))
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bench", choices=("ideal", "real"), default="real")
+    parser.add_argument("--report", action="store_true", help="only rewrite the table from the json")
+    args = parser.parse_args()
+    if args.report:
+        report(json.loads((ROOT / "results" / "closed_loop" / f"sweep_{args.bench}.json").read_text()), args.bench)
     else:
-        main()
+        main(args.bench)

@@ -38,7 +38,8 @@ from .errors import SimulationError
 from .model import Excavator
 from .plan.request import PlanRequest
 from .plant import Sensors
-from .simulate import SimulationResult, initial_state, simulate
+from .plantmodel import ActuatorModel, PayloadForce, PlantModel
+from .simulate import SimulationResult
 from .trajectories import PLAN_COLUMNS
 
 #: outcome -> exit status of ``swingfree closed-loop``
@@ -63,38 +64,17 @@ def _spec(problem):
     return problem.closed_loop if problem.closed_loop is not None else ClosedLoopSpec()
 
 
-class IdealPlant:
-    """The true machine with ideal joints and a rigid sling: ``simulate`` on its passive state."""
-
-    def __init__(self, model: Excavator, settings):
-        self.model, self.settings = model, settings
-
-    def initial_state(self, qa0, swing: float = 0.0, swing_rate: float = 0.0) -> np.ndarray:
-        return initial_state(self.model, qa0, swing, swing_rate)
-
-    @staticmethod
-    def passive(x) -> np.ndarray:
-        return np.asarray(x, float)[:6].copy()
-
-    @staticmethod
-    def with_passive(x, xp) -> np.ndarray:
-        return np.asarray(xp, float).copy()
-
-    def advance(self, set_points, t0: float, t1: float, x) -> tuple:
-        r = simulate(self.model, set_points, t1, x0=x, t0=t0, settings=self.settings)
-        return r, np.r_[r.q[-1, [0, 4, 5]], r.qd[-1, [0, 4, 5]]]
-
-
-def true_plant(problem):
-    """The plant of a problem: its true machine with the [plant]'s actuators, sling and the payload force."""
+def true_plant(problem) -> PlantModel:
+    """The plant of a problem: its true machine with the [plant]'s actuators and sling and the
+    [disturbance]'s force on the payload (``plantmodel.PlantModel``)."""
     spec = _spec(problem)
     plant, dist = spec.plant, spec.disturbance
-    extended = (plant is not None and (not plant.ideal_actuators or plant.sling_stiffness is not None)) \
-        or (dist is not None and dist.force != 0.0)
-    if extended:
-        raise SimulationError("the [plant]'s actuators, elastic sling and the [disturbance]'s force need the "
-                              "extended plant (swingfree.plantmodel)")
-    return IdealPlant(plant_model(problem), problem.simulation)
+    actuators = None
+    if plant is not None and not plant.ideal_actuators:
+        actuators = ActuatorModel(plant.actuator_time_constant, plant.joint_speed_limit)
+    forces = (PayloadForce(dist.time, dist.duration, dist.force),) if dist is not None and dist.force else ()
+    return PlantModel(plant_model(problem), actuators, plant.sling_stiffness if plant is not None else None, forces,
+                      problem.simulation)
 
 
 def true_initial_swing(problem) -> float:
@@ -191,8 +171,8 @@ def make_controller(problem, settings: ControllerSettings | None = None) -> Cont
     told initial swing) and the [sensors]' rate and noise levels (not their bias)."""
     sensors = _spec(problem).sensors
     base = settings or ControllerSettings()
-    est = replace(base.estimator, swing_noise=max(sensors.swing_noise, 1e-4),
-                  pitch_noise=max(sensors.pitch_noise, 1e-6), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-5))
+    est = replace(base.estimator, swing_noise=max(sensors.swing_noise, 1e-9),  # (the estimator applies its floors)
+                  pitch_noise=max(sensors.pitch_noise, 1e-9), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-9))
     lag: LagSettings = replace(base.lag, joint_noise=sensors.joint_noise)
     return Controller(problem.model, PlanRequest.from_problem(problem),
                       replace(base, period=sensors.period, estimator=est, lag=lag))
@@ -207,7 +187,9 @@ def _executed(latency: str, ctl: Controller, commands: list, ready: list, k: int
     c, prev = ctl.commands[made], commands[-1]
     if made == k + 1 and np.allclose(c.task, prev.end_task, rtol=0.0, atol=1e-12):
         return c
-    return Command(prev.t1, prev.t1 + ctl.period, prev.end_task, c.jerk, c.ik_rates, c.guarded, c.lead)
+    late = Command(prev.t1, prev.t1 + ctl.period, prev.end_task, c.jerk, c.ik_rates, c.guarded, c.lead)
+    ctl.commands[k + 1] = late  # the servo interface reports what it executed: the controller's chain follows
+    return late
 
 
 def run_closed_loop(problem, controller: Controller | None = None, seed: int | None = None) -> ClosedLoopRun:

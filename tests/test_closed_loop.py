@@ -39,6 +39,8 @@ mass = 2750.0
 sling_length = 1.68
 stiffness = 3.5e6
 damping = 25.0e3
+actuator_time_constant_s = 0.15
+joint_speed_limit = [0.6, 0.8, 1.0]
 [disturbance]
 time = 3.0
 swing_rate_deg_s = -6.0

@@ -40,11 +40,13 @@ class LagSettings:
     identify: bool = True      #: identify the lag online from the encoders (False: use ``prior`` throughout)
     prior: float = 0.0         #: the lag assumed until it is identified [s]
     max_lag: float = 0.5       #: largest lag it believes [s]
-    min_travel: float = 0.05   #: root-sum-square joint travel [rad] over the intervals before the estimate is used
+    min_travel: float = 0.004  #: root-sum-square joint travel [rad] over the intervals before the estimate is used
     joint_noise: float = 0.0   #: standard deviation of the encoders [rad] (its share of the travel is removed)
+    tolerance: float = 0.003   #: the arm is where it was told within this [rad] (+ 4 encoder sigmas): else the
+    #: estimator corrects its state only (the model's arm is not the real one)
 
     def __post_init__(self):
-        for name in ("prior", "max_lag", "min_travel", "joint_noise"):
+        for name in ("prior", "max_lag", "min_travel", "joint_noise", "tolerance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"LagSettings.{name} = {v!r}: expected a finite number >= 0")
@@ -68,6 +70,12 @@ class LagIdentifier:
         self._py = 0.0            # sum of integral (q_set - q) dt * (q_b - q_a)
         self._n = 0               # joint-intervals seen
         self.tau = self.settings.prior  #: the current estimate [s]
+        self.identified = not self.settings.identify  #: the estimate rests on enough travel (or is not identified)
+
+    def on_track(self, error: float) -> bool:
+        """Whether the lag is known and a measured tracking error [rad] (the largest joint's) is within the
+        tolerance: the arm is then where the controller's model puts it."""
+        return self.identified and error <= self.settings.tolerance + 4.0 * self.settings.joint_noise
 
     def observe(self, t: float, q, setpoint_integral) -> None:
         """Take the joints ``q`` (3,) [rad] measured at ``t`` [s].
@@ -86,4 +94,65 @@ class LagIdentifier:
             excess = self._yy - self._n * 2 * self.joint_noise**2
             if excess > self.settings.min_travel**2:
                 self.tau = float(np.clip(self._py / excess, 0.0, self.settings.max_lag))
+                self.identified = True
         self._last = (float(t), q)
+
+
+#: longest piece [s] of the lagging arm's motion given to the period model (its jerk is not constant)
+ARM_SUBSTEP = 0.01
+
+
+def _response(coef, tau: float, p0, s: float) -> np.ndarray:
+    """Position, rate, acceleration and jerk (4, 3) at ``s`` of the first-order filter p_d = (c(s) - p) / tau
+    from p(0) = p0, for a cubic input c(s) = sum coef[i] s^i (coef (4, 3)): the particular solution
+    P = c - tau c_d + tau^2 c_dd - tau^3 c_ddd plus the decaying free response."""
+    c0, c1, c2, c3 = coef
+    P = [c0 - tau * c1 + 2 * tau**2 * c2 - 6 * tau**3 * c3,  # the particular solution's Taylor coefficients
+         c1 - 2 * tau * c2 + 6 * tau**2 * c3, c2 - 3 * tau * c3, c3]
+    e = math.exp(-s / tau)
+    free = np.asarray(p0, float) - P[0]
+    pos = P[0] + P[1] * s + P[2] * s**2 + P[3] * s**3 + free * e
+    vel = P[1] + 2 * P[2] * s + 3 * P[3] * s**2 - free * e / tau
+    acc = 2 * P[2] + 6 * P[3] * s + free * e / tau**2
+    jerk = 6 * P[3] - free * e / tau**3
+    return np.array([pos, vel, acc, jerk])
+
+
+class ArmModel:
+    """The arm's task-space motion as the controller models it: a first-order servo of time constant ``tau``
+    [s] on the commanded set-points (the desired cubic led by the command's ``lead``), exact for the cubic
+    input (``_response``). The joint-space servo is taken as one in task space (the IK is smooth and the
+    lag's error small). The arm's position at each command's start is cached; ``tau`` is fixed for an instance.
+    """
+
+    def __init__(self, tau: float, p0):
+        self.tau = float(tau)
+        self._starts = {0.0: np.asarray(p0, float).copy()}  # command start time -> arm position there
+
+    @staticmethod
+    def _coef(c) -> np.ndarray:
+        x, u, lead = c.task, c.jerk, c.lead
+        return np.array([x[0:3] + lead * x[3:6], x[3:6] + lead * x[6:9], x[6:9] / 2 + lead * u / 2, u / 6])
+
+    def _start(self, c) -> np.ndarray:
+        key = round(c.t0, 9)
+        if key not in self._starts:
+            raise KeyError(f"the arm's state at t = {c.t0} s is not known: commands must be followed in order")
+        return self._starts[key]
+
+    def state(self, c, t: float) -> np.ndarray:
+        """Position, rate, acceleration and jerk (12,) of the arm at ``t`` within command ``c``'s period."""
+        coef, p0 = self._coef(c), self._start(c)
+        end = round(c.t1, 9)
+        if end not in self._starts:
+            self._starts[end] = _response(coef, self.tau, p0, c.t1 - c.t0)[0]
+        return _response(coef, self.tau, p0, t - c.t0).ravel()
+
+    def pieces(self, c, t_a: float, t_b: float) -> list:
+        """(task state (9,), jerk (3,), duration [s]) sub-pieces of the arm's motion over [t_a, t_b] within ``c``:
+        each starts at the exact state; its constant jerk makes its acceleration end exactly."""
+        n = max(1, math.ceil((t_b - t_a) / ARM_SUBSTEP - 1e-9))
+        ts = np.linspace(t_a, t_b, n + 1)
+        states = [self.state(c, t).reshape(4, 3) for t in ts]
+        return [(np.r_[a[0], a[1], a[2]], (b[2] - a[2]) / (t1 - t0), t1 - t0)
+                for a, b, t0, t1 in zip(states[:-1], states[1:], ts[:-1], ts[1:])]

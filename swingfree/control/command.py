@@ -33,6 +33,23 @@ def setpoint_function(ik_rates: ca.Function) -> ca.Function:
     return _SETPOINTS[key][1]
 
 
+_SEGMENTS: dict = {}
+
+
+def setpoint_segment(ik_rates: ca.Function) -> ca.Function:
+    """(t, theta = [t0, task state (9), jerk (3), lead]) -> (q_set, q_set_d, q_set_dd): one period's set-points
+    as one Function for every period (the simulator shares its compiled integrators between them)."""
+    key = id(ik_rates)
+    if key not in _SEGMENTS:
+        t, theta = ca.SX.sym("t"), ca.SX.sym("theta", 14)
+        s, x, u = t - theta[0], theta[1:10], theta[10:13]
+        p = x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6
+        v = x[3:6] + x[6:9] * s + u * s**2 / 2
+        out = setpoint_function(ik_rates)(p, v, x[6:9] + u * s, u, theta[13])
+        _SEGMENTS[key] = (ik_rates, ca.Function("setpoint_segment", [t, theta], list(out)))
+    return _SEGMENTS[key][1]
+
+
 @dataclass(frozen=True)
 class Command:
     """The set-points of one period: constant task jerk from a task state; joints through the IK."""
@@ -88,6 +105,10 @@ class Command:
         if self.lead == 0.0:
             return tuple(self.ik_rates(p, v, a))
         return tuple(setpoint_function(self.ik_rates)(p, v, a, u, self.lead))
+
+    def parametric(self) -> tuple:
+        """(``setpoint_segment``, its parameters (14,)): the set-points as a shared CasADi Function."""
+        return setpoint_segment(self.ik_rates), np.r_[self.t0, self.task, self.jerk, self.lead]
 
     def setpoint_integral(self, t_a: float, t_b: float) -> np.ndarray:
         """Integral of the set-points q_set (3,) [rad s] over [t_a, t_b] within the period (Simpson, 5 points)."""

@@ -57,7 +57,7 @@ from ..plan.ocp import planner_for
 from ..plan.request import PlanRequest
 from ..plan.settings import PlannerSettings
 from ..plan.transcription import state_bounds
-from .actuators import LagIdentifier, LagSettings
+from .actuators import ArmModel, LagIdentifier, LagSettings
 from .command import Command
 from .estimate import EstimatorSettings, ParameterEstimator
 from .mpc import MPCSettings, Reference, TrackingMPC
@@ -187,6 +187,7 @@ class Controller:
         self.guarded = 0     #: commands changed by the last guard
         self.failure: str | None = None  #: why the controller stopped (None: it runs)
         self._t_filter = None
+        self._arm: ArmModel | None = None
 
     # ------------------------------------------------------------------ the loop
     @property
@@ -220,10 +221,9 @@ class Controller:
             self.failure = measurement.problem()
         info, xp_k, tracking = {"status": "failed" if self.failure else "hold", "slack": 0.0}, None, float("nan")
         if self.failure is None:
-            tracking = float(np.max(np.abs(np.asarray(measurement.joints, float)
-                                           - self._desired_joints(measurement.t))))
             self.lag.observe(measurement.t, measurement.joints, self._setpoint_integral)
-            xp_k = self._estimate(measurement, t_k)
+            tracking = self._tracking(measurement)
+            xp_k = self._estimate(measurement, t_k, self.lag.on_track(tracking))
             if k < ref.K:
                 self.du, info = self.mpc.solve(k, np.r_[self.commands[k].task, xp_k], self.du, self.theta)
         command = self._next_command(k + 1)
@@ -243,18 +243,49 @@ class Controller:
         return self.commands[min(int(math.floor(t / self.period + 1e-9)), len(self.commands) - 1)]
 
     def _pieces(self, t_a: float, t_b: float) -> list:
-        """The executed commands between t_a and t_b as (task state, jerk, duration) pieces."""
+        """The arm's motion between t_a and t_b [s] as (task state (9,), jerk (3,), duration [s]) pieces.
+
+        With no lag the arm is the desired chain (the commands' cubics, exactly). With a lag it is the
+        servo's response to the set-points (``actuators.ArmModel``), in sub-pieces of ``ARM_SUBSTEP`` at most.
+        """
         out, t = [], t_a
+        arm = self._arm_model()
         while t < t_b - 1e-12:
             c = self._command_at(t)
             t_next = min(c.t1, t_b) if c is not self.commands[-1] else t_b
-            p, v, a = c.task_at([t])
-            out.append((np.r_[p[0], v[0], a[0]], c.jerk, t_next - t))
+            if arm is None:
+                p, v, a = c.task_at([t])
+                out.append((np.r_[p[0], v[0], a[0]], c.jerk, t_next - t))
+            else:
+                out += arm.pieces(c, t, t_next)
             t = t_next
         return out
 
-    def _desired_joints(self, t: float) -> np.ndarray:
-        return self._command_at(t).desired([t])[0][0]
+    def _arm_model(self) -> ArmModel | None:
+        """The arm's model for the identified lag (None: the arm is the desired chain)."""
+        tau = self.lag.tau
+        if tau < 1e-4:
+            return None
+        if self._arm is None or abs(self._arm.tau - tau) > 1e-3:
+            self._arm = ArmModel(tau, self.commands[0].task[0:3])
+            for c in self.commands[:-1]:  # its positions at the commands' starts, in order
+                self._arm.state(c, c.t0)
+        return self._arm
+
+    def _arm_at(self, t: float) -> np.ndarray:
+        """The arm's task state (9,) at t [s]."""
+        arm = self._arm_model()
+        c = self._command_at(t)
+        if arm is None:
+            p, v, a = c.task_at([t])
+            return np.r_[p[0], v[0], a[0]]
+        return arm.state(c, t)[:9]
+
+    def _tracking(self, m: Measurement) -> float:
+        """The largest joint's distance [rad] between the encoders and where the model puts the arm."""
+        x = self._arm_at(m.t)
+        q = np.asarray(self.model.ik_rates(x[0:3], x[3:6], x[6:9])[0]).ravel()
+        return float(np.max(np.abs(np.asarray(m.joints, float) - q)))
 
     def _setpoint_integral(self, t_a: float, t_b: float) -> np.ndarray:
         """Integral of the set-points sent over [t_a, t_b] (3,) [rad s]."""
@@ -278,15 +309,16 @@ class Controller:
         self.estimator = ParameterEstimator(self.step_model, self.theta_nominal, xp0, est)
         self._t_filter = m.t
 
-    def _estimate(self, m: Measurement, t_k: float) -> np.ndarray:
-        """The passive state at t_k from the measurement (filtered, delay compensated)."""
+    def _estimate(self, m: Measurement, t_k: float, learn: bool = True) -> np.ndarray:
+        """The passive state at t_k from the measurement (filtered, delay compensated); ``learn``: the
+        parameters and the bias may move."""
         if self.estimator is None:
             self._start_estimator(m)
         else:
             if m.t > self._t_filter:
                 self.estimator.predict(self._pieces(self._t_filter, m.t))
                 self._t_filter = m.t
-            self.estimator.update(m.values)
+            self.estimator.update(m.values, learn)
         return self.estimator.forecast(self._pieces(self._t_filter, t_k))
 
     def _next_command(self, j: int) -> Command:
@@ -305,13 +337,20 @@ class Controller:
 
 
 def _brake(x0, h: float, periods: int, ref: Reference) -> np.ndarray:
-    """Jerk of the next period of a stop: the task rate and acceleration brought to zero over ``periods``
-    constant-jerk periods (least squares, the pose left free), clipped to the jerk limits."""
+    """Jerk of the next period of a stop: the task rate and acceleration brought to zero over the fewest
+    constant-jerk periods (at least ``periods``) whose least-squares jerks stay within the limits (the pose
+    left free); clipped to the limits if even 400 periods are not enough."""
     phi = np.array([[1.0, h], [0.0, 1.0]])
     gamma = np.array([h * h / 2, h])
-    M = np.column_stack([np.linalg.matrix_power(phi, periods - 1 - i) @ gamma for i in range(periods)])
-    free = np.linalg.matrix_power(phi, periods) @ np.vstack([x0[3:6], x0[6:9]])
-    return np.clip(np.linalg.lstsq(M, -free, rcond=None)[0][0], ref.ulo, ref.uhi)
+    state = np.vstack([x0[3:6], x0[6:9]])  # (rate, acceleration) x (x_H, y_H, phi)
+    lo, hi = np.where(np.isfinite(ref.ulo), ref.ulo, -np.inf), np.where(np.isfinite(ref.uhi), ref.uhi, np.inf)
+    n = periods
+    while True:
+        M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
+        jerks = np.linalg.lstsq(M, -np.linalg.matrix_power(phi, n) @ state, rcond=None)[0]  # (n, 3)
+        if np.all((jerks >= lo - 1e-12) & (jerks <= hi + 1e-12)) or n >= 400:
+            return np.clip(jerks[0], ref.ulo, ref.uhi)
+        n = int(math.ceil(n * 1.25))
 
 
 def _land(x0, end, steps_left: int, h: float) -> np.ndarray:

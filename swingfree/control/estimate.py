@@ -45,6 +45,8 @@ NE = NTH           #: relative parameter errors
 BIAS = NXP + NE    #: index of the sensor bias in the filter state
 NS = NXP + NE + 1  #: filter state
 SWING_RATE = 4     #: index of theta5_d in xp
+#: the model's own error in the measured values (``MEASURED`` order) [rad, rad/s, rad]: the noise floor
+MODEL_ERROR = np.array([5e-5, 5e-4, 5e-4])
 #: measured entries of the filter state: theta1, theta1_d and theta5 (+ the bias)
 MEASURED = (0, 3, 1)
 
@@ -68,9 +70,9 @@ class EstimatorSettings:
     sigma_heave: float = 0.005       #: initial standard deviation of the unmeasured heave s [m] and its rate [m/s]
     sigma_swing_rate: float = 0.05   #: initial standard deviation of the unmeasured swing rate [rad/s]
     drift: float = 1e-3              #: random walk of each parameter error [1/sqrt(s)]
-    swing_noise: float = 1e-3        #: standard deviation of the measured sling angle [rad] (floor 1e-4)
-    pitch_noise: float = 1e-5        #: standard deviation of the measured theta1 [rad] (floor 1e-6)
-    pitch_rate_noise: float = 1e-4   #: standard deviation of the measured theta1_d [rad/s] (floor 1e-5)
+    swing_noise: float = 1e-3        #: standard deviation of the measured sling angle [rad] (floor 2e-4)
+    pitch_noise: float = 1e-5        #: standard deviation of the measured theta1 [rad] (floor 2e-5)
+    pitch_rate_noise: float = 1e-4   #: standard deviation of the measured theta1_d [rad/s] (floor 2e-4)
     state_noise: float = 1e-5        #: process noise of the base's rates per period [rad/s, m/s] (model error)
     swing_state_noise: float = 2e-4  #: process noise of the swing rate per period [rad/s] (unmeasured forces)
     gate: float = 4.0                #: swing-angle innovation [standard deviations] above which it counts as a gust
@@ -91,7 +93,7 @@ class EstimatorSettings:
     @property
     def noise(self) -> np.ndarray:
         """Standard deviations of the measured values (``MEASURED`` order), with their floors."""
-        return np.array([max(self.pitch_noise, 1e-6), max(self.pitch_rate_noise, 1e-5), max(self.swing_noise, 1e-4)])
+        return np.maximum([self.pitch_noise, self.pitch_rate_noise, self.swing_noise], MODEL_ERROR)
 
 
 class ParameterEstimator:
@@ -130,6 +132,9 @@ class ParameterEstimator:
             self.H[row, i] = 1.0
         self.H[2, BIAS] = 1.0
         self.gusts = 0  #: updates whose swing-angle innovation was treated as a gust
+        self.state_only_updates = 0  #: updates that corrected the passive state only
+        self._learning = True
+        self._prior_sd = sd
 
     @property
     def theta(self) -> np.ndarray:
@@ -174,8 +179,15 @@ class ParameterEstimator:
         """Measured minus predicted values (3,) of ``MEASURED`` for a measurement ``y`` (3,)."""
         return np.asarray(y, dtype=float) - self.H @ self.x
 
-    def update(self, y) -> None:
-        """Correct with the measured theta1 [rad], theta1_d [rad/s] and (biased) theta5 [rad], ``y`` (3,)."""
+    def update(self, y, learn: bool = True) -> None:
+        """Correct with the measured theta1 [rad], theta1_d [rad/s] and (biased) theta5 [rad], ``y`` (3,).
+
+        ``learn = False`` corrects the passive state only (the parameters and the bias keep their estimate and
+        covariance): for a measurement the model cannot explain, e.g. while the arm is not where it was told.
+        """
+        if learn and not self._learning:  # what the state-only updates left unexplained is the state's, not theirs
+            self._reopen_state()
+        self._learning = learn
         innov = self.innovation(y)
         S = self.H @ self.P @ self.H.T + self.R
         gust = max(self.settings.gate**2 * S[2, 2], self.settings.gust_floor**2)
@@ -187,13 +199,21 @@ class ParameterEstimator:
             self.gusts += 1
             S = self.H @ self.P @ self.H.T + self.R
         gain = np.linalg.solve(S, self.H @ self.P).T  # (NS, 3)
-        if innov[2] ** 2 > self.settings.state_only**2 * S[2, 2]:  # unexplained: the state moves, not the unknowns
+        if not learn or innov[2] ** 2 > self.settings.state_only**2 * S[2, 2]:  # the state moves, not the unknowns
             gain[NXP:] = 0.0
+            self.state_only_updates += 1
         self.x = self.x + gain @ innov
         IKH = np.eye(NS) - gain @ self.H  # Joseph form: right for any gain
         self.P = IKH @ self.P @ IKH.T + gain @ self.R @ gain.T
         self.P = 0.5 * (self.P + self.P.T)
         self.x[NXP:NXP + NE] = np.clip(self.x[NXP:NXP + NE], -0.8, 2.0)
+
+    def _reopen_state(self) -> None:
+        """The passive state's covariance widened by its prior, uncorrelated with the unknowns."""
+        P = self.P
+        P[:NXP, NXP:] = 0.0
+        P[NXP:, :NXP] = 0.0
+        P[:NXP, :NXP] += np.diag(self._prior_sd**2)
 
     def nees(self, truth) -> float:
         """Normalised estimation error squared of the filter state against ``truth`` (NS,)."""

@@ -240,8 +240,14 @@ class TrackingMPC:
             self.linearise(k, z_k, du_plan, theta)
         t1 = time.perf_counter()
         qp, info = self._condense(k, np.asarray(z_k, float), du_plan, bl)
+        if not _finite(qp):  # the corrections lead out of the model's validity: start again from the plan's jerk
+            du_plan = du_plan.copy()
+            du_plan[k + 1:] = 0.0
+            self.linearise(k, z_k, du_plan, theta)
+            renewed = True
+            qp, info = self._condense(k, np.asarray(z_k, float), du_plan, bl)
         t2 = time.perf_counter()
-        if not all(np.all(~np.isnan(v)) for v in qp.values()):  # e.g. a state far outside the model's validity
+        if not _finite(qp):  # e.g. a state far outside the model's validity
             self.failures += 1
             return du_plan, {"status": "failed: the linearised QP is not finite", "slack": float("nan")}
         sol = self.qp(**qp)
@@ -376,6 +382,10 @@ class TrackingMPC:
         keep = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
         order = keep[np.lexsort((margin[keep], priority[keep]))][:s.max_rows]
         return A[order], lo[order], hi[order]
+
+
+def _finite(qp: dict) -> bool:
+    return all(np.all(~np.isnan(v)) for v in qp.values())
 
 
 @contextlib.contextmanager
