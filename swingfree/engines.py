@@ -409,8 +409,8 @@ class ScipyEngine:
             stop, flips = "contact", tuple(i for i in range(2) if sol.t_events[i].size)
         ts = np.asarray(inside, dtype=float)
         ts = ts[ts < t_new]
-        xs = sol.sol(ts).T if ts.size else np.empty((0, 6))
-        rows = self.rows(ts, xs, mode) if ts.size else np.empty((0, len(out.ROWS)))
+        xs = sol.sol(ts).T if ts.size else np.empty((0, sol.y.shape[0]))
+        rows = self.rows(ts, xs, mode) if ts.size else np.empty((0, getattr(self, "n_rows", len(out.ROWS))))
         return Piece(t_new, sol.y[:, -1].copy(), stop, flips, liftoffs, ts, xs, rows, int(sol.nfev))
 
 

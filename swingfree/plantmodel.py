@@ -52,8 +52,10 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kinematics as kin
-from .engines import CvodesEngine, NoClosedForm
+from . import outputs as out
+from .engines import CvodesEngine, NoClosedForm, ScipyEngine
 from .errors import ParameterError, SimulationError
+from .fastcall import BufferedFunction, MappedFunction
 from .model import SCENARIO_PARAMS, Excavator
 from .simulate import ContactEvent, SimulationResult, SimulationSettings, simulate
 from .simulate import initial_state as passive_initial_state
@@ -209,6 +211,53 @@ class Extension:
         return ca.cse(x_dot), ca.cse(rows)
 
 
+@functools.lru_cache(maxsize=8)
+def _sampled_functions(extension: Extension, geometry: Excavator) -> tuple:
+    """The extension's (x_dot, rows) as Functions of (t, x, mode, sp, values, q_set, q_set_d, q_set_dd)."""
+    t, x, mode = ca.SX.sym("t"), ca.SX.sym("x", extension.n_x), ca.SX.sym("mode", 2)
+    sp, values = ca.SX.sym("sp", len(SCENARIO_PARAMS)), ca.SX.sym("values", extension.n_values)
+    qs, qsd, qsdd = (ca.SX.sym(n, 3) for n in ("qs", "qsd", "qsdd"))
+    args = [t, x, mode, sp, values, qs, qsd, qsdd]
+    x_dot, rows = extension.equations(geometry, *args)
+    return ca.Function("plant_rhs", args, [x_dot]), ca.Function("plant_rows", args, [rows])
+
+
+class _SampledEngine(ScipyEngine):
+    """scipy's ``solve_ivp`` on an extended plant, the set-points from ``trajectory.evaluate`` at every call
+    (any trajectory: sampled ones, e.g. an executed.csv, or another method than CVODES)."""
+
+    def __init__(self, model: Excavator, trajectory, method: str, rtol: float, atol: float, extension: Extension,
+                 values):
+        self.model, self.trajectory = model, trajectory
+        self.method, self.rtol, self.atol = method, rtol, atol
+        rhs, rows = _sampled_functions(extension, Excavator.from_params(model.geometry()))
+        self._rhs, self._rows_map = BufferedFunction(rhs), MappedFunction(rows)
+        self.extra_names, self.n_rows = extension.extra_names, len(out.ROWS) + len(extension.extra_names)
+        self._sp, self._values = np.asarray(model.scenario_values, float), np.asarray(values, float)
+        self._dyn, self._key, self._gaps = self, None, None
+
+    def rhs(self, t, x, mode) -> np.ndarray:
+        qs, qsd, qsdd = (v[0] for v in self.trajectory.evaluate([t]))
+        return self._rhs(t, x, mode, self._sp, self._values, qs, qsd, qsdd)[0].copy()
+
+    def gaps(self, t, x, mode) -> tuple:
+        """(gap [m], dy [m], dy_d, force_rate) per support, each (2,), as ``engines._Dynamics.gaps``."""
+        key = (t, np.asarray(x).tobytes(), tuple(mode))
+        if key != self._key:
+            row = self.rows_one(t, x, mode)
+            self._key, self._gaps = key, (row[out.GAP], row[out.DY], row[out.DYD], row[out.FORCE_RATE])
+        return self._gaps
+
+    def rows(self, ts, xs, mode) -> np.ndarray:
+        """Output rows (n, n_rows) of n samples in one contact mode."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        n = ts.size
+        qs, qsd, qsdd = self.trajectory.evaluate(ts)
+        return self._rows_map(ts, xs, np.broadcast_to(np.asarray(mode, float), (n, 2)),
+                              np.broadcast_to(self._sp, (n, self._sp.size)),
+                              np.broadcast_to(self._values, (n, self._values.size)), qs, qsd, qsdd)
+
+
 class _SetPoints:
     """A trajectory seen by the plant: the same motion, with ``parametric()`` wherever one is known.
 
@@ -250,7 +299,7 @@ class PlantModel:
     forces : tuple of PayloadForce
         Horizontal forces on the payload.
     settings : SimulationSettings, optional
-        The integrator's; an extended plant needs method "cvodes" and set-points with a closed form.
+        The integrator's: CVODES on set-points with a closed form (compiled once and shared), else scipy.
     sling_damping_ratio : float
         Damping of the sling's axial mode, fraction of critical (0: undamped).
     """
@@ -271,8 +320,6 @@ class PlantModel:
         lag, stretch = self.actuators.time_constant > 0, self.sling_stiffness is not None
         ext = Extension(lag, stretch, len(self.forces))
         self.extension = ext if ext != Extension() else None  #: None: the nominal passive model
-        if self.extension is not None and self.settings.method != "cvodes":
-            raise ParameterError(f"an extended plant integrates with method 'cvodes', got {self.settings.method!r}")
         values = []
         if lag:
             values += [self.actuators.time_constant, *(self.actuators.speed_limit or (math.inf,) * 3)]
@@ -321,15 +368,17 @@ class PlantModel:
 
     # ------------------------------------------------------------------ simulation
     def _engine(self, model, trajectory, settings, h):
-        try:
-            return CvodesEngine(model, trajectory, settings.rtol, settings.atol * settings.cvodes_atol_factor, h,
-                                settings.cvodes_chunk, settings.compiled, self.extension, self._values)
-        except NoClosedForm:
-            if self.extension is None:
-                from .engines import ScipyEngine
-                return ScipyEngine(model, trajectory, "DOP853", settings.rtol, settings.atol)
-            raise SimulationError("the extended plant needs set-points with a closed form (symbolic), "
-                                  "e.g. a Command or a planned trajectory, not samples") from None
+        """CVODES on set-points with a closed form, else scipy (DOP853 unless the settings name a method)."""
+        method = "DOP853" if settings.method == "cvodes" else settings.method
+        if settings.method == "cvodes":
+            try:
+                return CvodesEngine(model, trajectory, settings.rtol, settings.atol * settings.cvodes_atol_factor, h,
+                                    settings.cvodes_chunk, settings.compiled, self.extension, self._values)
+            except NoClosedForm:
+                pass
+        if self.extension is None:
+            return ScipyEngine(model, trajectory, method, settings.rtol, settings.atol)
+        return _SampledEngine(model, trajectory, method, settings.rtol, settings.atol, self.extension, self._values)
 
     def advance(self, set_points, t0: float, t1: float, x) -> tuple[SimulationResult, np.ndarray]:
         """Simulate from plant state ``x`` (n_state,) at ``t0`` to ``t1`` [s] under the trajectory ``set_points``.
@@ -340,9 +389,8 @@ class PlantModel:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_state,):
             raise SimulationError(f"plant state must have shape ({self.n_state},), got {x.shape}")
-        factory = None if self.extension is None and self.settings.method != "cvodes" else self._engine
         result = simulate(self.model, _SetPoints(set_points), t1, x0=x, t0=t0, settings=self.settings,
-                          engine_factory=factory, bounds=self._bounds)
+                          engine_factory=self._engine, bounds=self._bounds)
         if self.sling_stiffness is not None:
             result.events = sorted(result.events + _slack_events(result), key=lambda e: e.t)
         return result, self.state_at_end(result)

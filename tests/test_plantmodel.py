@@ -109,9 +109,13 @@ def test_bad_actuator_values_are_refused():
         ActuatorModel(0.1, (0.5, 0.0, 1.0))
     with pytest.raises(ParameterError, match="needs a time_constant"):
         ActuatorModel(0.0, (0.5, 0.5, 1.0))
-    with pytest.raises(ParameterError, match="cvodes"):
-        from swingfree.model import Excavator
-        PlantModel(Excavator.paper(), ActuatorModel(0.1), settings=SimulationSettings(method="DOP853"))
+    from swingfree.model import Excavator
+    from swingfree.plantmodel import PayloadForce
+
+    with pytest.raises(ParameterError, match="sling_stiffness"):
+        PlantModel(Excavator.paper(), sling_stiffness=0.0)
+    with pytest.raises(ParameterError, match="duration"):
+        PayloadForce(1.0, 0.0, 300.0)
 
 
 # ---------------------------------------------------------------------- elastic sling
@@ -264,3 +268,38 @@ def test_payload_force_swings_the_pendulum_as_the_closed_form(fig5b):
     assert np.trapezoid(r.extra["payload_force"], t) == pytest.approx(force * duration, rel=1e-9)
     assert np.max(np.abs(r.swing - phi)) < 0.01 * np.max(np.abs(phi))
     assert np.max(np.abs(phi)) > 4e-3
+
+
+# ---------------------------------------------------------------------- engines and overturn
+def test_extended_plant_on_cvodes_scipy_and_samples_agree(fig5b):
+    """Lag (one joint on its speed limit), elastic sling and a force on the Fig. 5b quintic: CVODES on the closed
+    form, DOP853 on it and DOP853 on its 200 Hz samples (an executed.csv) give the same motion."""
+    from swingfree.plantmodel import PayloadForce
+    from swingfree.trajectories import SampledTrajectory
+
+    tr = fig5b.trajectory
+    args = (ActuatorModel(0.15, (0.6, 0.8, 0.2)), K_SLING, (PayloadForce(3.0, 1.5, 300.0),))
+    cv = PlantModel(fig5b.model, *args, settings=fig5b.simulation)
+    dop = PlantModel(fig5b.model, *args, settings=SimulationSettings(method="DOP853"))
+    x0 = cv.initial_state(tr.evaluate([0.0])[0][0], fig5b.initial_swing)
+    ra, xa = cv.advance(tr, 0.0, 8.0, x0)
+    assert np.max(np.abs(ra.qd[:, 3])) == pytest.approx(0.2, abs=1e-12)  # the clip is active
+    ts = np.arange(0.0, 12.0 + 1e-9, 1 / 200)
+    for traj, plant in ((tr, dop), (SampledTrajectory(ts, *tr.evaluate(ts)), cv)):
+        r, x = plant.advance(traj, 0.0, 8.0, x0)
+        assert r.ts.size == ra.ts.size and sorted(r.extra) == sorted(ra.extra)
+        np.testing.assert_allclose(r.q, ra.q, rtol=0, atol=1e-7)  # measured: 3e-9
+        np.testing.assert_allclose(r.us_dyn, ra.us_dyn, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(x, xa, rtol=0, atol=1e-6)
+
+
+def test_a_push_overturns_the_machine_and_the_run_stops(fig5b):
+    """40 kN outwards on the payload for 3 s tips the machine: the run stops at |theta1| = overturn_pitch with
+    the 'overturned' event, the state there returned."""
+    from swingfree.plantmodel import PayloadForce
+
+    pm = PlantModel(fig5b.model, ActuatorModel(0.1), K_SLING, (PayloadForce(0.5, 3.0, 4.0e4),),
+                    settings=fig5b.simulation)
+    r, x = _at_rest(fig5b, pm, 6.0, pm.initial_state(fig5b.trajectory.evaluate([0.0])[0][0]))
+    assert r.events[-1].kind == "overturned" and r.ts[-1] == r.events[-1].t < 6.0
+    assert abs(x[0]) == pytest.approx(fig5b.simulation.overturn_pitch, abs=1e-6) and x.shape == (11,)
