@@ -26,18 +26,21 @@ elastic sling (``sling_stiffness`` k_s)
     Lagrangian coordinate of ``dynamics.build_symbolic(stretch=True)`` with
     the spring potential k_s eps^2 / 2 and a light damper
     ``c_s = 2 zeta sqrt(k_s m5)``, zeta = ``SLING_DAMPING_RATIO`` = 2 %: the
-    axial mode (5 Hz at 2e6 N/m and 2 t) rings down in a few seconds, as a
-    steel rope's internal friction does, far from the 0.4 Hz pendulum. The
-    rope only pulls: at eps <= 0 it is slack and carries nothing (the payload
-    flies freely); each change is logged as ``ContactEvent(t, "sling",
-    "slack" | "taut")``. Supports, u_s^dyn and torques follow from the actual
-    payload position and acceleration.
+    axial mode (5.7 Hz at 2e6 N/m with 2.5 t on the paper's machine) rings
+    down within seconds, as a steel rope's internal friction does, far from
+    the 0.4 Hz pendulum. The rope only pulls: at eps <= 0 it is slack and
+    carries nothing (the payload flies freely); each change is logged as
+    ``ContactEvent(t, "sling", "slack" | "taut")``. Supports, u_s^dyn and
+    torques follow from the actual payload position and acceleration.
 payload forces (``PayloadForce``)
     A horizontal force on the payload, the generalized force
     ``Q = J_R(q)^T [F, 0]``, rising linearly over ``FORCE_RAMP`` from ``t0``
     and falling over ``FORCE_RAMP`` from ``t0 + duration`` (impulse exactly
     ``F duration``; the right-hand side stays continuous, its kinks are piece
     bounds). It enters u_s^dyn as a load on the payload and the torques.
+
+``h_cmd`` of a result is the set-point's cutting edge, ``h`` the actual one.
+See docs/plant.md for what is verified and measured.
 """
 
 from __future__ import annotations
