@@ -137,6 +137,12 @@ def test_sling_static_stretch_is_an_equilibrium(fig5b):
     assert np.max(np.abs(r.extra["sling_stretch"] - p.m5 * p.g / K_SLING)) < 1e-9
     np.testing.assert_allclose(r.extra["sling_tension"], p.m5 * p.g, rtol=1e-6)
     assert np.max(np.abs(x1 - x0)) < 1e-9 and not r.events
+    # the supports carry the whole weight, and u_s^dyn is the rigid plant's at rest (same load line through P)
+    weight = p.g * sum(getattr(p, f"m{i}") for i in range(1, 6))
+    np.testing.assert_allclose(r.normal_forces.sum(axis=1), weight, rtol=1e-9)
+    rigid = PlantModel(fig5b.model, settings=fig5b.simulation)
+    r0, _ = _at_rest(fig5b, rigid, 2.0, x0[:6])
+    np.testing.assert_allclose(r.us_dyn, r0.us_dyn, rtol=1e-9)
 
 
 def _linear_oracle(model, qa0, k_s):
