@@ -39,6 +39,7 @@ LAYERS = (
     ("ocp",),
     ("control.stepmodel",),
     ("control.estimate", "control.mpc"),
+    ("control.limiter",),
     ("control.controller",),
     ("control",),
     ("plan.control",),

@@ -59,6 +59,7 @@ from ..plan.request import PlanRequest
 from ..plan.settings import PlannerSettings
 from ..plan.transcription import state_bounds
 from .estimate import EstimatorSettings, ParameterEstimator
+from .limiter import LimiterSettings, SafeManoeuvre, StabilityMonitor, period_margin
 from .mpc import MPCSettings, Reference, TrackingMPC
 from .stepmodel import StepModel
 
@@ -72,11 +73,12 @@ class ControllerSettings:
     mpc: MPCSettings = field(default_factory=MPCSettings)              #: the tracking MPC
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)  #: the estimator's prior and noise
     compiled: bool | None = None         #: compile the period model to C (None: if a compiler exists)
+    limiter: LimiterSettings = field(default_factory=LimiterSettings)  #: the predictive stability limiter
 
     def __post_init__(self):
         if not (isinstance(self.period, (int, float)) and math.isfinite(self.period) and 1e-3 <= self.period <= 1.0):
             raise SwingfreeError(f"ControllerSettings.period = {self.period!r}: expected a period in [0.001, 1] s")
-        for name, kind in (("mpc", MPCSettings), ("estimator", EstimatorSettings)):
+        for name, kind in (("mpc", MPCSettings), ("estimator", EstimatorSettings), ("limiter", LimiterSettings)):
             if not isinstance(getattr(self, name), kind):
                 raise SwingfreeError(f"ControllerSettings.{name}: expected a {kind.__name__}")
 
@@ -210,6 +212,9 @@ class Controller:
         self.history = []    #: one dict per update: t, theta, sigma, status, slack, swing estimate
         self.guarded = 0     #: commands changed by the last guard
         self._t_filter = None
+        self.limiter = StabilityMonitor(model, self.step_model, ref.u_min, s.limiter)  #: the stability limiter
+        self.manoeuvre: SafeManoeuvre | None = None  #: the safe manoeuvre once the limiter stopped the lift
+        self._z_k, self._guard_margin = None, math.inf
 
     # ------------------------------------------------------------------ the loop
     @property
@@ -234,25 +239,86 @@ class Controller:
         if not measurement.t <= t_k + 1e-9:
             raise SwingfreeError(f"measurement from t = {measurement.t} s at the update of t = {t_k} s: "
                                  "a measurement cannot come from the future")
-        xp_k = self._estimate(measurement, t_k)
+        finite = bool(np.all(np.isfinite(np.asarray(measurement.xp, float))))
+        xp_k = self._estimate(measurement, t_k) if finite else self._forecast_lost(t_k)
         tracking = float("nan")
         if measurement.qa is not None:
             tracking = float(np.max(np.abs(np.asarray(measurement.qa, float)
                                            - self._commanded_joints(measurement.t))))
-        z_k = np.r_[self.commands[k].task, xp_k]
+        z_k = self._z_k = np.r_[self.commands[k].task, xp_k]
         info = {"status": "hold", "slack": 0.0}
-        if k < ref.K:
+        if self.manoeuvre is not None:
+            info = self.manoeuvre.solve(k, z_k, self.theta, self.commands[k].jerk, self._covariance)
+        elif k < ref.K:
             self.du, info = self.mpc.solve(k, z_k, self.du, self.theta)
+        level = self._limit(k, info, finite, math.inf)
         command = self._next_command(k + 1)
+        if self._guard_margin < 0 and self.manoeuvre is None:  # the guard found no command that holds the floor
+            level = self._limit(k, info, finite, self._guard_margin, again=True)
+            command = self._next_command(k + 1)
         self.commands.append(command)
         sig = self.estimator.sigma if self.estimator is not None else np.zeros(4)
         self.history.append({"t": t_k, "theta": self.theta.copy(), "sigma": sig, "status": info["status"],
                              "slack": info.get("slack", 0.0), "predicted_swing": info.get("predicted_swing"),
                              "xp": xp_k, "joint_error": tracking, "times": info.get("times"),
                              "iterations": info.get("iterations"), "relinearised": info.get("relinearised", False),
-                             "ceiling": self.mpc.ceiling,
+                             "ceiling": self.mpc.ceiling, "limiter": level,
                              "wall": time.perf_counter() - t_start})
         return command
+
+    @property
+    def aborted(self) -> bool:
+        """The limiter stopped the lift and the safe manoeuvre replaced the plan."""
+        return self.manoeuvre is not None
+
+    def limiter_report(self) -> dict:
+        """summary.json's ``limiter``: levels, first warn and stop times [s], reason, warn count, the manoeuvre."""
+        out = self.limiter.report()
+        out["aborted"] = self.aborted
+        out["manoeuvre"] = self.manoeuvre.report() if self.manoeuvre is not None else None
+        out["soft_qps"] = self.mpc.soft + (self.manoeuvre.mpc.soft if self.manoeuvre is not None else 0)
+        return out
+
+    @property
+    def _covariance(self):
+        """The covariance of the relative parameter errors (4, 4), or None when nothing is estimated."""
+        return self.estimator.theta_covariance if (self.estimator is not None and self.settings.estimate) else None
+
+    def _limit(self, k: int, info: dict, finite: bool, guard_margin: float, again: bool = False) -> str:
+        """The limiter's hook after the MPC: assess, and on a stop put the safe manoeuvre in the plan's place."""
+        mpc = self.manoeuvre.mpc if self.manoeuvre is not None else self.mpc
+        end = mpc.ref.zs[-1, 0:3]
+        cov = self._covariance
+        if again:
+            self.limiter.assessments.pop()  # the update's assessment is replaced by the one with the guard's verdict
+        a = self.limiter.assess(k * self.period, mpc.prediction, end, self.theta, cov, qp_status=info["status"],
+                                sensor_ok=finite, guard_margin=guard_margin)
+        if a.level == "stop" and self.manoeuvre is None and self.settings.limiter.act:
+            self.manoeuvre = SafeManoeuvre.plan(k, self._z_k, self.commands[k].jerk, self.theta, cov, self.reference,
+                                                self.limiter, self.settings.mpc, self.model, self.settings.limiter)
+            self.manoeuvre.solve(k, self._z_k, self.theta, self.commands[k].jerk, cov)
+        return a.level
+
+    def _floor_margin(self, j: int):
+        """The guard's check of period j's jerk: the predicted margin to the floor (None: no check)."""
+        lim = self.settings.limiter
+        if not lim.guard or self._z_k is None or j > len(self.commands) or (j - 1) * self.period < lim.grace - 1e-9:
+            return None
+        h, theta = self.period, self.theta
+        c = self.commands[j - 1]
+        z_j = np.asarray(self.step_model.step(np.r_[c.task, self._z_k[9:]], c.jerk, theta, h)).ravel()
+        weight = max(theta[0] * self.model.params.g, 1.0)
+        floor = self.settings.limiter.tyre_floor
+        return lambda u: period_margin(self.step_model, z_j, u, theta, self.reference.u_min, floor, weight, h)
+
+    def _forecast_lost(self, t_k: float) -> np.ndarray:
+        """The passive state at t_k without a usable measurement: the filter's (or the model's) forecast."""
+        if self.estimator is not None and self.settings.estimate:
+            return self.estimator.forecast(self._pieces(self._t_filter, t_k))
+        if self._z_k is None:
+            return self.reference.zs[0, 9:].copy()
+        k = len(self.history)
+        return self._forecast_model(self._z_k[9:], (k - 1) * self.period, t_k)
 
     # ------------------------------------------------------------------ internals
     def _pieces(self, t_a: float, t_b: float) -> list:
@@ -292,14 +358,18 @@ class Controller:
         return xp
 
     def _next_command(self, j: int) -> Command:
-        """The command of period j, from the task state where period j - 1 ends."""
-        h, ref = self.period, self.reference
+        """The command of period j, from the task state where period j - 1 ends (the plan's, or the safe
+        manoeuvre's after a stop)."""
+        h, m = self.period, self.manoeuvre
+        ref, du, jl = (self.reference, self.du, j) if m is None else (m.ref, m.du, j - m.k0)
         x0 = self.commands[j - 1].end_task
-        if j < ref.K:
-            u, guarded = _guard(x0, ref.us[j], self.du[j], ref, h, self.model, self.limits)
-            self.du[j] = u - ref.us[j]
+        self._guard_margin = math.inf
+        if jl < ref.K:
+            u, guarded, self._guard_margin = _guard(x0, ref.us[jl], du[jl], ref, h, self.model, self.limits,
+                                                    self._floor_margin(j))
+            du[jl] = u - ref.us[jl]
         else:
-            u, guarded = _land(x0, ref.zs[-1, :9], ref.K + 3 - j, h), False
+            u, guarded = _land(x0, ref.zs[-1, :9], ref.K + 3 - jl, h), False
         self.guarded += int(guarded)
         return Command(j * h, (j + 1) * h, x0, u, self.model.ik_rates, guarded)
 
@@ -338,16 +408,19 @@ def _period_violation(x0, u, ref: Reference, h: float, model: Excavator, limits)
     return float(np.max(np.maximum(np.abs(qad) - limits.joint_speed, 0)) / limits.joint_speed)
 
 
-def _guard(x0, u_plan, correction, ref: Reference, h: float, model: Excavator, limits) -> tuple:
+def _guard(x0, u_plan, correction, ref: Reference, h: float, model: Excavator, limits, floor=None) -> tuple:
     """The jerk actually commanded: the plan's plus the correction, clipped to the jerk limits; the correction
-    halved, then dropped, if the period would break a limit (else the least violating of these).
-    Returns (jerk, whether the guard changed it)."""
+    halved, then dropped, if the period would break a limit or (``floor``: jerk -> predicted margin of u_s and
+    the support forces to their floor) the floor (else the least violating of these, the floor first).
+    Returns (jerk, whether the guard changed it, the chosen jerk's floor margin (inf: not checked))."""
     wanted = u_plan + correction
     candidates = [np.clip(u_plan + f * correction, ref.ulo, ref.uhi) for f in (1.0, 0.5, 0.0)]
-    violations = []
+    scores = []
     for i, c in enumerate(candidates):
         v = _period_violation(x0, c, ref, h, model, limits)
-        if v <= 1e-6:  # the plan itself sits on some bounds to the solver's tolerance
-            return c, bool(i > 0 or np.max(np.abs(c - wanted)) > 1e-12)
-        violations.append(v)
-    return candidates[int(np.argmin(violations))], True
+        margin = math.inf if floor is None else floor(c)
+        if v <= 1e-6 and margin >= 0:  # the plan itself sits on some bounds to the solver's tolerance
+            return c, bool(i > 0 or np.max(np.abs(c - wanted)) > 1e-12), margin
+        scores.append((min(margin, 0.0), -v, margin))
+    best = max(range(len(candidates)), key=lambda i: scores[i][:2])
+    return candidates[best], True, scores[best][2]

@@ -114,6 +114,11 @@ class ParameterEstimator:
         """Standard deviations of the relative parameter errors (4,)."""
         return np.sqrt(np.diag(self.P)[NXP:])
 
+    @property
+    def theta_covariance(self) -> np.ndarray:
+        """Covariance (4, 4) of the relative parameter errors e (m5, L6x, k, b)."""
+        return self.P[NXP:NXP + NE, NXP:NXP + NE].copy()
+
     def predict(self, pieces) -> None:
         """Propagate the filter through commanded pieces ``(task state (9,), jerk (3,), duration [s])``."""
         s = self.settings

@@ -12,7 +12,9 @@ trajectory of the machine with the current parameter estimates:
        + slack penalties
     s.t. the task state ends exactly at the plan's end at rest       (equality)
          jerk within its limits                                      (box)
-         u_s >= u_min + us_margin, N_A, N_B >= force_floor           (soft, one slack)
+         u_s >= u_min + us_margin, N_A, N_B >= force_floor           (one slack, at most us_margin: hard
+                                                                     u_s >= u_min; unbounded only if that
+                                                                     QP is infeasible, status "soft")
          |theta_j_d| <= joint_speed, task pose/rate/acceleration in their bounds (soft, a second slack)
 
 The swing after t_f is evaluated exactly for the linear model: the free motion
@@ -49,7 +51,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import SwingfreeError
-from .stepmodel import NZ, StepModel, rest_state
+from .stepmodel import NTH, NZ, StepModel, rest_state
 
 #: what one unit of the task deviation cost is: (x_H, y_H, phi) [m, m, rad], their rates, accelerations
 TASK_REF = np.array([0.1, 0.1, 0.05, 0.1, 0.1, 0.05, 0.2, 0.2, 0.1])
@@ -80,6 +82,8 @@ class MPCSettings:
     relinearise_theta: float = 0.003  #: ... and when an estimate moved by more than this (relative)
     solver: str = "qpoases"           #: CasADi conic plugin: "qpoases" (dense active set) or "osqp"
     qp_time_limit: float = 0.1        #: qpOASES CPU time per QP [s]; a QP stopped by it keeps the last solution
+    hard_tip: bool = True             #: u_s >= u_min and the supports loaded are hard (the slack <= us_margin);
+    #: only when that QP is infeasible is the soft one solved (status "soft": the limiter stops)
 
     def __post_init__(self):
         ints = ("block", "coarse_block", "row_every", "max_rows")
@@ -100,6 +104,8 @@ class MPCSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number >= 0")
+        if not isinstance(self.hard_tip, bool):
+            raise SwingfreeError(f"MPCSettings.hard_tip = {self.hard_tip!r}: expected true or false")
         if self.solver not in QP_SOLVERS:
             raise SwingfreeError(f"MPCSettings.solver = {self.solver!r}: expected one of {list(QP_SOLVERS)}")
 
@@ -150,6 +156,16 @@ def tail_weight(step_model: StepModel, z_rest, theta, h: float, tail: float) -> 
     return W / m
 
 
+@dataclass(frozen=True)
+class Prediction:
+    """What one update's QP predicts for the safety outputs over the rest of the motion."""
+
+    ks: np.ndarray      #: period indices of the points (m,): the current one first, then the row points
+    y: np.ndarray       #: predicted u_s, N_A [N], N_B [N] there (m, 3) with the planned corrections
+    Ye: np.ndarray      #: their sensitivities to theta (m, 3, 4) [1/SI unit] (the linearisation's, fixed jerks)
+    theta: np.ndarray   #: the parameters of the linearisation (4,) (SI)
+
+
 @dataclass
 class Linearisation:
     """The time-varying linear model of the periods k0 .. K - 1."""
@@ -164,6 +180,7 @@ class Linearisation:
     C: np.ndarray       #: their Jacobians (n + 1, NY, 15)
     xp_rest: np.ndarray  #: passive rest state at the end pose for theta (6,)
     W: np.ndarray       #: tail weight (6, 6)
+    Ye: np.ndarray      #: sensitivities of (u_s, N_A, N_B) along zs to theta (n + 1, 3, 4) [1/SI unit of theta]
 
 
 class TrackingMPC:
@@ -188,6 +205,8 @@ class TrackingMPC:
         self.relinearisations = 0
         self.failures = 0
         self.ceiling = float("nan")  #: u_s at rest in the end pose with the last linearisation's parameters
+        self.soft = 0                #: QPs that could keep the tip constraints only softly (hard QP infeasible)
+        self.prediction: Prediction | None = None  #: the last update's predicted u_s and support forces
 
     # ------------------------------------------------------------------ linearisation
     def _rest(self, theta):
@@ -211,10 +230,11 @@ class TrackingMPC:
         roll = self.sm.step.mapaccum(n)
         zs = np.asarray(roll(np.asarray(z_k, float), us.T, np.tile(theta, (n, 1)).T, np.full((1, n), ref.h))).T
         zs = np.vstack([z_k, zs])
-        _, A, B = self.sm.linearise(zs[:-1], us, theta, ref.h)
+        A, B, P = _step_jacobians(self.sm, zs[:-1], us, theta, ref.h)
         y, C = self.sm.output_rows(zs, theta)
         xp_rest, W = self._rest(theta)
-        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W)
+        Ye = _safety_sensitivities(self.sm, zs, theta, A, P, C)
+        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, Ye)
         self.relinearisations += 1
 
     def needs_linearisation(self, k: int, theta) -> bool:
@@ -233,6 +253,7 @@ class TrackingMPC:
         """
         bl = blocks(k, self.ref.K, self.s, self.ref.h)
         if bl is None:
+            self.prediction = None
             return du_plan, {"status": "frozen", "slack": 0.0}
         t0 = time.perf_counter()
         renewed = self.needs_linearisation(k, theta)
@@ -244,24 +265,48 @@ class TrackingMPC:
         if not all(np.all(~np.isnan(v)) for v in qp.values()):  # e.g. a state far outside the model's validity
             self.failures += 1
             return du_plan, {"status": "failed: the linearised QP is not finite", "slack": float("nan")}
-        sol = self.qp(**qp)
-        st = self.qp.stats()
+        sol, st, hard = self._solve_qp(qp)
         info["times"] = (t1 - t0, t2 - t1, time.perf_counter() - t2)  # linearise, condense, QP [s]
         info["iterations"] = int(st.get("iter_count", -1))
         info["relinearised"] = renewed
         v = np.asarray(sol["x"]).ravel()
         if not st.get("success", False) or not np.all(np.isfinite(v)):
             self.failures += 1
+            self.prediction = self._prediction(k, info, None)
             return du_plan, {**info, "status": f"failed: {st.get('return_status', '')}", "slack": float("nan")}
+        self.prediction = self._prediction(k, info, v)
         out = du_plan.copy()
         lin, nf = self.lin, len(self.free)
         for b, js in enumerate(bl):
             out[js[:, None], self.free] = lin.us[js - lin.k0][:, self.free] - self.ref.us[js][:, self.free] \
                 + self.usc[self.free] * v[b * nf:(b + 1) * nf]
         tail = info["tail_const"] + info["tail_lin"] @ v + v @ info["tail_quad"] @ v
-        return out, {"status": "solved", "slack": float(v[-2] + v[-1]), "times": info["times"],
+        return out, {"status": "solved" if hard else "soft", "slack": float(v[-2] + v[-1]), "times": info["times"],
                      "iterations": info["iterations"], "relinearised": renewed,
                      "predicted_swing": math.sqrt(max(tail, 0.0))}
+
+    def _solve_qp(self, qp: dict) -> tuple:
+        """The QP with the tip constraints hard (the safety slack <= us_margin), else soft: (solution, stats, hard)."""
+        if self.s.hard_tip:
+            ubx = qp["ubx"].copy()
+            ubx[-2] = self.s.us_margin
+            sol = self.qp(**{**qp, "ubx": ubx})
+            st = self.qp.stats()
+            if st.get("success", False):
+                return sol, st, True
+            self.soft += 1
+        sol = self.qp(**qp)
+        return sol, self.qp.stats(), not self.s.hard_tip
+
+    def _prediction(self, k: int, info: dict, v) -> "Prediction":
+        """u_s, N_A, N_B now and at the row points after the QP (v None: without its correction)."""
+        lin = self.lin
+        o = k - lin.k0
+        sel = np.r_[0, info["sel"]]
+        y = np.vstack([(lin.y[o] + lin.C[o] @ info["r0"])[None, 0:3], info["safety_y"]])
+        if v is not None:
+            y[1:] += np.einsum("mic,c->mi", info["safety_G"], v)
+        return Prediction(k + sel, y, lin.Ye[o + sel], lin.theta.copy())
 
     def _predict(self, k: int, z_k, du_plan, bl) -> tuple:
         """Affine prediction of the state deviation from the linearisation: r (n + 1, 15) + S (n + 1, 15, nv) v."""
@@ -317,7 +362,7 @@ class TrackingMPC:
         H[-2, -2] += 1.0
         H[-1, -1] += 1.0
         g[-2:] += s.slack_weight
-        rows, lba, uba = self._rows(o, k, sel, r, S)
+        rows, lba, uba, y_safe, G_safe = self._rows(o, k, sel, r, S)
         # the task state ends at the plan's end at rest
         end = [c + off for c in self.free for off in (0, 3, 6)]
         eq = S[n][end]
@@ -339,10 +384,12 @@ class TrackingMPC:
         ubx = np.maximum(ubx, 0.0)
         lbx[-2:], ubx[-2:] = 0.0, np.inf
         qp = {"h": H, "g": g, "a": A, "lba": lo, "uba": hi, "lbx": lbx, "ubx": ubx}
-        return qp, {"tail_quad": tail_quad, "tail_lin": tail_lin, "tail_const": tail_const}
+        return qp, {"tail_quad": tail_quad, "tail_lin": tail_lin, "tail_const": tail_const, "sel": sel, "r0": r[0],
+                    "safety_y": y_safe, "safety_G": G_safe}
 
     def _rows(self, o: int, k: int, sel, r, S) -> tuple:
-        """The soft inequality rows (A, lba, uba) at the row points, smallest margins first (``max_rows``)."""
+        """The inequality rows (A, lba, uba) at the row points, smallest margins first (``max_rows``), and the
+        predicted (u_s, N_A, N_B) there (m, 3) with their gradients in the QP's variables (m, 3, nv)."""
         lin, ref, s = self.lin, self.ref, self.s
         y = lin.y[o + sel] + np.einsum("mij,mj->mi", lin.C[o + sel], r[sel])
         G = np.einsum("mij,mjc->mic", lin.C[o + sel], S[sel])
@@ -375,7 +422,7 @@ class TrackingMPC:
         priority = np.where(near, np.where(safety, 0, 1), 2)
         keep = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
         order = keep[np.lexsort((margin[keep], priority[keep]))][:s.max_rows]
-        return A[order], lo[order], hi[order]
+        return A[order], lo[order], hi[order], y[:, 0:3], G[:, 0:3, :]
 
 
 @contextlib.contextmanager
@@ -394,6 +441,32 @@ def _quiet_stdout():
     finally:
         os.dup2(saved, 1)
         os.close(saved)
+
+
+def _step_jacobians(sm: StepModel, zs, us, theta, h: float) -> tuple:
+    """Per period of a trajectory: A (n, 15, 15), B (n, 15, 3) and dz+/dtheta (n, 15, 4)."""
+    n = zs.shape[0]
+    _, A, B, P = sm.step_jac.map(n)(zs.T, us.T, np.asarray(theta, float), h)
+    return tuple(np.asarray(M).reshape(NZ, n, c).transpose(1, 0, 2) for M, c in ((A, NZ), (B, 3), (P, NTH)))
+
+
+def _safety_sensitivities(sm: StepModel, zs, theta, A, P, C, rel: float = 1e-6) -> np.ndarray:
+    """d(u_s, N_A, N_B)/dtheta (n + 1, 3, 4) along a rollout ``zs`` (n + 1, 15) with fixed jerks: through the state
+    (dz/dtheta propagated by the period Jacobians A, P) and directly (forward differences of the outputs)."""
+    theta = np.asarray(theta, float)
+    n1 = zs.shape[0]
+    Z = np.zeros((n1, NZ, NTH))
+    for i in range(n1 - 1):
+        Z[i + 1] = A[i] @ Z[i] + P[i]
+    out = sm.outputs.map(n1)
+    y0 = np.asarray(out(zs.T, theta))[0:3]
+    direct = np.empty((n1, 3, NTH))
+    for j in range(NTH):
+        step = rel * max(abs(theta[j]), 1e-9)
+        th = theta.copy()
+        th[j] += step
+        direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
+    return np.einsum("nij,njp->nip", C[:, 0:3, :], Z) + direct
 
 
 def _two_sided(G, y, lo: float, hi: float, scale: float) -> list:

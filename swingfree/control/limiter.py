@@ -1,0 +1,376 @@
+"""The predictive stability limiter: the loop stops a lift before it tips, and says why.
+
+Every control update (``StabilityMonitor.assess``) it predicts, on the estimated
+machine, the smallest u_s^dyn over the rest of the motion (the tracking MPC's
+prediction after its QP: ``mpc.Prediction``), the end pose's ceiling (u_s at rest
+there, ``ceiling``) and the smallest support force, each as an estimate and as a
+lower bound at ``confidence`` standard deviations of the parameter errors
+(first order: the sensitivities of the rollout to theta by the period model's
+Jacobians, of the ceiling by differences of the rest state; the covariance is the
+estimator's). The levels:
+
+- ``warn``: a lower bound within ``warn_margin`` of u_min (reported; the lift goes on);
+- ``stop``: the *estimate* of the predicted minimum or of the ceiling below
+  u_min + ``stop_margin``, a support's predicted force at ``tyre_floor``, or the
+  MPC unable to keep its hard tip constraints (status ``soft``), each for
+  ``persistence`` seconds on end (a single update's excursion is no reason to
+  abort); or at once: a sensor failure (a
+  measurement that is not finite) or the last guard finding no command whose
+  predicted u_s and support forces hold the floor.
+
+Grace: the predictions are judged only from ``grace`` seconds on (the guard's floor
+too). At the start the estimator holds the told parameters while the measured
+base already sits in the true machine's equilibrium (heavier payload, softer
+tyres): the model then predicts a violent rebound of the base (u_s^dyn 0.82 and a
+support force of -13 kN in the first update of Fig. 7 on 15 % more payload) that
+is gone after the parameter estimates converge (0.25 s, measured in ``history``).
+
+On a stop the controller abandons the plan for a ``SafeManoeuvre`` planned from the
+current state on the estimated machine: the nearest pose behind it on the planned
+path (back towards the start, where the lift was safe) whose ceiling's lower bound
+holds u_min + ``hold_margin``, reached at rest in ``manoeuvre_duration`` seconds by
+the minimum-jerk move of the task's triple integrator, tracked by a tracking MPC of
+its own (the same QP: residual swing after the move minimised, the tip constraints
+hard), then held. It is one small QP build and one root solve per candidate pose,
+well within one period's budget (measured in ``history``: ``manoeuvre_ms``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SwingfreeError
+from .mpc import MPCSettings, Prediction, Reference, TrackingMPC
+from .stepmodel import NTH, StepModel, rest_state
+
+LEVELS = ("ok", "warn", "stop")
+
+
+@dataclass(frozen=True)
+class LimiterSettings:
+    """Levels, margins and the safe manoeuvre of the stability limiter (u_s margins dimensionless)."""
+
+    act: bool = True                  #: execute the safe manoeuvre on a stop (False: monitor and report only)
+    confidence: float = 3.0           #: lower bounds at this many standard deviations of the parameter errors
+    warn_margin: float = 0.05         #: warn when a lower bound of u_s comes within this of u_min
+    stop_margin: float = 0.005        #: stop when an estimate of u_s falls below u_min + this
+    tyre_floor: float = 0.0           #: stop when a support's predicted normal force reaches this [N]
+    grace: float = 0.5                #: the predictions are judged (warn, stop, the guard's floor) from this time
+    #: on [s]: before, the estimates are still converging from the told values (a sensor failure stops at once)
+    persistence: float = 0.25         #: an estimate's stop condition must hold this long [s] (sensor/guard: at once)
+    hold_margin: float = 0.02         #: the hold pose's ceiling (lower bound) holds u_min + this
+    manoeuvre_duration: float = 4.0   #: duration of the move to the hold pose [s] (lengthened if the jerk needs it)
+    settle_swing: float = 0.002       #: at the hold pose a swing amplitude above this [rad] gets a new move there
+    settle_duration: float = 3.0      #: ... of this duration [s]
+    guard: bool = True                #: the last guard refuses commands whose predicted u_s or support force breaks
+    #: the floor (u_min, tyre_floor) over their period
+
+    def __post_init__(self):
+        for name in ("act", "guard"):
+            if not isinstance(getattr(self, name), bool):
+                raise SwingfreeError(f"LimiterSettings.{name} = {getattr(self, name)!r}: expected true or false")
+        for name in ("confidence", "warn_margin", "stop_margin", "grace", "persistence", "hold_margin",
+                     "manoeuvre_duration", "settle_swing", "settle_duration"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+                raise SwingfreeError(f"LimiterSettings.{name} = {v!r}: expected a finite number >= 0")
+        if not (isinstance(self.tyre_floor, (int, float)) and math.isfinite(self.tyre_floor)):
+            raise SwingfreeError(f"LimiterSettings.tyre_floor = {self.tyre_floor!r}: expected a finite force [N]")
+        if self.warn_margin < self.stop_margin:
+            raise SwingfreeError(f"LimiterSettings.warn_margin = {self.warn_margin}: expected >= stop_margin "
+                                 f"= {self.stop_margin} (a warning comes before a stop)")
+        for name in ("manoeuvre_duration", "settle_duration"):
+            if getattr(self, name) < 0.5:
+                raise SwingfreeError(f"LimiterSettings.{name} = {getattr(self, name)}: expected >= 0.5 s")
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """The limiter's view at one update."""
+
+    t: float              #: update time [s]
+    level: str            #: "ok", "warn" or "stop" (a stop stays: the safe manoeuvre runs)
+    us_min: float         #: predicted minimum of u_s^dyn over the rest of the motion (estimate; nan: none)
+    us_min_low: float     #: ... its lower bound
+    ceiling: float        #: u_s at rest in the end pose (estimate)
+    ceiling_low: float    #: ... its lower bound
+    tyre_min: float       #: predicted minimum normal force of the supports [N] (estimate)
+    reason: str           #: why the level is not ok ("" when ok)
+
+
+def _shift(theta, theta_ref, nominal) -> np.ndarray:
+    """Relative parameter change theta - theta_ref in units of the nominal values (4,)."""
+    return (np.asarray(theta, float) - np.asarray(theta_ref, float)) / nominal
+
+
+class StabilityMonitor:
+    """The levels of the limiter (see the module docstring).
+
+    Parameters
+    ----------
+    model : Excavator
+        The nominal machine (geometry; the parameters come as theta).
+    step_model : StepModel
+    u_min : float
+        The floor on u_s^dyn.
+    settings : LimiterSettings
+    """
+
+    def __init__(self, model, step_model: StepModel, u_min: float, settings: LimiterSettings | None = None):
+        self.model, self.sm, self.u_min = model, step_model, float(u_min)
+        self.s = settings or LimiterSettings()
+        self.nominal = np.asarray(model.scenario_values, float)
+        self.assessments: list[Assessment] = []
+        self.stop_reason = ""
+        self._since = None          # time the current estimate-based stop condition began
+        self._ceilings = {}         # pose -> (theta, ceiling, gradient in e)
+
+    # ------------------------------------------------------------------ the ceiling
+    def ceiling(self, pose, theta, exact: bool = False) -> tuple:
+        """u_s at rest in the task pose ``pose`` (3,) for ``theta``, and its gradient in the relative errors (4,).
+
+        Recomputed (five rest-state solves) when theta moved by more than 1e-3 relative since the last
+        solve at this pose (or ``exact``); in between extrapolated to first order.
+        """
+        key = tuple(np.round(np.asarray(pose, float), 9))
+        theta = np.asarray(theta, float)
+        hit = self._ceilings.get(key)
+        if hit is not None and not exact and np.max(np.abs(_shift(theta, hit[0], self.nominal))) <= 1e-3:
+            return hit[1] + float(hit[2] @ _shift(theta, hit[0], self.nominal)), hit[2]
+        c0 = rest_ceiling(self.model, self.sm, pose, theta)
+        de = 1e-4
+        grad = np.array([(rest_ceiling(self.model, self.sm, pose, theta + de * self.nominal * np.eye(NTH)[i]) - c0)
+                         / de for i in range(NTH)])
+        self._ceilings[key] = (theta.copy(), c0, grad)
+        return c0, grad
+
+    def _sigma(self, grad, cov) -> np.ndarray:
+        """Standard deviation of g . e for gradients ``grad`` (..., 4) and the covariance of e (4, 4)."""
+        return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", grad, cov, grad), 0.0))
+
+    # ------------------------------------------------------------------ one update
+    def assess(self, t: float, prediction: Prediction | None, end_pose, theta, cov, *, qp_status: str = "solved",
+               sensor_ok: bool = True, guard_margin: float = math.inf) -> Assessment:
+        """The level at update time ``t`` [s] from the MPC's ``prediction`` (None: none this update), the end pose
+        of the motion (3,), the estimate ``theta`` (4,) and the covariance of its relative errors ``cov`` (4, 4)."""
+        s, u_min, c = self.s, self.u_min, self.s.confidence
+        theta = np.asarray(theta, float)
+        cov = np.asarray(cov, float) if cov is not None else np.zeros((NTH, NTH))
+        us_min = us_low = tyre_min = math.nan
+        if prediction is not None:
+            de = _shift(theta, prediction.theta, self.nominal)
+            Ye = prediction.Ye * self.nominal  # per unit of relative error
+            y = prediction.y + Ye @ de
+            sig = self._sigma(Ye[:, 0, :], cov)
+            us_min, us_low = float(np.min(y[:, 0])), float(np.min(y[:, 0] - c * sig))
+            tyre_min = float(np.min(y[:, 1:3]))
+        ceil, grad = self.ceiling(end_pose, theta)
+        ceil_low = ceil - c * float(self._sigma(grad, cov))
+        mass = theta[0]
+        mass_pm = c * math.sqrt(max(cov[0, 0], 0.0)) * self.nominal[0]
+        told = f"with payload {mass:.0f} kg ± {mass_pm:.0f}"
+        # the reasons, most severe first
+        now, lasting, warn = [], [], []
+        if not sensor_ok:
+            now.append("sensor failure: a measurement is not finite")
+        if guard_margin < 0:
+            now.append(f"the last guard: every candidate command breaks the floor (margin {guard_margin:.4f})")
+        if ceil < u_min + s.stop_margin:
+            lasting.append(f"estimated ceiling {ceil:.3f} < u_min {u_min:g} + {s.stop_margin:g} {told}")
+        if us_min < u_min + s.stop_margin:
+            lasting.append(f"predicted min u_s {us_min:.3f} < u_min {u_min:g} + {s.stop_margin:g} {told}")
+        if tyre_min <= s.tyre_floor:
+            lasting.append(f"a support's predicted load {tyre_min:.0f} N reaches {s.tyre_floor:g} N {told}")
+        if qp_status == "soft":
+            lasting.append(f"the MPC cannot keep u_s >= u_min {u_min:g} and the supports loaded {told}")
+        if ceil_low < u_min + s.warn_margin:
+            warn.append(f"ceiling {ceil:.3f}, lower bound {ceil_low:.3f} < u_min {u_min:g} + {s.warn_margin:g}")
+        if us_low < u_min + s.warn_margin:
+            warn.append(f"predicted min u_s {us_min:.3f}, lower bound {us_low:.3f} < u_min {u_min:g} + "
+                        f"{s.warn_margin:g}")
+        if t < s.grace - 1e-9:  # the estimates are still converging: nothing but a sensor failure counts yet
+            lasting, warn = [], []
+        if lasting:
+            self._since = t if self._since is None else self._since
+        else:
+            self._since = None
+        stop_now = now + (lasting if self._since is not None and t - self._since >= s.persistence - 1e-9 else [])
+        if stop_now and not self.stop_reason:
+            self.stop_reason = "; ".join(stop_now)
+        if self.stop_reason:
+            level, reason = "stop", self.stop_reason
+        elif warn or lasting:
+            level, reason = "warn", "; ".join(lasting + warn)
+        else:
+            level, reason = "ok", ""
+        a = Assessment(t, level, us_min, us_low, ceil, ceil_low, tyre_min, reason)
+        self.assessments.append(a)
+        return a
+
+    def report(self) -> dict:
+        """The limiter's record: first warn and stop times [s], the reason, the warn count and the levels."""
+        levels = [a.level for a in self.assessments]
+        first = {lv: next((a.t for a in self.assessments if a.level == lv), None) for lv in ("warn", "stop")}
+        episodes = sum(1 for i, lv in enumerate(levels) if lv == "warn" and (i == 0 or levels[i - 1] != "warn"))
+        finite = [a for a in self.assessments if math.isfinite(a.ceiling) and a.t >= self.s.grace - 1e-9]
+        return {"level": levels[-1] if levels else "ok", "first_warn_t": first["warn"], "first_stop_t": first["stop"],
+                "reason": self.stop_reason or next((a.reason for a in self.assessments if a.reason), ""),
+                "warn_count": levels.count("warn"), "warn_episodes": episodes,
+                "min_ceiling_estimate": min((a.ceiling for a in finite), default=None),
+                "min_ceiling_lower_bound": min((a.ceiling_low for a in finite), default=None),
+                "levels": levels}
+
+
+def rest_ceiling(model, step_model: StepModel, pose, theta) -> float:
+    """u_s at rest in static equilibrium at the task pose ``pose`` (x_H, y_H, phi) for parameters ``theta``."""
+    pose = np.asarray(pose, float)
+    qa = np.asarray(model.ik_rates(pose, np.zeros(3), np.zeros(3))[0]).ravel()
+    xp = rest_state(model, qa, theta)
+    return float(np.asarray(step_model.outputs(np.r_[pose, np.zeros(6), xp], np.asarray(theta, float)))[0, 0])
+
+
+def period_margin(step_model: StepModel, z0, u, theta, u_min: float, tyre_floor: float, weight: float,
+                  h: float) -> float:
+    """The smallest predicted margin of a period with task jerk ``u`` (3,) from the estimated state ``z0`` (15,):
+    u_s - u_min and (N - tyre_floor) / weight at its middle and end (>= 0: the floor holds)."""
+    out = []
+    for dt in (0.5 * h, h):
+        z = step_model.step(z0, u, theta, dt)
+        y = np.asarray(step_model.outputs(z, theta)).ravel()
+        out += [y[0] - u_min, (y[1] - tyre_floor) / weight, (y[2] - tyre_floor) / weight]
+    m = float(np.min(out))
+    return m if math.isfinite(m) else -math.inf
+
+
+def min_jerk_move(x1, target, n: int, h: float) -> np.ndarray:
+    """Task jerks (n, 3) of the n periods that take the task state ``x1`` (9,) to ``target`` (3,) at rest with the
+    least sum of squared jerks (exact for the triple integrator of each coordinate)."""
+    phi = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    gamma = np.array([h**3 / 6, h * h / 2, h])
+    powers = [np.eye(3)]
+    for _ in range(n):
+        powers.append(phi @ powers[-1])
+    M = np.column_stack([powers[n - 1 - i] @ gamma for i in range(n)])  # (3, n)
+    x = np.vstack([x1[0:3], x1[3:6], x1[6:9]])  # (derivative, coordinate)
+    rhs = np.vstack([target, np.zeros(3), np.zeros(3)]) - powers[n] @ x
+    return np.linalg.lstsq(M, rhs, rcond=None)[0]
+
+
+def _task_states(x0, us, h: float) -> np.ndarray:
+    """Task states (n + 1, 9) from ``x0`` (9,) under the constant jerks ``us`` (n, 3) of n periods."""
+    out = [np.asarray(x0, float)]
+    for u in us:
+        p, v, a = out[-1][0:3], out[-1][3:6], out[-1][6:9]
+        out.append(np.r_[p + v * h + a * h * h / 2 + u * h**3 / 6, v + a * h + u * h * h / 2, a + u * h])
+    return np.array(out)
+
+
+class SafeManoeuvre:
+    """The move a stop puts in the plan's place: to the nearest safe pose behind on the path, at rest, held.
+
+    Its periods are counted from the stop's update ``k0`` (period 0 is the command already sent);
+    ``ref`` and ``du`` play the plan's reference and corrections for the controller's guard and landing.
+    """
+
+    def __init__(self, k0: int, ref: Reference, mpc: TrackingMPC, target_index: int, target_ceiling: tuple,
+                 plan_ms: float, context: tuple):
+        self.k0, self.ref, self.mpc = k0, ref, mpc
+        self.du = np.zeros((ref.K, 3))
+        self.target_index = target_index    #: period of the plan whose pose is the hold pose
+        self.target_ceiling = target_ceiling  #: its ceiling (estimate, lower bound)
+        self.plan_ms = plan_ms              #: wall time of planning it [ms]
+        self.start_t = k0 * ref.h           #: time of the stop [s]
+        self.settles = 0                    #: moves re-planned at the hold pose to take out a swing (a gust)
+        self._context = context             # (plan_ref, monitor, mpc_settings, model, settings)
+
+    @classmethod
+    def plan(cls, k0: int, z0, jerk0, theta, cov, plan_ref: Reference, monitor: StabilityMonitor,
+             mpc_settings: MPCSettings, model, settings: LimiterSettings, target: tuple | None = None,
+             duration: float | None = None) -> "SafeManoeuvre":
+        """The manoeuvre from the estimated state ``z0`` (15,) at the stop's update k0 (period k0's jerk ``jerk0``
+        already sent), on the estimated ``theta`` with the covariance ``cov`` of its relative errors; ``target``
+        (plan period, ceiling) skips the search of the hold pose."""
+        t0 = time.perf_counter()
+        h = plan_ref.h
+        cov = np.zeros((NTH, NTH)) if cov is None else np.asarray(cov, float)
+        j, ceiling = target or _hold_pose(k0, theta, cov, plan_ref, monitor, model, settings)
+        target_pose = plan_ref.zs[j, 0:3]
+        x1 = _task_states(z0[0:9], [jerk0], h)[-1]
+        n = max(3, int(round((duration or settings.manoeuvre_duration) / h)))
+        span = np.where(np.isfinite(plan_ref.uhi), plan_ref.uhi, np.inf)
+        for _ in range(4):  # lengthen the move until its jerk is well within the limits
+            us = min_jerk_move(x1, target_pose, n - 1, h)
+            if np.all(np.abs(us) <= 0.8 * span):
+                break
+            n = int(round(1.5 * n))
+        us = np.vstack([jerk0, us])
+        task = _task_states(z0[0:9], us, h)
+        zs = np.hstack([task, np.tile(np.asarray(z0, float)[9:], (n + 1, 1))])  # passive columns: unused
+        ref = Reference(h, zs, us, plan_ref.lo, plan_ref.hi, plan_ref.ulo, plan_ref.uhi, plan_ref.free,
+                        plan_ref.u_min, plan_ref.joint_speed)
+        mpc = TrackingMPC(monitor.sm, ref, model, mpc_settings)
+        return cls(k0, ref, mpc, j, ceiling, (time.perf_counter() - t0) * 1e3,
+                   (plan_ref, monitor, mpc_settings, model, settings))
+
+    @property
+    def end_pose(self) -> np.ndarray:
+        """The hold pose (3,)."""
+        return self.ref.zs[-1, 0:3]
+
+    def solve(self, k: int, z_k, theta, jerk_k, cov=None) -> dict:
+        """The manoeuvre's MPC at the controller's update k (k >= k0) from the estimated state ``z_k`` (period k's
+        jerk ``jerk_k`` sent); once held, a swing above ``settle_swing`` gets a new move to the same pose."""
+        kl = k - self.k0
+        plan_ref, monitor, mpc_settings, model, settings = self._context
+        if kl >= self.ref.K + 3 and swing_amplitude(monitor.sm, z_k, theta) > settings.settle_swing:
+            new = SafeManoeuvre.plan(k, z_k, jerk_k, theta, cov, plan_ref, monitor, mpc_settings, model, settings,
+                                     (self.target_index, self.target_ceiling), settings.settle_duration)
+            self.k0, self.ref, self.mpc, self.du = new.k0, new.ref, new.mpc, new.du
+            self.settles += 1
+            kl = 0
+        if kl >= self.ref.K:
+            self.mpc.prediction = None
+            return {"status": "hold", "slack": 0.0}
+        self.du, info = self.mpc.solve(kl, z_k, self.du, theta)
+        return info
+
+
+    def report(self) -> dict:
+        """The manoeuvre for summary.json: start [s], duration [s], hold pose, its ceiling, planning time [ms]."""
+        return {"start_t": self.start_t, "duration_s": self.ref.K * self.ref.h,
+                "hold_pose": [float(v) for v in self.end_pose], "hold_plan_period": int(self.target_index),
+                "hold_ceiling": float(self.target_ceiling[0]),
+                "hold_ceiling_lower_bound": float(self.target_ceiling[1]), "plan_ms": self.plan_ms,
+                "settles": self.settles}
+
+
+def swing_amplitude(step_model: StepModel, z, theta) -> float:
+    """The payload's swing amplitude [rad] in the state ``z`` (15,): hypot(psi, psi_d / omega), omega = sqrt(g/L)."""
+    y = np.asarray(step_model.outputs(z, theta)).ravel()
+    omega = math.sqrt(9.81 / max(float(theta[1]), 1e-3))
+    return float(math.hypot(y[6], y[7] / omega))
+
+
+def _hold_pose(k0: int, theta, cov, plan_ref: Reference, monitor: StabilityMonitor, model,
+               settings: LimiterSettings) -> tuple:
+    """The nearest pose of the plan at or before period k0 whose ceiling's lower bound holds u_min + hold_margin
+    (else the pose of the largest ceiling): (plan period, (ceiling, its lower bound))."""
+    u_min, c = plan_ref.u_min, settings.confidence
+    stride = max(1, int(round(0.2 / plan_ref.h)))
+    best = None
+    for j in [*range(min(k0, plan_ref.K), 0, -stride), 0]:
+        pose = plan_ref.zs[j, 0:3]
+        est = rest_ceiling(model, monitor.sm, pose, theta)
+        if best is None or est > best[1]:
+            best = (j, est)
+        if est >= u_min + settings.hold_margin:
+            est, grad = monitor.ceiling(pose, theta, exact=True)
+            if est - c * float(monitor._sigma(grad, cov)) >= u_min + settings.hold_margin:
+                best = (j, est)
+                break
+    est, grad = monitor.ceiling(plan_ref.zs[best[0], 0:3], theta)
+    return best[0], (est, est - c * float(monitor._sigma(grad, cov)))
