@@ -214,7 +214,7 @@ class Controller:
         self._t_filter = None
         self.limiter = StabilityMonitor(model, self.step_model, ref.u_min, s.limiter)  #: the stability limiter
         self.manoeuvre: SafeManoeuvre | None = None  #: the safe manoeuvre once the limiter stopped the lift
-        self._z_k, self._guard_margin = None, math.inf
+        self._z_k, self._guard_margin, self._limiter_s = None, math.inf, 0.0
 
     # ------------------------------------------------------------------ the loop
     @property
@@ -251,6 +251,8 @@ class Controller:
             info = self.manoeuvre.solve(k, z_k, self.theta, self.commands[k].jerk, self._covariance)
         elif k < ref.K:
             self.du, info = self.mpc.solve(k, z_k, self.du, self.theta)
+        mpc = self.manoeuvre.mpc if self.manoeuvre is not None else self.mpc
+        self._limiter_s = mpc.sensitivity_s if info.get("relinearised") else 0.0  # the limiter's part of the MPC
         level = self._limit(k, info, finite, math.inf)
         command = self._next_command(k + 1)
         if self._guard_margin < 0 and self.manoeuvre is None:  # the guard found no command that holds the floor
@@ -263,7 +265,7 @@ class Controller:
                              "xp": xp_k, "joint_error": tracking, "times": info.get("times"),
                              "iterations": info.get("iterations"), "relinearised": info.get("relinearised", False),
                              "ceiling": self.mpc.ceiling, "limiter": level,
-                             "wall": time.perf_counter() - t_start})
+                             "limiter_ms": self._limiter_s * 1e3, "wall": time.perf_counter() - t_start})
         return command
 
     @property
@@ -286,6 +288,7 @@ class Controller:
 
     def _limit(self, k: int, info: dict, finite: bool, guard_margin: float, again: bool = False) -> str:
         """The limiter's hook after the MPC: assess, and on a stop put the safe manoeuvre in the plan's place."""
+        t0 = time.perf_counter()
         mpc = self.manoeuvre.mpc if self.manoeuvre is not None else self.mpc
         end = mpc.ref.zs[-1, 0:3]
         cov = self._covariance
@@ -297,6 +300,7 @@ class Controller:
             self.manoeuvre = SafeManoeuvre.plan(k, self._z_k, self.commands[k].jerk, self.theta, cov, self.reference,
                                                 self.limiter, self.settings.mpc, self.model, self.settings.limiter)
             self.manoeuvre.solve(k, self._z_k, self.theta, self.commands[k].jerk, cov)
+        self._limiter_s += time.perf_counter() - t0
         return a.level
 
     def _floor_margin(self, j: int):
@@ -309,7 +313,12 @@ class Controller:
         z_j = np.asarray(self.step_model.step(np.r_[c.task, self._z_k[9:]], c.jerk, theta, h)).ravel()
         weight = max(theta[0] * self.model.params.g, 1.0)
         floor = self.settings.limiter.tyre_floor
-        return lambda u: period_margin(self.step_model, z_j, u, theta, self.reference.u_min, floor, weight, h)
+        def margin(u):
+            t0 = time.perf_counter()
+            out = period_margin(self.step_model, z_j, u, theta, self.reference.u_min, floor, weight, h)
+            self._limiter_s += time.perf_counter() - t0
+            return out
+        return margin
 
     def _forecast_lost(self, t_k: float) -> np.ndarray:
         """The passive state at t_k without a usable measurement: the filter's (or the model's) forecast."""
@@ -411,16 +420,20 @@ def _period_violation(x0, u, ref: Reference, h: float, model: Excavator, limits)
 def _guard(x0, u_plan, correction, ref: Reference, h: float, model: Excavator, limits, floor=None) -> tuple:
     """The jerk actually commanded: the plan's plus the correction, clipped to the jerk limits; the correction
     halved, then dropped, if the period would break a limit or (``floor``: jerk -> predicted margin of u_s and
-    the support forces to their floor) the floor (else the least violating of these, the floor first).
-    Returns (jerk, whether the guard changed it, the chosen jerk's floor margin (inf: not checked))."""
+    the support forces to their floor over the period) the floor; if none holds both, the first within the
+    limits (else the least violating), as without the floor: the MPC plans ahead, a greedy step would not.
+    Returns (jerk, whether the guard changed it, the floor margin of the best candidate (inf: not checked))."""
     wanted = u_plan + correction
     candidates = [np.clip(u_plan + f * correction, ref.ulo, ref.uhi) for f in (1.0, 0.5, 0.0)]
-    scores = []
+    violations, margins = [], []
     for i, c in enumerate(candidates):
         v = _period_violation(x0, c, ref, h, model, limits)
         margin = math.inf if floor is None else floor(c)
         if v <= 1e-6 and margin >= 0:  # the plan itself sits on some bounds to the solver's tolerance
             return c, bool(i > 0 or np.max(np.abs(c - wanted)) > 1e-12), margin
-        scores.append((min(margin, 0.0), -v, margin))
-    best = max(range(len(candidates)), key=lambda i: scores[i][:2])
-    return candidates[best], True, scores[best][2]
+        violations.append(v)
+        margins.append(margin)
+    within = [i for i, v in enumerate(violations) if v <= 1e-6]
+    best = within[0] if within else int(np.argmin(violations))
+    c = candidates[best]
+    return c, bool(best > 0 or np.max(np.abs(c - wanted)) > 1e-12 or not within), float(max(margins))

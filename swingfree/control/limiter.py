@@ -260,6 +260,34 @@ def min_jerk_move(x1, target, n: int, h: float) -> np.ndarray:
     return np.linalg.lstsq(M, rhs, rcond=None)[0]
 
 
+def brake_and_move(x1, target, n_min: int, ref: Reference) -> np.ndarray:
+    """Task jerks (n, 3) from the task state ``x1`` (9,): first the shortest dead-beat stop (task rate and
+    acceleration to zero, the least squared jerk) whose jerk and acceleration stay within 90 % of their
+    limits, then the minimum-jerk move to ``target`` (3,) at rest within them, n >= n_min periods in all."""
+    h = ref.h
+    jerk = 0.9 * np.where(np.isfinite(ref.uhi), np.abs(ref.uhi), np.inf)
+    acc = np.where(np.isfinite(ref.hi[6:9]), np.maximum(np.abs(ref.hi[6:9]), np.abs(ref.lo[6:9])), np.inf)
+    phi = np.array([[1.0, h], [0.0, 1.0]])
+    gamma = np.array([h * h / 2, h])
+    x = np.vstack([x1[3:6], x1[6:9]])  # (rate, acceleration) x coordinate
+    M, power = gamma[:, None], phi  # nb = 1: the columns phi^(nb - 1 - i) gamma, and phi^nb
+    for _ in range(2, int(round(10.0 / h))):  # nb = 2, 3, ... periods
+        M, power = np.column_stack([phi @ M, gamma]), phi @ power
+        brake = np.linalg.lstsq(M, -power @ x, rcond=None)[0]  # (nb, 3)
+        if not np.all(np.abs(brake) <= jerk):
+            continue
+        states = _task_states(x1, brake, h)
+        if np.all(np.abs(states[:, 6:9]) <= acc + 1e-9):
+            break
+    xb = states[-1]
+    nm0 = max(n_min - brake.shape[0], int(round(1.0 / h)))
+    for nm in (nm0, int(1.5 * nm0), 2 * nm0, 3 * nm0):
+        move = min_jerk_move(xb, target, nm, h)
+        if np.all(np.abs(move) <= jerk):
+            break
+    return np.vstack([brake, move])
+
+
 def _task_states(x0, us, h: float) -> np.ndarray:
     """Task states (n + 1, 9) from ``x0`` (9,) under the constant jerks ``us`` (n, 3) of n periods."""
     out = [np.asarray(x0, float)]
@@ -282,7 +310,7 @@ class SafeManoeuvre:
         self.du = np.zeros((ref.K, 3))
         self.target_index = target_index    #: period of the plan whose pose is the hold pose
         self.target_ceiling = target_ceiling  #: its ceiling (estimate, lower bound)
-        self.plan_ms = plan_ms              #: wall time of planning it [ms]
+        self.plan_ms = plan_ms              #: wall time of planning it (the longest of its re-plans) [ms]
         self.start_t = k0 * ref.h           #: time of the stop [s]
         self.settles = 0                    #: moves re-planned at the hold pose to take out a swing (a gust)
         self._context = context             # (plan_ref, monitor, mpc_settings, model, settings)
@@ -300,14 +328,9 @@ class SafeManoeuvre:
         j, ceiling = target or _hold_pose(k0, theta, cov, plan_ref, monitor, model, settings)
         target_pose = plan_ref.zs[j, 0:3]
         x1 = _task_states(z0[0:9], [jerk0], h)[-1]
-        n = max(3, int(round((duration or settings.manoeuvre_duration) / h)))
-        span = np.where(np.isfinite(plan_ref.uhi), plan_ref.uhi, np.inf)
-        for _ in range(4):  # lengthen the move until its jerk is well within the limits
-            us = min_jerk_move(x1, target_pose, n - 1, h)
-            if np.all(np.abs(us) <= 0.8 * span):
-                break
-            n = int(round(1.5 * n))
-        us = np.vstack([jerk0, us])
+        n0 = max(4, int(round((duration or settings.manoeuvre_duration) / h)))
+        us = np.vstack([jerk0, brake_and_move(x1, target_pose, n0 - 1, plan_ref)])
+        n = us.shape[0]
         task = _task_states(z0[0:9], us, h)
         zs = np.hstack([task, np.tile(np.asarray(z0, float)[9:], (n + 1, 1))])  # passive columns: unused
         ref = Reference(h, zs, us, plan_ref.lo, plan_ref.hi, plan_ref.ulo, plan_ref.uhi, plan_ref.free,
@@ -330,6 +353,7 @@ class SafeManoeuvre:
             new = SafeManoeuvre.plan(k, z_k, jerk_k, theta, cov, plan_ref, monitor, mpc_settings, model, settings,
                                      (self.target_index, self.target_ceiling), settings.settle_duration)
             self.k0, self.ref, self.mpc, self.du = new.k0, new.ref, new.mpc, new.du
+            self.plan_ms = max(self.plan_ms, new.plan_ms)
             self.settles += 1
             kl = 0
         if kl >= self.ref.K:

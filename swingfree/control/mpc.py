@@ -12,9 +12,8 @@ trajectory of the machine with the current parameter estimates:
        + slack penalties
     s.t. the task state ends exactly at the plan's end at rest       (equality)
          jerk within its limits                                      (box)
-         u_s >= u_min + us_margin, N_A, N_B >= force_floor           (one slack, at most us_margin: hard
-                                                                     u_s >= u_min; unbounded only if that
-                                                                     QP is infeasible, status "soft")
+         u_s >= u_min + us_margin, N_A, N_B >= force_floor           (one slack <= us_margin - hard_margin,
+                                                                     unbounded only if infeasible: "soft")
          |theta_j_d| <= joint_speed, task pose/rate/acceleration in their bounds (soft, a second slack)
 
 The swing after t_f is evaluated exactly for the linear model: the free motion
@@ -82,8 +81,9 @@ class MPCSettings:
     relinearise_theta: float = 0.003  #: ... and when an estimate moved by more than this (relative)
     solver: str = "qpoases"           #: CasADi conic plugin: "qpoases" (dense active set) or "osqp"
     qp_time_limit: float = 0.1        #: qpOASES CPU time per QP [s]; a QP stopped by it keeps the last solution
-    hard_tip: bool = True             #: u_s >= u_min and the supports loaded are hard (the slack <= us_margin);
-    #: only when that QP is infeasible is the soft one solved (status "soft": the limiter stops)
+    hard_tip: bool = True             #: u_s >= u_min + hard_margin and the supports loaded are hard (the slack
+    #: <= us_margin - hard_margin); only when that QP is infeasible is the soft one solved (status "soft")
+    hard_margin: float = 0.005        #: the hard rows' margin above u_min (room for the model's nonlinearity)
 
     def __post_init__(self):
         ints = ("block", "coarse_block", "row_every", "max_rows")
@@ -104,6 +104,9 @@ class MPCSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number >= 0")
+        if not 0 <= self.hard_margin <= self.us_margin:
+            raise SwingfreeError(f"MPCSettings.hard_margin = {self.hard_margin!r}: expected a number in "
+                                 f"[0, us_margin = {self.us_margin}]")
         if not isinstance(self.hard_tip, bool):
             raise SwingfreeError(f"MPCSettings.hard_tip = {self.hard_tip!r}: expected true or false")
         if self.solver not in QP_SOLVERS:
@@ -196,15 +199,11 @@ class TrackingMPC:
         nb = len(blocks(0, reference.K, self.s, reference.h) or [])
         self.nv = nb * len(self.free) + 2
         self.nc = self.s.max_rows + 3 * len(self.free)
-        opts = {"printLevel": "none", "error_on_fail": False, "CPUtime": self.s.qp_time_limit} \
-            if self.s.solver == "qpoases" else \
-            {"error_on_fail": False, "osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True}}
-        with _quiet_stdout():  # qpOASES prints its licence banner when it is made
-            self.qp = ca.conic("tracking_mpc", self.s.solver, {"h": ca.Sparsity.dense(self.nv, self.nv),
-                                                              "a": ca.Sparsity.dense(self.nc, self.nv)}, opts)
+        self.qp = self._new_qp()
         self.relinearisations = 0
         self.failures = 0
         self.ceiling = float("nan")  #: u_s at rest in the end pose with the last linearisation's parameters
+        self.sensitivity_s = 0.0
         self.soft = 0                #: QPs that could keep the tip constraints only softly (hard QP infeasible)
         self.prediction: Prediction | None = None  #: the last update's predicted u_s and support forces
 
@@ -233,7 +232,9 @@ class TrackingMPC:
         A, B, P = _step_jacobians(self.sm, zs[:-1], us, theta, ref.h)
         y, C = self.sm.output_rows(zs, theta)
         xp_rest, W = self._rest(theta)
+        t = time.perf_counter()
         Ye = _safety_sensitivities(self.sm, zs, theta, A, P, C)
+        self.sensitivity_s = time.perf_counter() - t  #: wall time of the last linearisation's sensitivities [s]
         self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, Ye)
         self.relinearisations += 1
 
@@ -285,18 +286,33 @@ class TrackingMPC:
                      "iterations": info["iterations"], "relinearised": renewed,
                      "predicted_swing": math.sqrt(max(tail, 0.0))}
 
+    def _new_qp(self) -> ca.Function:
+        """A fresh QP solver (qpOASES hot-starts from its last QP and cannot after a failed one)."""
+        opts = {"printLevel": "none", "error_on_fail": False, "CPUtime": self.s.qp_time_limit} \
+            if self.s.solver == "qpoases" else \
+            {"error_on_fail": False, "osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "polish": True}}
+        with _quiet_stdout():  # qpOASES prints its licence banner when it is made
+            return ca.conic("tracking_mpc", self.s.solver, {"h": ca.Sparsity.dense(self.nv, self.nv),
+                                                           "a": ca.Sparsity.dense(self.nc, self.nv)}, opts)
+
     def _solve_qp(self, qp: dict) -> tuple:
-        """The QP with the tip constraints hard (the safety slack <= us_margin), else soft: (solution, stats, hard)."""
-        if self.s.hard_tip:
-            ubx = qp["ubx"].copy()
-            ubx[-2] = self.s.us_margin
-            sol = self.qp(**{**qp, "ubx": ubx})
+        """The QP with the tip constraints hard (the safety slack <= us_margin - hard_margin), else soft:
+        (solution, stats, hard). qpOASES reports an infeasible QP on the standard output: silenced."""
+        with _quiet_stdout():
+            if self.s.hard_tip:
+                ubx = qp["ubx"].copy()
+                ubx[-2] = self.s.us_margin - self.s.hard_margin
+                sol = self.qp(**{**qp, "ubx": ubx})
+                st = self.qp.stats()
+                if st.get("success", False):
+                    return sol, st, True
+                self.soft += 1
+                self.qp = self._new_qp()
+            sol = self.qp(**qp)
             st = self.qp.stats()
-            if st.get("success", False):
-                return sol, st, True
-            self.soft += 1
-        sol = self.qp(**qp)
-        return sol, self.qp.stats(), not self.s.hard_tip
+            if not st.get("success", False):
+                self.qp = self._new_qp()
+        return sol, st, not self.s.hard_tip
 
     def _prediction(self, k: int, info: dict, v) -> "Prediction":
         """u_s, N_A, N_B now and at the row points after the QP (v None: without its correction)."""
