@@ -72,7 +72,7 @@ def main():
                 run = run_closed_loop(problem, ctl)
             except SwingfreeError as exc:  # e.g. the integrator gives up on a machine rocking over its front tyre
                 rows.append({**row, "open_residual_deg": ol["residual_swing_deg"], "open_min_us": ol["min_us_dyn"],
-                             "open_liftoff_s": ol["liftoff_time"], "note": f"closed loop: {exc}"})
+                             "open_liftoff_s": ol["liftoff_time"], **_limiter(ctl), "note": f"closed loop: {exc}"})
                 print(f"{base} m{row['mass']} L{row['sling']} k{row['stiffness']}: {exc}")
                 continue
             s = run_summary(run)
@@ -85,13 +85,20 @@ def main():
                 "update_ms_median": s["update_ms_median"], "update_ms_max": s["update_ms_max"],
                 "sling_error": s["estimates"]["sling_length"] / truth.L6x - 1,
                 "mass_error": s["estimates"]["mass"] / truth.m5 - 1, "qp_failures": run.controller.mpc.failures,
-                "guarded": run.controller.guarded, "wall_s": time.perf_counter() - t})
+                "guarded": run.controller.guarded, **_limiter(ctl), "wall_s": time.perf_counter() - t})
             r = rows[-1]
             print(f"{base} m{r['mass']} L{r['sling']} k{r['stiffness']}: residual {r['residual_deg']:.4f} deg "
                   f"(open {r['open_residual_deg']:.2f}), min u_s {r['min_us']:.4f} (ceiling {r['true_ceiling']:.4f}),"
                   f" lift-off {r['liftoff_s']:.2f} s, update {r['update_ms_median']:.1f}/{r['update_ms_max']:.1f} ms")
     write_json(ROOT / "results" / "closed_loop" / "sweep.json", rows)
     report(rows)
+
+
+def _limiter(ctl) -> dict:
+    """The stability limiter's outcome of one run: level, first stop [s], warned updates, the reason."""
+    r = ctl.limiter_report()
+    return {"limiter": r["level"], "first_stop_s": r["first_stop_t"], "warns": r["warn_count"],
+            "limiter_reason": r["reason"] if r["aborted"] else ""}
 
 
 def report(rows: list) -> None:
@@ -103,9 +110,15 @@ def report(rows: list) -> None:
            ("min_us", "closed min u_s", ".4f"), ("liftoff_s", "closed lift-off [s]", ".2f"),
            ("update_ms_median", "update median [ms]", ".1f"), ("update_ms_max", "update max [ms]", ".1f"),
            ("sling_error", "L estimate error", ".2%"), ("mass_error", "m5 estimate error", ".2%"),
-           ("note", "note", "")]
+           ("limiter", "limiter", ""), ("first_stop_s", "stop at [s]", ".2f"), ("warns", "warned updates", ""),
+           ("limiter_reason", "stop reason", ""), ("note", "note", "")]
     write_atomic(ROOT / "results" / "closed_loop" / "sweep.md", markdown_table(rows, fmt))
     ok = [r for r in rows if r["true_ceiling"] >= r["u_min"] + 0.01]
+    false_stops = sum(1 for r in ok if r.get("limiter") == "stop")
+    stopped = [r for r in rows if r not in ok and r.get("limiter") == "stop"]
+    print(f"limiter: {false_stops} stops on the {len(ok)} feasible plants (warned updates "
+          f"{[r.get('warns') for r in ok]}); {len(stopped)} of {len(rows) - len(ok)} infeasible plants stopped, "
+          f"lift-off on them {[r.get('liftoff_s') for r in stopped]}")
     ran = [r for r in rows if "update_ms_median" in r]
     worst = max(r["residual_deg"] for r in ok)
     margin = min(r["min_us"] - r["u_min"] for r in ok)

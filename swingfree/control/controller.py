@@ -422,7 +422,8 @@ def _guard(x0, u_plan, correction, ref: Reference, h: float, model: Excavator, l
     halved, then dropped, if the period would break a limit or (``floor``: jerk -> predicted margin of u_s and
     the support forces to their floor over the period) the floor; if none holds both, the first within the
     limits (else the least violating), as without the floor: the MPC plans ahead, a greedy step would not.
-    Returns (jerk, whether the guard changed it, the floor margin of the best candidate (inf: not checked))."""
+    Returns (jerk, whether the guard changed or refused it, the floor margin of the best candidate (inf: not
+    checked))."""
     wanted = u_plan + correction
     candidates = [np.clip(u_plan + f * correction, ref.ulo, ref.uhi) for f in (1.0, 0.5, 0.0)]
     violations, margins = [], []
@@ -436,4 +437,4 @@ def _guard(x0, u_plan, correction, ref: Reference, h: float, model: Excavator, l
     within = [i for i, v in enumerate(violations) if v <= 1e-6]
     best = within[0] if within else int(np.argmin(violations))
     c = candidates[best]
-    return c, bool(best > 0 or np.max(np.abs(c - wanted)) > 1e-12 or not within), float(max(margins))
+    return c, True, float(max(margins))  # changed, or refused for the floor (the limiter then stops)

@@ -340,16 +340,23 @@ class SafeManoeuvre:
                    (plan_ref, monitor, mpc_settings, model, settings))
 
     @property
+    def end_t(self) -> float:
+        """When the move and its landing end and the hold begins [s]."""
+        return (self.k0 + self.ref.K + 3) * self.ref.h
+
+    @property
     def end_pose(self) -> np.ndarray:
         """The hold pose (3,)."""
         return self.ref.zs[-1, 0:3]
 
     def solve(self, k: int, z_k, theta, jerk_k, cov=None) -> dict:
         """The manoeuvre's MPC at the controller's update k (k >= k0) from the estimated state ``z_k`` (period k's
-        jerk ``jerk_k`` sent); once held, a swing above ``settle_swing`` gets a new move to the same pose."""
+        jerk ``jerk_k`` sent); once held, a swing above ``settle_swing`` gets a new move to the same pose (if it
+        ends within the plan's K periods, while the loop surely runs)."""
         kl = k - self.k0
         plan_ref, monitor, mpc_settings, model, settings = self._context
-        if kl >= self.ref.K + 3 and swing_amplitude(monitor.sm, z_k, theta) > settings.settle_swing:
+        fits = k + int(round(settings.settle_duration / plan_ref.h)) <= plan_ref.K  # done while the plan's loop runs
+        if kl >= self.ref.K + 3 and fits and swing_amplitude(monitor.sm, z_k, theta) > settings.settle_swing:
             new = SafeManoeuvre.plan(k, z_k, jerk_k, theta, cov, plan_ref, monitor, mpc_settings, model, settings,
                                      (self.target_index, self.target_ceiling), settings.settle_duration)
             self.k0, self.ref, self.mpc, self.du = new.k0, new.ref, new.mpc, new.du
@@ -369,7 +376,7 @@ class SafeManoeuvre:
                 "hold_pose": [float(v) for v in self.end_pose], "hold_plan_period": int(self.target_index),
                 "hold_ceiling": float(self.target_ceiling[0]),
                 "hold_ceiling_lower_bound": float(self.target_ceiling[1]), "plan_ms": self.plan_ms,
-                "settles": self.settles}
+                "settles": self.settles, "end_t": self.end_t}
 
 
 def swing_amplitude(step_model: StepModel, z, theta) -> float:
