@@ -97,7 +97,7 @@ def main(bench: str):
                 "mass_error": s["estimates"]["mass"] / truth.m5 - 1,
                 "bias_error_deg": s["estimates"]["sensor_bias_deg"] - d["sensors"].get("swing_bias_deg", 0.0),
                 "lag_s": s["estimates"]["actuator_lag_s"], "qp_failures": s["qp_failures"], "guarded": s["guarded"],
-                "note": s["message"], "wall_s": time.perf_counter() - t})
+                **_limiter(ctl), "note": s["message"], "wall_s": time.perf_counter() - t})
             r = rows[-1]
             print(f"{base} m{r['mass']} L{r['sling']} k{r['stiffness']}: {r['status']}, residual "
                   f"{r['residual_deg']:.4f} deg (open {r['open_residual_deg']:.2f}), min u_s {r['min_us']:.4f} "
@@ -113,29 +113,42 @@ def _gust(dist: dict) -> str:
     return f"{dist['swing_rate_deg_s']:+.0f} deg/s"
 
 
+def _limiter(ctl) -> dict:
+    """The stability limiter's outcome of one run: level, first stop [s], warned updates, the reason."""
+    r = ctl.limiter_report()
+    return {"limiter": r["level"], "first_stop_s": r["first_stop_t"], "warns": r["warn_count"],
+            "limiter_reason": r["reason"] if r["aborted"] else ""}
+
+
 def report(rows: list, bench: str) -> None:
-    """sweep.md and a summary line: the targets on the plants whose ceiling leaves room for the floor."""
+    """sweep_<bench>.md and a summary line: the targets on the plants whose ceiling leaves room for the floor."""
     fmt = [("lift", "lift", ""), ("mass", "mass", ""), ("sling", "sling", ""), ("stiffness", "k", ""),
            ("gust", "gust", ""), ("status", "closed loop", ""), ("true_ceiling", "true ceiling", ".4f"),
            ("open_residual_deg", "open-loop residual [deg]", ".2f"), ("open_min_us", "open-loop min u_s", ".4f"),
            ("open_liftoff_s", "open-loop lift-off [s]", ".2f"), ("residual_deg", "closed residual [deg]", ".4f"),
            ("min_us", "closed min u_s", ".4f"), ("liftoff_s", "closed lift-off [s]", ".2f"),
            ("update_ms_median", "update median [ms]", ".1f"), ("update_ms_max", "update max [ms]", ".1f"),
-           ("sling_error", "L estimate error", ".2%"), ("mass_error", "m5 estimate error", ".2%"),
-           ("bias_error_deg", "bias error [deg]", ".3f"), ("lag_s", "lag estimate [s]", ".3f"),
-           ("note", "note", "")]
+           ("overruns", "overruns", ""), ("sling_error", "L estimate error", ".2%"),
+           ("mass_error", "m5 estimate error", ".2%"), ("bias_error_deg", "bias error [deg]", ".3f"),
+           ("lag_s", "lag estimate [s]", ".3f"), ("limiter", "limiter", ""), ("first_stop_s", "stop at [s]", ".2f"),
+           ("warns", "warned updates", ""), ("limiter_reason", "stop reason", ""), ("note", "note", "")]
     write_atomic(ROOT / "results" / "closed_loop" / f"sweep_{bench}.md", markdown_table(rows, fmt))
     ok = [r for r in rows if r["true_ceiling"] >= r["u_min"] + 0.01]
-    ran = [r for r in rows if "update_ms_median" in r]
+    false_stops = sum(1 for r in ok if r.get("limiter") == "stop")
+    stopped = [r for r in rows if r not in ok and r.get("limiter") == "stop"]
+    print(f"limiter: {false_stops} stops on the {len(ok)} feasible plants (warned updates "
+          f"{[r.get('warns') for r in ok]}); {len(stopped)} of {len(rows) - len(ok)} infeasible plants stopped, "
+          f"lift-off on them {[r.get('liftoff_s') for r in stopped]}, statuses {[r['status'] for r in rows[len(ok):]]}")
     bad = [f"{r['lift']} m{r['mass']} L{r['sling']} k{r['stiffness']}: {r['status']}"
            for r in ok if r["status"] != "ok"]
     worst = max(r["residual_deg"] for r in ok)
     margin = min(r["min_us"] - r["u_min"] for r in ok)
     lift = max(r["liftoff_s"] for r in ok)
-    medians = [r["update_ms_median"] for r in ran]
+    medians = [r["update_ms_median"] for r in rows]
     print(f"{len(ok)} of {len(rows)} plants leave room for the floor: worst residual {worst:.4f} deg, "
           f"min u_s - u_min >= {margin:+.4f}, lift-off {lift:.2f} s; update medians {min(medians):.1f}"
-          f"-{max(medians):.1f} ms, max {max(r['update_ms_max'] for r in ran):.1f} ms; not ok: {bad or 'none'}")
+          f"-{max(medians):.1f} ms, max {max(r['update_ms_max'] for r in rows):.1f} ms, "
+          f"overruns {sum(r['overruns'] for r in rows)}; not ok: {bad or 'none'}")
 
 
 if __name__ == "__main__":

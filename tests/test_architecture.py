@@ -40,6 +40,7 @@ LAYERS = (
     ("ocp",),
     ("control.stepmodel", "control.actuators", "control.command"),
     ("control.estimate", "control.mpc"),
+    ("control.limiter",),
     ("control.controller",),
     ("control",),
     ("plan.control",),

@@ -161,6 +161,11 @@ class ParameterEstimator:
         """Covariance (4, 4) of the relative parameter errors e."""
         return self.P[NXP:NXP + NE, NXP:NXP + NE].copy()
 
+    @property
+    def theta_covariance(self) -> np.ndarray:
+        """Covariance (4, 4) of the relative parameter errors e (m5, L6x, k, b)."""
+        return self.P[NXP:NXP + NE, NXP:NXP + NE].copy()
+
     def predict(self, pieces) -> None:
         """Propagate the filter through commanded pieces ``(task state (9,), jerk (3,), duration [s])``."""
         s = self.settings
