@@ -187,15 +187,16 @@ def _executed(latency: str, ctl: Controller, commands: list, ready: list, k: int
     c, prev = ctl.commands[made], commands[-1]
     if made == k + 1 and np.allclose(c.task, prev.end_task, rtol=0.0, atol=1e-12):
         return c
-    late = Command(prev.t1, prev.t1 + ctl.period, prev.end_task, c.jerk, c.ik_rates, c.guarded, c.lead)
+    late = Command(prev.t1, prev.t1 + ctl.period, prev.end_task, c.jerk, c.ik_rates, c.guarded, prev.end_lead)
     ctl.commands[k + 1] = late  # the servo interface reports what it executed: the controller's chain follows
     return late
 
 
-def run_closed_loop(problem, controller: Controller | None = None, seed: int | None = None) -> ClosedLoopRun:
+def run_closed_loop(problem, controller: Controller | None = None, seed: int | None = None,
+                    clock=time.perf_counter) -> ClosedLoopRun:
     """The closed loop of ``problem`` on its true plant (see the module docstring).
 
-    ``seed`` overrides the [sensors] seed of the noise.
+    ``seed`` overrides the [sensors] seed of the noise; ``clock() -> s`` times the updates.
     """
     spec = _spec(problem)
     plant = true_plant(problem)
@@ -210,13 +211,13 @@ def run_closed_loop(problem, controller: Controller | None = None, seed: int | N
     status, message, executed = "ok", "", 0
     for k in range(K + 3):
         t_m = max(k * h - sensors.delay, 0.0)
-        t = time.perf_counter()
+        t = clock()
         try:
             ctl.update(bench.read(results, t_m, first))
         except Exception as exc:  # noqa: BLE001 - any failure of the controller is an outcome of the run
             status, message = "controller_failed", f"the controller failed at t = {k * h:.2f} s: {exc}"
             break
-        walls.append(time.perf_counter() - t)
+        walls.append(clock() - t)
         ready.append(k + max(1, math.ceil(walls[-1] / h - 1e-9)))
         cmd = commands[k]
         executed += 1
@@ -233,7 +234,7 @@ def run_closed_loop(problem, controller: Controller | None = None, seed: int | N
     else:
         last = commands[-1]
         t_end = max(problem.t_end, last.t0 + 1e-3)
-        hold = Command(last.t0, t_end, last.task, np.zeros(3), last.ik_rates, lead=last.lead)
+        hold = Command(last.t0, t_end, last.task, np.zeros(3), last.ik_rates, lead=last.lead)  # lead held
         commands[-1] = hold
         executed += 1
         try:

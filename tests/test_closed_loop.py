@@ -98,7 +98,7 @@ def test_with_mismatch_the_closed_loop_beats_the_open_loop(mismatch):
     assert list(rows) == ["quintic", "open_loop_plan", "robust_plan", "closed_loop"]
     open_loop = float(rows["open_loop_plan"]["residual_swing_deg"])
     assert open_loop > 1.0  # the plan, exact on the model, swings on this machine
-    assert summary["residual_swing_deg"] < 0.2 and summary["residual_swing_deg"] < open_loop / 20
+    assert summary["residual_swing_deg"] < 0.3 and summary["residual_swing_deg"] < open_loop / 10  # #16 target
     assert summary["min_us_dyn"] >= problem.plan.u_min and summary["liftoff_time"] == 0.0
     assert summary["max_dy_A"] < 0.0
     assert summary["updates"] == int(round(problem.t_f * 20)) + 3

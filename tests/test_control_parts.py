@@ -5,7 +5,6 @@ controller."""
 import dataclasses
 import json
 import math
-import time
 import tomllib
 
 import casadi as ca
@@ -229,15 +228,15 @@ def test_the_guard_clips_the_jerk_exactly_at_its_limits(nominal):
     toward = np.where(ref.zs[-1, :3] < ref.zs[0, :3], -1.0, 1.0)  # the way the lift goes (inside the path's bounds)
     big = np.where(np.isfinite(ref.uhi), 10 * np.abs(ref.uhi) + 1.0, 0.0) * toward
     # from rest one period at the jerk limit breaks no other limit: the jerk is the clip, exactly at the limit
-    u, guarded = _guard(ref.zs[0, :9], ref.us[0], big, ref, h, ctl.model, ctl.limits)
+    u, guarded, _ = _guard(ref.zs[0, :9], ref.us[0], big, ref, h, ctl.model, ctl.limits)
     assert guarded and np.array_equal(u[free], np.where(toward > 0, ref.uhi, ref.ulo)[free])
     # mid-motion the same correction is halved or dropped if the period would break a speed or pose limit
     k = 60
-    u, guarded = _guard(ref.zs[k, :9], ref.us[k], big, ref, h, ctl.model, ctl.limits)
+    u, guarded, _ = _guard(ref.zs[k, :9], ref.us[k], big, ref, h, ctl.model, ctl.limits)
     candidates = [np.clip(ref.us[k] + f * big, ref.ulo, ref.uhi) for f in (1.0, 0.5, 0.0)]
     assert guarded and any(np.array_equal(u, c) for c in candidates)
     assert np.all(u >= ref.ulo) and np.all(u <= ref.uhi)
-    u, guarded = _guard(ref.zs[k, :9], ref.us[k], np.zeros(3), ref, h, ctl.model, ctl.limits)
+    u, guarded, _ = _guard(ref.zs[k, :9], ref.us[k], np.zeros(3), ref, h, ctl.model, ctl.limits)
     assert not guarded and np.array_equal(u, np.clip(ref.us[k], ref.ulo, ref.uhi))
 
 
@@ -322,26 +321,26 @@ def test_noise_and_bias_change_the_estimates():
 
 
 def test_measured_latency_counts_an_overrun_and_delays_its_command():
-    problem = _problem(sensors={**SENSORS, "latency": "measured"}, plant={"sling_length": 1.65})
-    fixed = _problem(sensors=SENSORS, plant={"sling_length": 1.65})
+    """A clock that says update 50 took 1.5 periods (every other 1 ms): counted as an overrun in both modes;
+    with measured latency its command applies a period late and the last jerk is continued meanwhile."""
     runs = []
-    for p in (problem, fixed):
-        ctl = make_controller(p)
-        update = ctl.update
+    for latency in ("measured", "fixed"):
+        problem = _problem(sensors={**SENSORS, "latency": latency}, plant={"sling_length": 1.65})
+        ctl = make_controller(problem)
+        ticks = {"n": 0, "t": 0.0}
 
-        def slow(m, update=update, ctl=ctl):
-            if len(ctl.history) == 50:
-                time.sleep(1.5 * ctl.period)
-            return update(m)
+        def clock(ctl=ctl, ticks=ticks):  # called before and after each update
+            ticks["n"] += 1
+            slow = ticks["n"] % 2 == 0 and len(ctl.history) == 51
+            ticks["t"] += 1.5 * ctl.period if slow else 1e-3
+            return ticks["t"]
 
-        ctl.update = slow
-        runs.append(run_closed_loop(p, ctl))
-    measured, fixed_run = runs
-    assert measured.overruns >= 1 and fixed_run.overruns >= 1  # counted in both modes
-    # the slow update's command is ready a period late: measured latency continues the last jerk meanwhile
+        runs.append(run_closed_loop(problem, ctl, clock=clock))
+    measured, fixed = runs
+    assert measured.overruns == 1 and fixed.overruns == 1
     assert np.array_equal(measured.commands[51].jerk, measured.commands[50].jerk)
-    assert not np.array_equal(fixed_run.commands[51].jerk, fixed_run.commands[50].jerk)
-    assert measured.status == "ok"
+    assert not np.array_equal(fixed.commands[51].jerk, fixed.commands[50].jerk)
+    assert measured.commands[51].t0 == fixed.commands[51].t0 and measured.status == fixed.status == "ok"
 
 
 # ---------------------------------------------------------------- no truth leaks

@@ -42,11 +42,12 @@ class LagSettings:
     max_lag: float = 0.5       #: largest lag it believes [s]
     min_travel: float = 0.004  #: root-sum-square joint travel [rad] over the intervals before the estimate is used
     joint_noise: float = 0.0   #: standard deviation of the encoders [rad] (its share of the travel is removed)
+    lead_rate: float = 0.5     #: how fast the lead follows the identified lag [s/s] (the set-points stay smooth)
     tolerance: float = 0.003   #: the arm is where it was told within this [rad] (+ 4 encoder sigmas): else the
     #: estimator corrects its state only (the model's arm is not the real one)
 
     def __post_init__(self):
-        for name in ("prior", "max_lag", "min_travel", "joint_noise", "tolerance"):
+        for name in ("prior", "max_lag", "min_travel", "joint_noise", "lead_rate", "tolerance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"LagSettings.{name} = {v!r}: expected a finite number >= 0")
@@ -131,8 +132,10 @@ class ArmModel:
 
     @staticmethod
     def _coef(c) -> np.ndarray:
-        x, u, lead = c.task, c.jerk, c.lead
-        return np.array([x[0:3] + lead * x[3:6], x[3:6] + lead * x[6:9], x[6:9] / 2 + lead * u / 2, u / 6])
+        """The set-point's cubic in s = t - t0 (4, 3): the desired cubic plus (lead + lead_rate s) times its rate."""
+        x, u, lead, r = c.task, c.jerk, c.lead, c.lead_rate
+        return np.array([x[0:3] + lead * x[3:6], x[3:6] + lead * x[6:9] + r * x[3:6],
+                         x[6:9] / 2 + lead * u / 2 + r * x[6:9], u / 6 + r * u / 2])
 
     def _start(self, c) -> np.ndarray:
         key = round(c.t0, 9)

@@ -4,9 +4,10 @@ A ``Command`` holds the task state (pose, rate, acceleration) at the period's st
 constant task jerk, so the *desired* joints (``desired``) are the exact IK of a cubic and
 C2 across periods. What the joints' servos receive (``sample``, ``evaluate``, ``symbolic``:
 the set-points) is the desired motion led by the lag the controller compensates
-(``actuators``): ``q_set = q + lead q_d``, with its rate and acceleration (the IK's third
-derivative comes from CasADi's forward mode). With ``lead = 0`` the set-points are the
-desired motion.
+(``actuators``): ``q_set = q + L(t) q_d``, with its rate and acceleration (the IK's third
+derivative comes from CasADi's forward mode). The lead ``L(t) = lead + lead_rate (t - t0)``
+changes linearly within a period, so the set-points stay continuous when the identified lag
+changes. With no lead the set-points are the desired motion.
 """
 
 from __future__ import annotations
@@ -20,15 +21,17 @@ _SETPOINTS: dict = {}
 
 
 def setpoint_function(ik_rates: ca.Function) -> ca.Function:
-    """(p, p_d, p_dd, jerk, lead) -> (q_set, q_set_d, q_set_dd), each (3,), for the IK ``ik_rates`` (cached)."""
+    """(p, p_d, p_dd, jerk, lead, lead_rate) -> (q_set, q_set_d, q_set_dd), each (3,), for the IK ``ik_rates``
+    (cached): the set-points led by L [s] changing at L_d [s/s]."""
     key = id(ik_rates)
     if key not in _SETPOINTS:
         p, v, a, u = (ca.SX.sym(n, 3) for n in ("p", "v", "a", "u"))
-        lead = ca.SX.sym("lead")
+        lead, rate = ca.SX.sym("lead"), ca.SX.sym("lead_rate")
         q, qd, qdd = ik_rates(p, v, a)
         x = ca.vertcat(p, v, a)
         qddd = ca.jtimes(qdd, x, ca.vertcat(v, a, u))
-        fn = ca.Function("setpoints", [p, v, a, u, lead], [q + lead * qd, qd + lead * qdd, qdd + lead * qddd])
+        fn = ca.Function("setpoints", [p, v, a, u, lead, rate],
+                         [q + lead * qd, qd + lead * qdd + rate * qd, qdd + lead * qddd + 2 * rate * qdd])
         _SETPOINTS[key] = (ik_rates, fn)  # the IK is kept alive with its key
     return _SETPOINTS[key][1]
 
@@ -37,15 +40,15 @@ _SEGMENTS: dict = {}
 
 
 def setpoint_segment(ik_rates: ca.Function) -> ca.Function:
-    """(t, theta = [t0, task state (9), jerk (3), lead]) -> (q_set, q_set_d, q_set_dd): one period's set-points
-    as one Function for every period (the simulator shares its compiled integrators between them)."""
+    """(t, theta = [t0, task state (9), jerk (3), lead, lead_rate]) -> (q_set, q_set_d, q_set_dd): one period's
+    set-points as one Function for every period (the simulator shares its compiled integrators between them)."""
     key = id(ik_rates)
     if key not in _SEGMENTS:
-        t, theta = ca.SX.sym("t"), ca.SX.sym("theta", 14)
+        t, theta = ca.SX.sym("t"), ca.SX.sym("theta", 15)
         s, x, u = t - theta[0], theta[1:10], theta[10:13]
         p = x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6
         v = x[3:6] + x[6:9] * s + u * s**2 / 2
-        out = setpoint_function(ik_rates)(p, v, x[6:9] + u * s, u, theta[13])
+        out = setpoint_function(ik_rates)(p, v, x[6:9] + u * s, u, theta[13] + theta[14] * s, theta[14])
         _SEGMENTS[key] = (ik_rates, ca.Function("setpoint_segment", [t, theta], list(out)))
     return _SEGMENTS[key][1]
 
@@ -60,7 +63,12 @@ class Command:
     jerk: np.ndarray      #: task jerk (3,) [m/s^3, m/s^3, rad/s^3]
     ik_rates: object = field(repr=False)  #: the model's IK (pose, rate, acc) -> joints
     guarded: bool = False  #: the last guard changed it
-    lead: float = 0.0      #: the servo lag the set-points compensate [s]
+    lead: float = 0.0      #: the servo lag the set-points compensate at t0 [s] ...
+    lead_rate: float = 0.0  #: ... and its rate over the period [s/s]
+
+    def lead_at(self, ts) -> np.ndarray:
+        """The lead [s] at times ``ts`` (N,)."""
+        return self.lead + self.lead_rate * (np.atleast_1d(np.asarray(ts, float)) - self.t0)
 
     def task_at(self, ts) -> tuple:
         """Task pose, rate and acceleration, each (N, 3), at times ``ts`` within the period."""
@@ -76,12 +84,12 @@ class Command:
 
     def sample(self, ts) -> tuple:
         """Joint set-points (q, q_d, q_dd), each (N, 3) [rad, rad/s, rad/s^2], at times ``ts`` within the period."""
-        if self.lead == 0.0:
+        if self.lead == 0.0 and self.lead_rate == 0.0:
             return self.desired(ts)
         p, v, a = self.task_at(ts)
         u = np.broadcast_to(self.jerk[:, None], (3, p.shape[0]))
         fn = setpoint_function(self.ik_rates)
-        return tuple(np.asarray(o, float).T for o in fn(p.T, v.T, a.T, u, self.lead))
+        return tuple(np.asarray(o, float).T for o in fn(p.T, v.T, a.T, u, self.lead_at(ts)[None, :], self.lead_rate))
 
     # a trajectory the simulator accepts (one period)
     @property
@@ -102,13 +110,13 @@ class Command:
         p = x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6
         v = x[3:6] + x[6:9] * s + u * s**2 / 2
         a = x[6:9] + u * s
-        if self.lead == 0.0:
+        if self.lead == 0.0 and self.lead_rate == 0.0:
             return tuple(self.ik_rates(p, v, a))
-        return tuple(setpoint_function(self.ik_rates)(p, v, a, u, self.lead))
+        return tuple(setpoint_function(self.ik_rates)(p, v, a, u, self.lead + self.lead_rate * s, self.lead_rate))
 
     def parametric(self) -> tuple:
-        """(``setpoint_segment``, its parameters (14,)): the set-points as a shared CasADi Function."""
-        return setpoint_segment(self.ik_rates), np.r_[self.t0, self.task, self.jerk, self.lead]
+        """(``setpoint_segment``, its parameters (15,)): the set-points as a shared CasADi Function."""
+        return setpoint_segment(self.ik_rates), np.r_[self.t0, self.task, self.jerk, self.lead, self.lead_rate]
 
     def setpoint_integral(self, t_a: float, t_b: float) -> np.ndarray:
         """Integral of the set-points q_set (3,) [rad s] over [t_a, t_b] within the period (Simpson, 5 points)."""
@@ -116,6 +124,11 @@ class Command:
         q = self.sample(ts)[0]
         w = np.array([1.0, 4.0, 2.0, 4.0, 1.0]) * (t_b - t_a) / 12.0
         return w @ q
+
+    @property
+    def end_lead(self) -> float:
+        """The lead at t1 [s]: where the next period's starts."""
+        return self.lead + self.lead_rate * (self.t1 - self.t0)
 
     @property
     def end_task(self) -> np.ndarray:

@@ -416,7 +416,10 @@ class Controller:
         else:
             u, guarded = _land(x0, ref.zs[-1, :9], ref.K + 3 - jl, h), False
         self.guarded += int(guarded)
-        return Command(j * h, (j + 1) * h, x0, u, self.model.ik_rates, guarded, self.lag.tau)
+        lead = self.commands[j - 1].end_lead
+        most = self.settings.lag.lead_rate * h  # the lead follows the identified lag at a bounded rate
+        step = float(np.clip(self.lag.tau - lead, -most, most))
+        return Command(j * h, (j + 1) * h, x0, u, self.model.ik_rates, guarded, lead, step / h)
 
 
 def _brake(x0, h: float, periods: int, ref: Reference) -> np.ndarray:

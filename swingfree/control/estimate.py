@@ -158,11 +158,6 @@ class ParameterEstimator:
 
     @property
     def theta_covariance(self) -> np.ndarray:
-        """Covariance (4, 4) of the relative parameter errors e."""
-        return self.P[NXP:NXP + NE, NXP:NXP + NE].copy()
-
-    @property
-    def theta_covariance(self) -> np.ndarray:
         """Covariance (4, 4) of the relative parameter errors e (m5, L6x, k, b)."""
         return self.P[NXP:NXP + NE, NXP:NXP + NE].copy()
 
