@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics, report, sweep
-from .closedloop import run_closed_loop, summarize_run
+from .closedloop import run_closed_loop, simulate_on_plant, summarize_run
 from .errors import ProblemError
 from .model import EMPTY_HOOK_MASS, Excavator
 from .plan.registry import PLANNERS, run_all
@@ -33,7 +33,7 @@ from .simulate import simulate
 from .trajectories import PLAN_COLUMNS, SampledTrajectory
 
 #: columns of samples.csv
-COLUMNS = ("sample", "planner", "mass", "sling_length", "stiffness", "damping", "swing_deg",
+COLUMNS = ("sample", "planner", "mass", "sling_length", "stiffness", "damping", "swing_deg", "status",
            "min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")
 PLAN_RATE = 200.0  #: samples per second of each planner's motion [Hz]
 
@@ -87,17 +87,43 @@ def trajectory_of(problem, problem_path: str, spec: tuple):
     return SampledTrajectory(*(np.asarray(a) for a in spec[1:]))
 
 
+def drawn_problem(problem, values: dict):
+    """The problem with a drawn machine as its true plant ([plant] values and the initial swing; its actuators,
+    sling, disturbance and sensors as the problem has them): what the controller is told stays nominal."""
+    base = problem.closed_loop or ClosedLoopSpec()
+    plant = dataclasses.replace(base.plant or PlantSpec(), mass=max(values["mass"], EMPTY_HOOK_MASS),
+                                sling_length=values["sling_length"], stiffness=values["stiffness"],
+                                damping=values["damping"], swing=values["swing"])
+    return dataclasses.replace(problem, closed_loop=dataclasses.replace(base, plant=plant))
+
+
+def outcome(summary, u_min: float, status: str = "ok") -> str:
+    """A run's outcome: the closed loop's ``status``, or for an open-loop motion ``unsafe`` (a lift-off or the
+    floor u_min broken) or ``overturned``."""
+    if status != "ok":
+        return status
+    if summary["overturned"]:
+        return "overturned"
+    return "unsafe" if summary["liftoff_time"] > 0 or not summary["min_us_dyn"] >= u_min else "ok"
+
+
 def run_sample(problem_path: str, spec: tuple, values: dict) -> dict:
-    """A sweep task: the metrics of one planner's motion (``motion_spec``) on one drawn machine."""
+    """A sweep task: the metrics of one planner's motion (``motion_spec``) on one drawn machine, as its servos'
+    set-points on the problem's true plant (its actuators, sling and disturbance)."""
     problem = sweep._problem(str(problem_path))
-    params = problem.model.params.replace(m5=max(values["mass"], EMPTY_HOOK_MASS), L6x=values["sling_length"],
-                                          k=values["stiffness"], b=values["damping"])
     traj = trajectory_of(problem, problem_path, spec)
-    r = simulate(Excavator.from_params(params), traj, max(problem.t_end, traj.t_motion + 3.0),
-                 initial_swing=values["swing"], initial_swing_rate=problem.initial_swing_rate,
-                 settings=problem.simulation, events=problem.events)
+    t_end = max(problem.t_end, traj.t_motion + 3.0)
+    if problem.events:  # payload loss and loose slings: the rigid model's events
+        params = problem.model.params.replace(m5=max(values["mass"], EMPTY_HOOK_MASS), L6x=values["sling_length"],
+                                              k=values["stiffness"], b=values["damping"])
+        r = simulate(Excavator.from_params(params), traj, t_end, initial_swing=values["swing"],
+                     initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation, events=problem.events)
+    else:
+        r = simulate_on_plant(drawn_problem(problem, values), traj, t_end)
     s = metrics.summarize(r)
-    return {k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time")}
+    u_min = problem.plan.u_min if problem.plan.u_min is not None else 1.0
+    return {"status": outcome(s, u_min), **{k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A",
+                                                               "liftoff_time")}}
 
 
 def run_closed_loop_sample(problem_path: str, values: dict, seed: int) -> dict:
@@ -105,11 +131,7 @@ def run_closed_loop_sample(problem_path: str, values: dict, seed: int) -> dict:
     problem's disturbance, sensors and [plant] actuators; the controller knows only the nominal machine and the
     told initial swing (the drawn one is the plant's)."""
     problem = sweep._problem(str(problem_path))
-    base = problem.closed_loop or ClosedLoopSpec()
-    plant = dataclasses.replace(base.plant or PlantSpec(), mass=values["mass"], sling_length=values["sling_length"],
-                                stiffness=values["stiffness"], damping=values["damping"], swing=values["swing"])
-    drawn = dataclasses.replace(problem, closed_loop=dataclasses.replace(base, plant=plant))
-    run = run_closed_loop(drawn, seed=seed)
+    run = run_closed_loop(drawn_problem(problem, values), seed=seed)
     s = summarize_run(run.result, run.result.t_motion)
     return {"status": run.status, **{k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A",
                                                         "liftoff_time")}}
@@ -157,17 +179,30 @@ def study(problem, samples: int, settings: sweep.SweepSettings | None = None, pl
     return {"rows": rows, "motions": motions, "failed": failed, "draws": drawn}
 
 
+def upper_bound(k: int, n: int, confidence: float = 0.95) -> float:
+    """One-sided Clopper-Pearson upper bound of a probability seen k times in n trials."""
+    import scipy.stats
+
+    return 1.0 if k >= n else float(scipy.stats.beta.ppf(confidence, k + 1, n - k))
+
+
 def summarize(rows: list[dict], u_min: float) -> list[dict]:
-    """Per planner: P(lift-off), P(min u_s < u_min), the 5th percentile of min u_s, and the median and
-    95th percentile of the residual swing [deg]."""
+    """Per planner: P(lift-off), P(min u_s < u_min), P(aborted) and P(unsafe) (unsafe or overturned; with their
+    95 % upper bounds), the 5th percentile of min u_s, and the median and 95th percentile of the residual
+    swing [deg]."""
     out = []
     for name in dict.fromkeys(r["planner"] for r in rows):
         mine = [r for r in rows if r["planner"] == name]
+        n = len(mine)
         us = np.array([r["min_us_dyn"] for r in mine])
         swing = np.array([r["residual_swing_deg"] for r in mine], dtype=float)
-        out.append({"planner": name, "samples": len(mine),
+        aborted = sum(r.get("status") == "aborted" for r in mine)
+        unsafe = sum(r.get("status") in ("unsafe", "overturned") for r in mine)
+        out.append({"planner": name, "samples": n,
                     "p_liftoff": float(np.mean([r["liftoff_time"] > 0 for r in mine])),
                     "p_below_u_min": float(np.mean(us < u_min)), "us_p5": float(np.percentile(us, 5)),
+                    "p_aborted": aborted / n, "p_aborted_95": upper_bound(aborted, n),
+                    "p_unsafe": unsafe / n, "p_unsafe_95": upper_bound(unsafe, n),
                     "swing_median_deg": float(np.nanmedian(swing)),
                     "swing_p95_deg": float(np.nanpercentile(swing, 95))})
     return out
@@ -183,6 +218,8 @@ def write(result: dict, problem, out_dir) -> list[Path]:
     table = report.markdown_table(summary, [
         ("planner", "planner", ""), ("samples", "samples", "d"), ("p_liftoff", "P(lift-off)", ".2f"),
         ("p_below_u_min", f"P(min u_s < {u_min:g})", ".2f"), ("us_p5", "5th pct of min u_s", ".4f"),
+        ("p_aborted", "P(aborted)", ".3f"), ("p_unsafe", "P(unsafe)", ".3f"),
+        ("p_unsafe_95", "P(unsafe) 95 % bound", ".3f"),
         ("swing_median_deg", "median residual swing [deg]", ".3f"),
         ("swing_p95_deg", "95th pct residual swing [deg]", ".3f")])
     failed = "".join(f"\n- {name}: made no motion ({msg})" for name, msg in result["failed"].items())

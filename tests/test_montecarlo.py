@@ -109,3 +109,21 @@ def test_the_closed_loop_runs_on_every_drawn_machine(problem):
     for r in rows:
         assert r["residual_swing_deg"] < 0.2 and r["liftoff_time"] == 0.0
         assert r["min_us_dyn"] >= problem.plan.u_min
+
+
+def test_the_upper_bound_of_a_probability_never_seen_is_the_closed_form():
+    from swingfree.montecarlo import upper_bound
+
+    assert upper_bound(0, 300) == pytest.approx(1 - 0.05 ** (1 / 300), rel=1e-9)  # 0.0099: "none of 300"
+    assert upper_bound(3, 300) > upper_bound(0, 300) and upper_bound(5, 5) == 1.0
+
+
+def test_an_open_loop_outcome_is_unsafe_on_a_lift_off_or_a_broken_floor():
+    from swingfree.montecarlo import outcome
+
+    ok = {"overturned": False, "liftoff_time": 0.0, "min_us_dyn": 1.2}
+    assert outcome(ok, 1.15) == "ok"
+    assert outcome({**ok, "liftoff_time": 3.2}, 1.15) == "unsafe"
+    assert outcome({**ok, "min_us_dyn": 1.1}, 1.15) == "unsafe"
+    assert outcome({**ok, "min_us_dyn": float("nan"), "overturned": True}, 1.15) == "overturned"
+    assert outcome(ok, 1.15, status="aborted") == "aborted"
