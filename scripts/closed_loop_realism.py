@@ -1,13 +1,14 @@
 """How the closed loop holds as the bench gets real (#16): sensors, the arm's lag, an elastic sling, a force gust.
 
 Fig. 5b's closed-loop lift (problems/closed_loop_fig5b.toml: the sling 10 % longer than told) on benches that
-add, one at a time, what a real machine has; every figure is the plant's re-simulation. Each row also runs
-the controller without the online lag identification (the arm's lag unknown to it) where the arm lags.
+add, one at a time, what a real machine has; every figure is the plant's re-simulation. Where the arm lags, each
+row also runs the controller with the lag unknown to it (told nothing, not identified).
 Writes results/closed_loop/realism.json and realism.md.
 Usage: python scripts/closed_loop_realism.py
 """
 
 import copy
+import dataclasses
 import time
 import tomllib
 from pathlib import Path
@@ -21,33 +22,42 @@ ROOT = Path(__file__).resolve().parents[1]
 SENSORS = {"rate_hz": 20.0, "delay_s": 0.05, "swing_noise_deg": 0.2, "swing_bias_deg": 0.3, "pitch_noise_deg": 0.02,
            "pitch_rate_noise_deg_s": 0.1, "joint_noise_deg": 0.05}
 GUST = {"time": 4.0, "force_N": 300.0, "duration_s": 1.5}
-#: (label, [sensors], [plant] additions, [disturbance] or None to keep the file's)
+REAL = {"actuators": {"time_constant_s": 0.15}, "plant": {"actuator_time_constant_s": 0.2}}
+SLING = {"sling_stiffness": 2.0e6}
+LIMIT = {"joint_speed_limit": [0.6, 0.8, 1.0]}
+#: (label, [sensors], sections to add: [actuators] and [plant] keys, [disturbance] or None to keep the file's)
 BENCHES = (
     ("sling-angle noise 0.1 deg only, ideal joints", {"rate_hz": 20.0, "delay_s": 0.05, "swing_noise_deg": 0.1},
      {}, None),
     ("every sensor: noise and a 0.3 deg bias", SENSORS, {}, None),
-    ("... and the arm a 0.1 s servo", SENSORS, {"actuator_time_constant_s": 0.1}, None),
-    ("... a 0.2 s servo", SENSORS, {"actuator_time_constant_s": 0.2}, None),
-    ("... and flow-limited joints [0.6, 0.8, 1.0] rad/s", SENSORS,
-     {"actuator_time_constant_s": 0.2, "joint_speed_limit": [0.6, 0.8, 1.0]}, None),
-    ("... and an elastic sling 2e6 N/m", SENSORS,
-     {"actuator_time_constant_s": 0.2, "joint_speed_limit": [0.6, 0.8, 1.0], "sling_stiffness": 2.0e6}, None),
+    ("... and the arm a 0.2 s servo, told 0.15 s", SENSORS, REAL, None),
+    ("... the arm a 0.2 s servo, told nothing", SENSORS, {"plant": {"actuator_time_constant_s": 0.2}}, None),
+    ("... told 0.15 s, flow-limited joints [0.6, 0.8, 1.0] rad/s", SENSORS,
+     {**REAL, "plant": {**REAL["plant"], **LIMIT}}, None),
+    ("... and an elastic sling 2e6 N/m", SENSORS, {**REAL, "plant": {**REAL["plant"], **LIMIT, **SLING}}, None),
     ("... and a 300 N gust for 1.5 s instead of the rate jump", SENSORS,
-     {"actuator_time_constant_s": 0.2, "joint_speed_limit": [0.6, 0.8, 1.0], "sling_stiffness": 2.0e6}, GUST),
+     {**REAL, "plant": {**REAL["plant"], **LIMIT, **SLING}}, GUST),
 )
 
 
-def bench_problem(data: dict, sensors: dict, plant: dict, disturbance):
+def bench_problem(data: dict, sensors: dict, sections: dict, disturbance):
     d = copy.deepcopy(data)
     d["sensors"] = dict(sensors)
-    d["plant"] = {**d.get("plant", {}), **plant}
+    d["plant"] = {**d.get("plant", {}), **sections.get("plant", {})}
+    if "actuators" in sections:
+        d["actuators"] = dict(sections["actuators"])
     if disturbance is not None:
         d["disturbance"] = dict(disturbance)
     return problem_from_dict(d, source=str(ROOT / "problems" / "closed_loop_fig5b.toml"))
 
 
 def measure(problem, identify: bool = True) -> dict:
-    ctl = make_controller(problem, ControllerSettings(lag=LagSettings(identify=identify)))
+    if identify:
+        ctl = make_controller(problem)
+    else:  # the lag unknown: told nothing, not identified (the plant's own lag is explicit in its [plant])
+        blind = dataclasses.replace(problem, closed_loop=dataclasses.replace(problem.closed_loop,
+                                                                             actuator_time_constant=0.0))
+        ctl = make_controller(blind, ControllerSettings(lag=LagSettings(identify=False)))
     t = time.perf_counter()
     run = run_closed_loop(problem, ctl)
     s = run_summary(run)
@@ -63,12 +73,12 @@ def measure(problem, identify: bool = True) -> dict:
 def main():
     data = tomllib.loads((ROOT / "problems" / "closed_loop_fig5b.toml").read_text())
     rows = []
-    for label, sensors, plant, disturbance in BENCHES:
-        problem = bench_problem(data, sensors, plant, disturbance)
+    for label, sensors, sections, disturbance in BENCHES:
+        problem = bench_problem(data, sensors, sections, disturbance)
         ctl = make_controller(problem)
         open_loop = summarize_run(simulate_on_plant(problem, ctl.plan.trajectory(), problem.t_end), problem.t_f)
         row = {"bench": label, "open_residual_deg": open_loop["residual_swing_deg"], **measure(problem)}
-        if "actuator_time_constant_s" in plant:
+        if "actuator_time_constant_s" in sections.get("plant", {}):
             blind = measure(problem, identify=False)
             row.update(blind_residual_deg=blind["residual_deg"], blind_min_us=blind["min_us"],
                        blind_status=blind["status"])

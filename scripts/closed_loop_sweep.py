@@ -5,9 +5,9 @@ closed-loop example lifts (their [plant], [disturbance] and [sensors] replaced),
 
 - ``ideal``: ideal joints, a rigid sling, a gust of +-8 deg/s at 4 s (sign alternating), 0.1 deg of
   sling-angle noise and 50 ms of delay (what #11 measured, with today's sensors: no rates measured);
-- ``real`` (#16's targets): the arm a 0.2 s servo, an elastic sling of 2e6 N/m, a gust of +-300 N on
-  the payload for 1.5 s from 4 s, every sensor noisy (0.2 deg swing noise with a 0.3 deg bias,
-  0.02 deg pitch, 0.1 deg/s pitch rate, 0.05 deg encoders) and 50 ms of delay.
+- ``real`` (#16's targets): the arm a 0.2 s servo (the controller told 0.15 s), an elastic sling of
+  2e6 N/m, a gust of +-300 N on the payload for 1.5 s from 4 s, every sensor noisy (0.2 deg swing
+  noise with a 0.3 deg bias, 0.02 deg pitch, 0.1 deg/s pitch rate, 0.05 deg encoders), 50 ms of delay.
 
 Writes results/closed_loop/sweep_<bench>.json and sweep_<bench>.md.
 Usage: python scripts/closed_loop_sweep.py [--bench ideal|real] [--report]
@@ -52,6 +52,7 @@ def variants(data: dict, bench: str = "ideal"):
                       "stiffness": told[2] * (1 + dk), "damping": 0.5 * damping}
         sign = 1.0 if i % 2 else -1.0
         if bench == "real":
+            d["actuators"] = {"time_constant_s": 0.15}  # told; the truth is slower
             d["plant"].update(actuator_time_constant_s=0.2, sling_stiffness=2.0e6)
             d["disturbance"] = {"time": 4.0, "force_N": 300.0 * sign, "duration_s": 1.5}
             d["sensors"] = dict(REAL_SENSORS)

@@ -65,13 +65,15 @@ def _spec(problem):
 
 
 def true_plant(problem) -> PlantModel:
-    """The plant of a problem: its true machine with the [plant]'s actuators and sling and the
-    [disturbance]'s force on the payload (``plantmodel.PlantModel``)."""
+    """The plant of a problem: its true machine with the [plant]'s actuators (as told in [actuators] where
+    [plant] says nothing) and sling and the [disturbance]'s force on the payload (``plantmodel.PlantModel``)."""
     spec = _spec(problem)
     plant, dist = spec.plant, spec.disturbance
-    actuators = None
-    if plant is not None and not plant.ideal_actuators:
-        actuators = ActuatorModel(plant.actuator_time_constant, plant.joint_speed_limit)
+    tau = spec.actuator_time_constant
+    if plant is not None and plant.actuator_time_constant is not None:
+        tau = plant.actuator_time_constant
+    limit = plant.joint_speed_limit if plant is not None else None
+    actuators = ActuatorModel(tau, limit) if tau > 0 else None
     forces = (PayloadForce(dist.time, dist.duration, dist.force),) if dist is not None and dist.force else ()
     return PlantModel(plant_model(problem), actuators, plant.sling_stiffness if plant is not None else None, forces,
                       problem.simulation)
@@ -168,12 +170,14 @@ class ClosedLoopRun:
 
 def make_controller(problem, settings: ControllerSettings | None = None) -> Controller:
     """The controller of a problem, from its nominal sections only: the told machine, its request (with the
-    told initial swing) and the [sensors]' rate and noise levels (not their bias)."""
+    told initial swing), the told servo lag ([actuators]) and the [sensors]' rate and noise levels (not their
+    bias)."""
     sensors = _spec(problem).sensors
     base = settings or ControllerSettings()
     est = replace(base.estimator, swing_noise=max(sensors.swing_noise, 1e-9),  # (the estimator applies its floors)
                   pitch_noise=max(sensors.pitch_noise, 1e-9), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-9))
-    lag: LagSettings = replace(base.lag, joint_noise=sensors.joint_noise)
+    spec = _spec(problem)
+    lag: LagSettings = replace(base.lag, joint_noise=sensors.joint_noise, prior=spec.actuator_time_constant)
     return Controller(problem.model, PlanRequest.from_problem(problem),
                       replace(base, period=sensors.period, estimator=est, lag=lag))
 

@@ -42,9 +42,9 @@ def ideal_twin(problem):
     from .plant import PlantSpec
 
     spec = problem.closed_loop
-    if spec is None or spec.plant is None:
+    if spec is None:
         return true_plant(problem)
-    ideal = PlantSpec(**{**vars(spec.plant), "actuator_time_constant": 0.0, "joint_speed_limit": None})
+    ideal = PlantSpec(**{**vars(spec.plant or PlantSpec()), "actuator_time_constant": 0.0, "joint_speed_limit": None})
     return true_plant(_with_plant(problem, ideal))
 
 

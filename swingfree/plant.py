@@ -1,17 +1,19 @@
 """The closed-loop sections of a problem file: the true machine, a disturbance and the sensors.
 
 ``[plant]`` is the machine the lift really happens on; the controller is told only
-the nominal sections (``[payload]``, ``[supports]``, ``[initial]``, ``[sensors]``'
-noise levels — never the bias). Every key of these sections is optional (what is
-absent is nominal or ideal), checked on loading like the rest of the file::
+the nominal sections (``[payload]``, ``[supports]``, ``[initial]``, ``[actuators]``,
+``[sensors]``' noise levels — never the bias). Every key of these sections is optional
+(what is absent is nominal or ideal), checked on loading like the rest of the file::
 
+    [actuators]      # the joints as the controller is told them
+    time_constant_s = 0.15           # the servos' lag [s] (default 0: ideal); identified online from there
     [plant]          # the true machine
     mass = 2300.0                    # kg
     sling_length = 1.7               # m
     stiffness = 5.5e6                # N/m
     damping = 30.0e3                 # Ns/m
     swing_deg = -8.0                 # the true initial swing [deg] (default: [initial] swing_deg)
-    actuator_time_constant_s = 0.15  # each joint a first-order position servo [s] (0: ideal)
+    actuator_time_constant_s = 0.2   # each joint a first-order position servo [s] (default: as told)
     joint_speed_limit = [0.6, 0.8, 1.0]  # |q_d| of theta2..4 clipped there [rad/s] (none)
     sling_stiffness = 2.0e6          # an elastic sling [N/m] (rigid)
     [disturbance]    # a gust: the sling's rate jumps at `time`, and/or a force on the payload from `time`
@@ -54,6 +56,10 @@ def _noise(limit: float):
 
 #: section -> key -> (types, check, description), as ``problem._SCHEMA``
 SCHEMA: dict[str, dict[str, tuple]] = {
+    "actuators": {
+        "time_constant_s": (_NUM, lambda v: 0 <= v <= 2.0,
+                            "the joints' servo lag the controller is told [s], in [0, 2] (0: ideal)"),
+    },
     "plant": {
         "mass": (_NUM, lambda v: v > 0, "true payload mass [kg], > 0"),
         "sling_length": (_NUM, lambda v: v > 0, "true sling length [m], > 0"),
@@ -61,7 +67,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "damping": (_NUM, lambda v: v >= 0, "true support damping [Ns/m], >= 0"),
         "swing_deg": (_NUM, lambda v: -60 <= v <= 60, "true initial swing [deg], in [-60, 60]"),
         "actuator_time_constant_s": (_NUM, lambda v: 0 <= v <= 2.0,
-                                     "time constant of the joints' position servos [s], in [0, 2] (0: ideal)"),
+                                     "true time constant of the joints' position servos [s], in [0, 2] (0: ideal)"),
         "joint_speed_limit": (list, _speeds, "speed limits of theta2..4 [rad/s]: three finite numbers > 0"),
         "sling_stiffness": (_NUM, lambda v: 1e4 <= v <= 1e10, "axial stiffness of the sling [N/m], in [1e4, 1e10]"),
     },
@@ -95,7 +101,7 @@ class PlantSpec:
     stiffness: float | None = None     #: support stiffness k [N/m]
     damping: float | None = None       #: support damping b [Ns/m]
     swing: float | None = None         #: the true initial swing [rad] (None: the problem's [initial] one)
-    actuator_time_constant: float = 0.0   #: time constant of the joints' position servos [s] (0: ideal)
+    actuator_time_constant: float | None = None  #: time constant of the joints' servos [s] (None: as told)
     joint_speed_limit: tuple | None = None  #: |q_d| limits of theta2..4 [rad/s] (None: none)
     sling_stiffness: float | None = None  #: axial sling stiffness [N/m] (None: rigid)
 
@@ -104,10 +110,6 @@ class PlantSpec:
         names = {"mass": "m5", "sling_length": "L6x", "stiffness": "k", "damping": "b"}
         return {names[k]: float(getattr(self, k)) for k in names if getattr(self, k) is not None}
 
-    @property
-    def ideal_actuators(self) -> bool:
-        """The joints follow their set-points exactly."""
-        return self.actuator_time_constant == 0.0 and self.joint_speed_limit is None
 
 
 @dataclass(frozen=True)
@@ -153,6 +155,7 @@ class ClosedLoopSpec:
     plant: PlantSpec | None = None             #: None: no [plant] section (the plant is the nominal machine)
     disturbance: Disturbance | None = None     #: None: no disturbance
     sensors: Sensors = Sensors()               #: the sensors (defaults without a [sensors] section)
+    actuator_time_constant: float = 0.0        #: the joints' servo lag the controller is told ([actuators]) [s]
 
 
 def _sensors(sens: dict) -> Sensors:
@@ -198,6 +201,7 @@ def closed_loop_spec(sections: dict, t_f: float, t_end: float, where: str = "") 
     if not any(k in sections for k in SCHEMA):
         return None
     plant, dist, sens = (sections.get(k, {}) for k in ("plant", "disturbance", "sensors"))
+    told_lag = float(sections.get("actuators", {}).get("time_constant_s", 0.0))
     sensors = _sensors(sens)
     if sensors.delay >= t_f:
         raise ProblemError(f"{where}[sensors] delay_s = {sensors.delay} is out of range: expected a delay shorter "
@@ -208,4 +212,8 @@ def closed_loop_spec(sections: dict, t_f: float, t_end: float, where: str = "") 
                            f"number (>= 3) of control periods")
     disturbance = _disturbance(dist, t_end, where) if dist else None
     spec_plant = _plant(plant) if "plant" in sections else None
-    return ClosedLoopSpec(spec_plant, disturbance, sensors)
+    if spec_plant is not None and spec_plant.joint_speed_limit is not None and \
+            (spec_plant.actuator_time_constant if spec_plant.actuator_time_constant is not None else told_lag) == 0:
+        raise ProblemError(f"{where}[plant] joint_speed_limit needs joints that lag: give [plant] "
+                           "actuator_time_constant_s (or [actuators] time_constant_s) > 0")
+    return ClosedLoopSpec(spec_plant, disturbance, sensors, actuator_time_constant=told_lag)

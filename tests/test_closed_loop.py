@@ -160,6 +160,9 @@ def test_executed_motion_re_simulates_to_the_summary(mismatch):
     ("[plant]\njoint_speed_limit = 0.6\n", r"joint_speed_limit = 0.6: wrong type"),
     ("[plant]\nsling_stiffness = 0.0\n", r"sling_stiffness = 0.0 is out of range"),
     ("[plant]\nswing_deg = 90.0\n", r"\[plant\] swing_deg = 90.0 is out of range"),
+    ("[actuators]\ntime_constant_s = -1.0\n", r"\[actuators\] time_constant_s = -1.0 is out of range"),
+    ("[actuators]\nlag = 1.0\n", r"unknown key \[actuators\] 'lag'; allowed: \['time_constant_s'\]"),
+    ("[plant]\njoint_speed_limit = [0.6, 0.8, 1.0]\n", r"joint_speed_limit needs joints that lag"),
     ("[disturbance]\ntime = 30.0\nswing_rate_deg_s = 1.0\n", r"\[disturbance\] time = 30.0 is out of range"),
 ])
 def test_bad_closed_loop_sections_name_the_field(tmp_path, capsys, edit, message):

@@ -165,6 +165,18 @@ def test_the_lead_undoes_the_lag_on_the_plant(nominal):
     assert run_summary(known)["residual_swing_deg"] < run_summary(blind)["residual_swing_deg"]
 
 
+def test_the_told_lag_is_the_plants_unless_the_plant_says_otherwise_and_the_controllers_prior():
+    from swingfree.closedloop import true_plant
+
+    told = _problem(sensors={"rate_hz": 20.0}, actuators={"time_constant_s": 0.15})
+    assert true_plant(told).actuators.time_constant == 0.15
+    assert make_controller(told).lag.tau == 0.15 and make_controller(told).first_command.lead == 0.15
+    slower = _problem(sensors={"rate_hz": 20.0}, actuators={"time_constant_s": 0.15},
+                      plant={"actuator_time_constant_s": 0.2})
+    assert true_plant(slower).actuators.time_constant == 0.2 and make_controller(slower).lag.tau == 0.15
+    assert true_plant(_problem(sensors={"rate_hz": 20.0})).extension is None  # ideal joints: no extension
+
+
 def _settings(**fields):
     from swingfree.control import ControllerSettings
 
