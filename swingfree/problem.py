@@ -5,7 +5,7 @@ converted to radians on loading. Every key is checked: an unknown key, a
 value of the wrong type or out of range raises ``ProblemError`` naming the
 file, the field and what is allowed.
 
-Layout (all sections but [motion] optional)::
+Layout (all sections optional but [motion], or [task], or a [chart])::
 
     name = "paper_fig5a"
     description = "..."
@@ -20,6 +20,7 @@ Layout (all sections but [motion] optional)::
     [plan]        options of the planners (``PlanOptions``; see swingfree.plan)
     [chart]       radii, heights [m], phi_deg, drop [m], duration [s], swing_deg of a load chart (swingfree.chart)
     [plant], [disturbance], [sensors]  the closed loop's true machine, gust and sensors (``plant``)
+    [hydraulics]  relief_pressure_MPa, pump_flow_l_min, valve_time_constant_s, pump_power_kW (``hydraulics``)
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ParameterError, ProblemError, SwingfreeError
+from .hydraulics import Hydraulics, Supply
 from .model import EMPTY_HOOK_MASS, Excavator
 from .params import ExcavatorParams
 from .plant import SCHEMA as CLOSED_LOOP_SCHEMA
@@ -49,6 +51,12 @@ def _is_number(v) -> bool:
 
 def _is_pose(v) -> bool:
     return len(v) == 3 and all(_is_number(x) for x in v)
+
+
+def _is_relief(v) -> bool:
+    """One pressure in (0, 100] MPa, or a list of three."""
+    values = v if isinstance(v, list) else [v]
+    return (not isinstance(v, list) or len(v) == 3) and all(_is_number(p) and 0 < p <= 100 for p in values)
 
 
 def _is_points(v) -> bool:
@@ -141,6 +149,14 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "swing_deg": (_NUM, lambda v: 0 <= v < 45, "half-width added to the initial swing [deg], in [0, 45)"),
         "seed": (int, lambda v: 0 <= v < 2**63, "seed of the draws, a whole number >= 0"),
     },
+    "hydraulics": {
+        "relief_pressure_MPa": ((int, float, list), _is_relief,
+                                "main relief pressure [MPa]: one number in (0, 100] for every cylinder, "
+                                "or [boom, stick, bucket]"),
+        "pump_flow_l_min": (_NUM, lambda v: 0 < v <= 1e4, "total pump flow [l/min], in (0, 1e4]"),
+        "valve_time_constant_s": (_NUM, lambda v: 0 < v <= 5, "first-order lag of the valves [s], in (0, 5]"),
+        "pump_power_kW": (_NUM, lambda v: 0 < v <= 1e4, "pump power [kW], in (0, 1e4] (default: no power limit)"),
+    },
     **CLOSED_LOOP_SCHEMA,
 }
 _TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
@@ -192,7 +208,7 @@ class Problem:
     name: str                      #: scenario name
     description: str               #: free text
     model: Excavator               #: machine with this scenario's payload and supports
-    x_h: float | None              #: abscissa of the vertical line of H [m] (None for a [task])
+    x_h: float | None              #: abscissa of the vertical line of H [m] (None for a [task] or a chart)
     y_start: float | None          #: start height of H [m] (None for a [task])
     y_end: float | None            #: end height of H [m] (None for a [task])
     phi: float | None              #: absolute bucket angle [rad] (None for a [task])
@@ -210,6 +226,7 @@ class Problem:
     scene: Scene | None = None     #: ground and obstacles to keep clear of (a [task] without [terrain]: flat ground)
     payload_radius: float = 0.0    #: bounding circle of the payload [m]
     closed_loop: ClosedLoopSpec | None = None  #: [plant], [disturbance], [sensors] (None: none of them)
+    hydraulics: Hydraulics | None = None  #: the cylinders and the [hydraulics] supply (None: no [hydraulics])
 
     @property
     def start_pose(self) -> tuple:
@@ -300,6 +317,9 @@ def _motion(sections: dict, where: str) -> dict:
         return {"x_h": None, "y_start": None, "y_end": None, "phi": None, "t_f": float(task["duration"]),
                 "task": poses}
     missing = [k for k in ("x_H", "y_H_start", "y_H_end", "phi_deg", "duration") if k not in motion]
+    if not motion and sections["chart"]:  # a load chart: its cells are its motions
+        return {"x_h": None, "y_start": None, "y_end": None, "phi": None,
+                "t_f": float(sections["chart"].get("duration", 4.0)), "task": None}
     if missing:
         raise ProblemError(f"{where}[motion] lacks {missing}; required: x_H, y_H_start, y_H_end, phi_deg, duration "
                            "(or give a [task] instead)")
@@ -364,8 +384,11 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         chart=_chart(sections["chart"]),
         uncertainty=_uncertainty(sections["uncertainty"]),
         closed_loop=closed_loop_spec({k: v for k, v in sections.items() if k in data}, motion["t_f"], t_end, where0),
+        hydraulics=Hydraulics.paper(params, Supply.from_section(sections["hydraulics"]))
+        if "hydraulics" in data else None,
     )
-    _check_reach_and_clearance(problem, where0)
+    if problem.x_h is not None or problem.task:
+        _check_reach_and_clearance(problem, where0)
     return problem
 
 

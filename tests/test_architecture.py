@@ -18,7 +18,7 @@ LAYERS = (
     ("params", "fastcall", "csvio", "data"),
     ("kinematics",),
     ("dynamics",),
-    ("stability",),
+    ("stability", "hydraulics"),
     ("model",),
     ("trajectories",),
     ("outputs",),
