@@ -16,19 +16,21 @@ tipping load
     of the payload except the payload's own, which is linear in it, so
     M_res(m) and M_ov(m) are straight lines and the load is where they cross.
 hydraulic capacity
-    the payload at which a static joint torque (17) reaches its limit in
-    ``Limits.torque`` (1.5e6, 6.0e5, 2.0e5 N m for tau2..tau4); the torques are
-    linear in the payload too.
+    the payload at which the static holding force of a cylinder reaches its relief
+    (``hydraulics``: F_j = tau_j / (dL_j/dtheta_j), within -p A_rod pulling and p A_cap
+    pushing, p the problem's [hydraulics] relief or the data file's); the torques (17),
+    and so the forces, are linear in the payload too. ``hydraulic_cylinder`` names the
+    cylinder that limits it (boom, stick or bucket).
 static rated load
-    min(0.75 tipping, 0.87 hydraulic), and ``us_static_at_rated``, the u_s^st
-    it leaves in the cell.
+    min(0.75 tipping, 0.87 hydraulic), ``limited_by`` the branch that sets it
+    (tipping or hydraulics), and ``us_static_at_rated``, the u_s^st it leaves in the cell.
 dynamic rated loads (quintic, planned)
     the largest payload for which the motion into the cell -- H lowered by
     ``drop`` along its vertical line in ``duration`` seconds, starting with
     ``swing_deg`` of swing, by the paper's quintic or by the planner's plan in
     line mode (``PathMode.LINE``) -- re-simulated on the full model until
     ``REST`` seconds after the motion keeps min u_s^dyn >= us_static_at_rated,
-    every |tau_j| <= 0.87 of its limit, and both supports down (no lift-off).
+    every cylinder force within 0.87 of its relief force, and both supports down (no lift-off).
 
 The search for a dynamic rating is a bisection over the payload on
 re-simulated runs, bracketed by the static rating: if the static rated load
@@ -45,6 +47,7 @@ a payload lighter than one that passes also passes
 dynamic rating is never above the static one. A plan that fails (any status
 but success) counts as not passing.
 
+A chart problem needs no [motion]: its cells are its motions.
 A cell whose start or end pose is out of reach, or whose lift point gives no
 tipping load (P not beyond the tipping point B), is left empty with the
 reason in ``note``; a grid with no reachable cell is an error.
@@ -63,6 +66,7 @@ import numpy as np
 from . import kinematics as kin
 from . import metrics, report, sweep
 from .errors import ProblemError, SwingfreeError
+from .hydraulics import CYLINDERS, Hydraulics
 from .model import EMPTY_HOOK_MASS, SCENARIO_PARAMS, Excavator
 from .plan import PathMode, PlannerSettings, PlanRequest, planner_for
 from .problem import load_problem
@@ -70,11 +74,11 @@ from .simulate import simulate
 from .trajectories import Quintic, TaskSpaceTrajectory
 
 COLUMNS = ("radius_m", "height_m", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg", "rated_static_kg",
-           "rated_quintic_kg", "rated_planned_kg", "limited_by", "us_static_at_rated", "note", "cell_wall_s",
-           "cell_cpu_s", "worker_pid", "runs", "plans")
+           "rated_quintic_kg", "rated_planned_kg", "hydraulic_cylinder", "limited_by", "us_static_at_rated", "note",
+           "cell_wall_s", "cell_cpu_s", "worker_pid", "runs", "plans")
 TIPPING_SHARE = 0.75    #: static rating: this share of the tipping load ...
 HYDRAULIC_SHARE = 0.87  #: ... or of the hydraulic capacity, whichever is lower
-TORQUE_SHARE = 0.87     #: dynamic ratings: every |tau_j| within this share of its limit
+FORCE_SHARE = 0.87      #: dynamic ratings: every cylinder force within this share of its relief force
 REST = 3.0              #: re-simulated time after the motion [s]
 KG_TOL = 25.0           #: width of the bisection bracket at which a dynamic rating is reported [kg]
 
@@ -109,16 +113,31 @@ def static_torques(model: Excavator, qa, mass: float) -> np.ndarray:
     return np.asarray(model.parametric["generalized_forces"](q, zero, zero, _sp(model, mass))).ravel()[1:4]
 
 
-def hydraulic_capacity(model: Excavator, qa, limits) -> float:
-    """Payload [kg] at which the first static |tau_j| reaches ``limits[j]`` (0 if one already does unloaded)."""
-    a, b = static_torques(model, qa, 0.0), static_torques(model, qa, 1.0) - static_torques(model, qa, 0.0)
+def holding_forces(model: Excavator, qa, mass: float, hydraulics: Hydraulics) -> np.ndarray:
+    """Static cylinder forces (3,) [N] (positive pushing) in pose ``qa`` with payload ``mass``."""
+    return hydraulics.forces(np.asarray(qa, dtype=float), static_torques(model, qa, mass))
+
+
+def hydraulic_capacity(model: Excavator, qa, hydraulics: Hydraulics) -> tuple[float, str | None]:
+    """Payload [kg] at which the first static cylinder force reaches its relief force, and that cylinder.
+
+    0 if a cylinder is already beyond relief unloaded; (inf, None) if no payload reaches a relief.
+    """
+    a = holding_forces(model, qa, 0.0, hydraulics)
+    b = holding_forces(model, qa, 1.0, hydraulics) - a
+    lo, hi = hydraulics.force_limits()
     caps = []
-    for a_j, b_j, lim in zip(a, b, limits):
-        if abs(a_j) >= lim:
-            caps.append(0.0)
-        elif b_j != 0.0:
-            caps.append((math.copysign(lim, b_j) - a_j) / b_j)
-    return min(caps, default=math.inf)
+    for j in range(3):
+        if not lo[j] < a[j] < hi[j]:
+            caps.append((0.0, CYLINDERS[j]))
+        elif b[j] != 0.0:
+            caps.append((((hi[j] if b[j] > 0 else lo[j]) - a[j]) / b[j], CYLINDERS[j]))
+    return min(caps, default=(math.inf, None))
+
+
+def machine_hydraulics(problem) -> Hydraulics:
+    """The problem's cylinders and [hydraulics] supply, or the data file's for a problem without the table."""
+    return problem.hydraulics or Hydraulics.paper(problem.model.params)
 
 
 def static_stability(model: Excavator, qa, mass: float) -> float:
@@ -131,12 +150,14 @@ def _loaded(params, mass: float) -> Excavator:
     return Excavator.from_params(params.replace(m5=max(mass, EMPTY_HOOK_MASS)))
 
 
-def passes(result, us_target: float, limits) -> bool:
-    """The dynamic criteria on a re-simulated run: u_s, torques, supports down."""
+def passes(result, us_target: float, hydraulics: Hydraulics) -> bool:
+    """The dynamic criteria on a re-simulated run: u_s, cylinder forces within 87 % of relief, supports down."""
     s = metrics.summarize(result)
+    lo, hi = hydraulics.force_limits()
+    forces = hydraulics.forces(result.q[:, 1:4], result.tau)
     return (not s["overturned"] and not s["liftoff_intervals"] and s["max_dy_A"] <= 0.0 and s["max_dy_B"] <= 0.0
             and s["min_us_dyn"] >= us_target
-            and bool(np.all(np.abs(result.tau) <= TORQUE_SHARE * np.asarray(limits))))
+            and bool(np.all((forces <= FORCE_SHARE * hi) & (forces >= FORCE_SHARE * lo))))
 
 
 def largest_passing(ok, hi: float, kg_tol: float, hint: float | None = None) -> tuple[float | None, int]:
@@ -182,12 +203,12 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
         model.inverse_kinematics(x_h, y_h + c["drop"], c["phi"])
     except SwingfreeError as exc:
         return {**row, "note": f"out of reach: {exc}", **_times(t0, cpu0)}
-    limits = PlannerSettings().limits.torque
-    tip, hyd = tipping_load(model, qa), hydraulic_capacity(model, qa, limits)
+    hydraulics = machine_hydraulics(problem)
+    tip, (hyd, cylinder) = tipping_load(model, qa), hydraulic_capacity(model, qa, hydraulics)
     rated = float(min(TIPPING_SHARE * tip, HYDRAULIC_SHARE * hyd))
     row.update(tipping_kg=float(tip) if math.isfinite(tip) else None,
-               hydraulic_kg=float(hyd) if math.isfinite(hyd) else None,
-               limited_by="tipping" if TIPPING_SHARE * tip <= HYDRAULIC_SHARE * hyd else "hydraulic")
+               hydraulic_kg=float(hyd) if math.isfinite(hyd) else None, hydraulic_cylinder=cylinder,
+               limited_by="tipping" if TIPPING_SHARE * tip <= HYDRAULIC_SHARE * hyd else "hydraulics")
     if not math.isfinite(rated) or rated <= 0.0:
         why = ("no limit: the payload does not overturn the machine here (P not beyond B)" if not math.isfinite(rated)
                else "no payload: the empty machine is already at its limit in this pose")
@@ -203,7 +224,7 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
             if result is None:
                 failures.append(why)
                 return False
-            return passes(result, us_target, limits)
+            return passes(result, us_target, hydraulics)
 
         value, _ = largest_passing(ok, rated, kg_tol, hint=row["rated_quintic_kg"] if name == "planned" else None)
         row[f"rated_{name}_kg"] = value
@@ -313,6 +334,13 @@ def table_markdown(chart: dict) -> str:
             cells = [at[(r, h)].get(key) for r in radii]
             lines.append(f"| {h:g} | " + " | ".join("—" if v is None else f"{v:,.0f}" for v in cells) + " |")
         lines.append("")
+    lines += ["## What limits the static rating", "",
+              "| height [m] \\ radius [m] | " + " | ".join(f"{r:g}" for r in radii) + " |",
+              "|---|" + "---|" * len(radii)]
+    for h in heights:
+        cells = [at[(r, h)] for r in radii]
+        lines.append(f"| {h:g} | " + " | ".join(_limit(c) for c in cells) + " |")
+    lines.append("")
     notes = [(r["radius_m"], r["height_m"], r["note"]) for r in rows if r["note"]]
     if notes:
         lines += ["## Notes", ""] + [f"- {r:g} m, {h:g} m: {n}" for r, h, n in notes] + [""]
@@ -340,6 +368,13 @@ def write_chart(chart: dict, out_dir) -> list[Path]:
             path.unlink(missing_ok=True)
         raise
     return paths
+
+
+def _limit(row: dict) -> str:
+    """What sets a cell's static rating: "tipping", or "hydraulics (boom)" naming the cylinder."""
+    if row.get("rated_static_kg") is None:
+        return "—"
+    return "tipping" if row["limited_by"] == "tipping" else f"hydraulics ({row['hydraulic_cylinder']})"
 
 
 def _num(v) -> float:

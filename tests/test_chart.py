@@ -2,6 +2,7 @@
 
 import csv
 import math
+import re
 
 import numpy as np
 import pytest
@@ -15,20 +16,21 @@ from swingfree.chart import (
     _quintic_run,
     build_chart,
     cell,
+    holding_forces,
     hydraulic_capacity,
     passes,
     static_pose,
     tipping_load,
 )
 from swingfree.cli import main
-from swingfree.errors import ProblemError
-from swingfree.ocp import PlannerSettings
+from swingfree.errors import ProblemError, SwingfreeError
+from swingfree.hydraulics import CYLINDERS, MPA, Hydraulics, Supply
 from swingfree.sweep import SweepSettings
 
 from .test_problem_cli import ROOT
 
 CHART = (ROOT / "problems/load_chart.toml").read_text()
-LIMITS = PlannerSettings().limits.torque
+HYD = Hydraulics.paper()
 KG_TOL = 1000.0  #: coarse bisection, to keep the 2 x 2 chart (run twice) short
 
 
@@ -61,16 +63,55 @@ def test_tipping_load_is_where_static_stability_is_one():
     assert tipping_load(m, qa) == pytest.approx(by_brentq, rel=1e-8)
 
 
-def test_hydraulic_capacity_is_where_a_static_torque_reaches_its_limit():
-    m, qa = _pose(4.0, 3.0)
-    cap = hydraulic_capacity(m, qa, LIMITS)
-    def ratio(mass):
-        return np.max(np.abs(Excavator.paper(m5=mass).torques(static_pose(m, qa), np.zeros(6), np.zeros(6)))
-                      / np.asarray(LIMITS))
+def _relief_ratio(m, qa, mass, hyd=HYD):
+    """Largest cylinder force over its relief force, from the model's torques at payload ``mass``."""
+    tau = Excavator.paper(m5=mass).torques(static_pose(m, qa), np.zeros(6), np.zeros(6))
+    forces = hyd.forces(qa, tau)
+    lo, hi = hyd.force_limits()
+    return np.max(np.where(forces > 0, forces / hi, forces / lo))
 
-    assert ratio(cap) == pytest.approx(1.0, rel=1e-9)
-    assert ratio(0.99 * cap) < 1.0
-    assert hydraulic_capacity(m, qa, (1.0, 1.0, 1.0)) == 0.0  # limits the unloaded arm already exceeds
+
+def test_hydraulic_capacity_is_where_a_static_cylinder_force_reaches_its_relief():
+    m, qa = _pose(4.0, 3.0)
+    cap, cylinder = hydraulic_capacity(m, qa, HYD)
+    by_brentq = scipy.optimize.brentq(lambda mass: _relief_ratio(m, qa, mass) - 1.0, 100.0, 40000.0, xtol=1e-6)
+    assert cap == pytest.approx(by_brentq, rel=1e-8) and cylinder == "boom"
+    assert _relief_ratio(m, qa, 0.99 * cap) < 1.0
+    weak = HYD.with_supply(Supply(relief=0.1 * MPA))
+    assert hydraulic_capacity(m, qa, weak)[0] == 0.0  # a relief the unloaded arm already exceeds
+
+
+def test_capacity_rises_with_the_relief_pressure_in_every_cell():
+    m = Excavator.paper()
+    for radius in (4.0, 5.0, 6.0, 7.0):
+        for height in (-3.0, -1.0, 1.0, 3.0):
+            try:
+                _, qa = _pose(radius, height)
+            except SwingfreeError:
+                continue
+            caps = [hydraulic_capacity(m, qa, HYD.with_supply(Supply(relief=p * MPA)))[0] for p in (25, 32, 40)]
+            assert caps[0] < caps[1] < caps[2], (radius, height, caps)
+
+
+def test_the_hand_worked_cell_of_the_docs_is_the_programs():
+    """docs/hydraulics.md works the cell 4 m / 3 m by hand (statics of the weights about E, F, G); the program
+    and the number in the docs agree with that statics."""
+    m, qa = _pose(4.0, 3.0)
+    p = m.params
+    pts = kin.points(p, static_pose(m, qa))
+
+    def statics(mass):  # driving torques holding the weights beyond each joint: sum m g (x_i - x_joint)
+        bodies = (("C2", p.m2), ("C3", p.m3), ("C4", p.m4), ("P", mass))
+        return np.array([sum(mi * p.g * (pts[c][0] - pts[j][0]) for c, mi in bodies[first:])
+                         for j, first in (("E", 0), ("F", 1), ("G", 2))])
+
+    a, b = statics(0.0), statics(1.0) - statics(0.0)
+    assert holding_forces(m, qa, 1000.0, HYD) == pytest.approx((a + 1000.0 * b) / HYD.arms(qa), rel=1e-10)
+    boom_cap = (HYD.force_limits()[1][0] * HYD.arms(qa)[0] - a[0]) / b[0]
+    assert hydraulic_capacity(m, qa, HYD)[0] == pytest.approx(boom_cap, rel=1e-10)
+    doc = (ROOT / "docs/hydraulics.md").read_text()
+    stated = re.search(r"hydraulic capacity of the cell: \*\*([\d,]+) kg\*\*", doc).group(1)
+    assert float(stated.replace(",", "")) == pytest.approx(boom_cap, abs=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -98,11 +139,13 @@ def test_ratings_obey_their_definitions(chart_2x2):
         assert r["rated_static_kg"] == pytest.approx(min(TIPPING_SHARE * r["tipping_kg"],
                                                          HYDRAULIC_SHARE * r["hydraulic_kg"]))
         assert 0 < r["rated_quintic_kg"] <= r["rated_static_kg"] and 0 < r["rated_planned_kg"] <= r["rated_static_kg"]
+        hydraulic = TIPPING_SHARE * r["tipping_kg"] > HYDRAULIC_SHARE * r["hydraulic_kg"]
+        assert r["limited_by"] == ("hydraulics" if hydraulic else "tipping") and r["hydraulic_cylinder"] in CYLINDERS
     # the quintic's rating passes the dynamic criteria and the tolerance more does not
     r = serial["rows"][0]
     runs = [_quintic_run(problem, r["x_H"], r["y_H"], mass, {"runs": 0})[0]
             for mass in (r["rated_quintic_kg"], r["rated_quintic_kg"] + KG_TOL)]
-    assert passes(runs[0], r["us_static_at_rated"], LIMITS) and not passes(runs[1], r["us_static_at_rated"], LIMITS)
+    assert passes(runs[0], r["us_static_at_rated"], HYD) and not passes(runs[1], r["us_static_at_rated"], HYD)
 
 
 def test_unreachable_cells_get_a_note(tmp_path):
@@ -150,9 +193,10 @@ def test_cli_writes_the_chart_files(tmp_path):
         rows = list(csv.reader(fh))
     assert rows[0][:10] == ["radius_m", "height_m", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg",
                             "rated_static_kg", "rated_quintic_kg", "rated_planned_kg"]
-    assert "note" in rows[0] and len(rows) == 3
+    assert "note" in rows[0] and len(rows) == 3 and "hydraulic_cylinder" in rows[0] and "limited_by" in rows[0]
     near, far = (dict(zip(rows[0], r)) for r in rows[1:])
     assert float(near["rated_planned_kg"]) <= float(near["rated_static_kg"]) and near["note"] == ""
+    assert near["limited_by"] in ("tipping", "hydraulics") and near["hydraulic_cylinder"] == "boom"
     assert far["radius_m"] == "9" and far["rated_static_kg"] == "" and far["note"].startswith("out of reach")
     md = (out / "chart.md").read_text()
     assert "| height [m] \\ radius [m] | 5 | 9 |" in md and "| 1 | " in md
