@@ -33,7 +33,8 @@ def _cmd_simulate(args) -> int:
         result = simulate(problem)
     summary = {"problem": problem.name, "source": report.source_from(args.out, problem.source),
                "trajectory": args.trajectory or "quintic",
-               **metrics.summarize(result).as_dict(), **clearance_of(problem, result)}
+               **metrics.summarize(result).as_dict(), **clearance_of(problem, result),
+               **metrics.hydraulic_summary(result, problem.hydraulics)}
     out = Path(args.out)
     report.write_csv(out / "timeseries.csv", result.columns())
     report.write_json(out / "summary.json", summary)
@@ -66,6 +67,12 @@ def _print_summary(summary: dict) -> None:
     print(f"min u_s^st      {summary['min_us_static']:.4f}")
     print(f"residual swing  {summary['residual_swing_deg']:.3f} deg (max {summary['max_swing_deg']:.2f} deg)")
     print(f"max dy_A        {summary['max_dy_A'] * 1e3:.2f} mm, lift-off {summary['liftoff_time']:.3f} s")
+    for name, peak in summary.get("peak_pressure_MPa", {}).items():
+        print(f"peak p {name:7s} {peak['value']:.1f} MPa ({peak['side']}, relief {peak['relief']:g}) "
+              f"at t = {peak['t']:.2f} s")
+    if "peak_pump_flow_l_min" in summary:
+        flow = summary["peak_pump_flow_l_min"]
+        print(f"peak pump flow  {flow['value']:.0f} l/min (pump {flow['pump']:g}) at t = {flow['t']:.2f} s")
     if "min_clearance_m" in summary:
         print(f"min clearance   {summary['min_clearance_m']:.3f} m ({summary['clearance_at']}, "
               f"t = {summary['t_min_clearance']:.2f} s)")

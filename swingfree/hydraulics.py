@@ -280,6 +280,10 @@ class Hydraulics:
         f = np.asarray(forces, dtype=float)
         return np.maximum(f, 0.0) / self.cap_areas, np.maximum(-f, 0.0) / self.rod_areas
 
+    def force_from_pressures(self, p_cap, p_rod) -> np.ndarray:
+        """Cylinder forces [N] from measured chamber pressures [Pa] (same shapes, (N, 3)): p_cap A_cap - p_rod A_rod."""
+        return np.asarray(p_cap, dtype=float) * self.cap_areas - np.asarray(p_rod, dtype=float) * self.rod_areas
+
     def flows(self, qas, qads) -> np.ndarray:
         """Oil each cylinder takes from the pump [m^3/s], (N, 3): A_cap L_d extending, A_rod |L_d| retracting."""
         ld = self.arms(qas) * np.asarray(qads, dtype=float)

@@ -13,6 +13,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .hydraulics import CYLINDERS
+
 
 def min_with_time(ts, values) -> tuple[float, float]:
     """Minimum of ``values`` (N,) and the time [s] at which it occurs."""
@@ -145,3 +147,17 @@ def summarize(result) -> RunSummary:
         duration=float(result.t_motion),
         t_end=float(ts[-1]),
     )
+
+
+def hydraulic_summary(result, hydraulics) -> dict:
+    """The run's ``peak_pressure_MPa`` per cylinder (value, t, side, relief) and ``peak_pump_flow_l_min``
+    (value, t, pump) from its torques and joint rates; empty without ``hydraulics`` (a ``Hydraulics``)."""
+    if hydraulics is None:
+        return {}
+    return hydraulics.report(result.ts, result.q[:, 1:4], result.qd[:, 1:4], result.tau)
+
+
+def cylinder_forces(result, hydraulics, ts) -> dict:
+    """Columns ``F_boom``, ``F_stick``, ``F_bucket`` [N] (positive pushing) of a run, interpolated at ``ts`` (N,)."""
+    forces = hydraulics.forces(result.q[:, 1:4], result.tau)
+    return {f"F_{name}": np.interp(ts, result.ts, forces[:, j]) for j, name in enumerate(CYLINDERS)}

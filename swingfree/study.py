@@ -34,10 +34,15 @@ def write_plan(out_dir, problem, plan, quintic=None) -> dict:
     """Write plan.csv, summary.json and the comparison figures against the quintic into ``out_dir``."""
     out = Path(out_dir)
     quintic = quintic or simulate(problem)
-    quintic_summary = {**metrics.summarize(quintic).as_dict(), **clearance_of(problem, quintic)}
+    quintic_summary = {**metrics.summarize(quintic).as_dict(), **clearance_of(problem, quintic),
+                       **metrics.hydraulic_summary(quintic, problem.hydraulics)}
     summary = {"problem": problem.name, "source": report.source_from(out, problem.source), **plan.summary(),
+               **metrics.hydraulic_summary(plan.resim, problem.hydraulics),
                "quintic": {k: v for k, v in quintic_summary.items() if k not in ("liftoff_intervals", "events")}}
-    report.write_csv(out / "plan.csv", plan_table(plan.trajectory(), plan.t0, plan.t0 + plan.t_f))
+    table = plan_table(plan.trajectory(), plan.t0, plan.t0 + plan.t_f)
+    if problem.hydraulics is not None:  # the cylinder forces of the re-simulation, only with [hydraulics]
+        table.update(metrics.cylinder_forces(plan.resim, problem.hydraulics, table["t"]))
+    report.write_csv(out / "plan.csv", table)
     report.write_json(out / "summary.json", summary)
     label = f"OCP {plan.request.mode.value}" + (" free time" if plan.request.free_time else "")
     runs = {"quintic (paper)": quintic, label: plan.resim}
