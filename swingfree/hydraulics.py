@@ -31,6 +31,7 @@ from importlib import resources
 import casadi as ca
 import numpy as np
 
+from . import kinematics as kin
 from .errors import ParameterError
 from .kinematics import CA, NP
 from .params import ExcavatorParams
@@ -199,6 +200,34 @@ class Hydraulics:
         stick = _dist(lib, (l2x + tail[0], tail[1]), pins.stick_base)
         bucket = _dist(lib, self.rocker_joint(qa[2], lib), pins.bucket_base)
         return boom, stick, bucket
+
+    def segments(self, params: ExcavatorParams, q, outlines: bool = False) -> dict:
+        """World positions of the cylinders and the bucket linkage for coordinates ``q`` (6,), for drawing:
+        name -> ((x0, y0), (x1, y1)) [m] (boom, stick, bucket cylinders, rocker N-K, link K-M); with
+        ``outlines`` instead the links through their pins: name -> [(x, y), ...] (base, boom, stick, bucket)."""
+        pts = kin.points(params, q)
+        ang = kin.absolute_angles(q)
+
+        def world(frame_origin, angle, local):
+            d = _rot(NP, angle, local)
+            return (frame_origin[0] + d[0], frame_origin[1] + d[1])
+
+        pins = self.pins
+        k_local = self.rocker_joint(q[3])
+        k, n = world(pts["F"], ang["stick"], k_local), world(pts["F"], ang["stick"], pins.rocker_pivot)
+        plates = {"base": [pts["C1"], world(pts["C1"], ang["base"], pins.boom_base), pts["E"]],
+                  "boom": [pts["E"], world(pts["E"], ang["boom"], pins.boom_rod), pts["F"], pts["C2"],
+                           world(pts["E"], ang["boom"], pins.stick_base), pts["E"]],
+                  "stick": [world(pts["F"], ang["stick"], pins.stick_rod),
+                            world(pts["F"], ang["stick"], pins.bucket_base), n, pts["G"], pts["F"],
+                            world(pts["F"], ang["stick"], pins.stick_rod)],
+                  "bucket": [pts["H"], pts["G"], world(pts["G"], ang["bucket"], pins.bucket_pin), pts["G"], pts["P"]]}
+        if outlines:
+            return plates
+        return {"boom": (world(pts["C1"], ang["base"], pins.boom_base), world(pts["E"], ang["boom"], pins.boom_rod)),
+                "stick": (world(pts["E"], ang["boom"], pins.stick_base), world(pts["F"], ang["stick"], pins.stick_rod)),
+                "bucket": (world(pts["F"], ang["stick"], pins.bucket_base), k), "rocker": (n, k),
+                "link": (k, world(pts["G"], ang["bucket"], pins.bucket_pin))}
 
     @functools.cached_property
     def function(self) -> ca.Function:

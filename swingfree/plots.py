@@ -342,3 +342,29 @@ def closed_loop(runs: dict, estimates: dict, truth: dict, t_f: float, path, titl
     a_sw.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
+
+
+def linkage(model, hydraulics, qs: dict, path, title: str = "") -> Path:
+    """The arm in a few poses with its cylinders and the bucket's rocker and link. ``qs``: label -> q (6,)."""
+    fig, axes = plt.subplots(1, len(qs), figsize=(4.2 * len(qs), 4.6), squeeze=False)
+    styles = {"boom": ("tab:red", 6), "stick": ("tab:orange", 5), "bucket": ("tab:purple", 4),
+              "rocker": ("0.3", 2), "link": ("0.3", 2)}
+    for ax, (label, q) in zip(axes[0], qs.items()):
+        for outline in hydraulics.segments(model.params, q, outlines=True).values():
+            xy = np.array(outline)
+            ax.plot(xy[:, 0], xy[:, 1], "-", color="0.55", lw=2.5, solid_capstyle="round")
+        for name, (a, b) in hydraulics.segments(model.params, q).items():
+            colour, width = styles[name]
+            ax.plot([a[0], b[0]], [a[1], b[1]], "-", color=colour, lw=width, solid_capstyle="butt",
+                    label=name if label == next(iter(qs)) else None)
+            ax.plot([a[0], b[0]], [a[1], b[1]], "o", color="k", ms=3)
+        lengths = hydraulics.lengths(np.asarray(q)[1:4])
+        ax.set_title(f"{label}\nL = " + " / ".join(f"{v:.2f}" for v in lengths) + " m")
+        ax.axhline(model.params.yB, color="0.7", lw=1)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+    axes[0][0].set_ylabel("y [m]")
+    axes[0][0].legend(loc="lower left", fontsize=8)
+    if title:
+        fig.suptitle(title, y=1.06)
+    return _save(fig, path)

@@ -54,7 +54,7 @@ from ..simulate import initial_state
 from .guess import clear_waypoints, initial_guess
 from .request import PlanRequest
 from .result import PlanResult, PlanStatus, PlanTrajectory, Prediction, SolverStats
-from .rows import constant_values
+from .rows import constant_values, is_hydraulic, worst_hydraulic_row
 from .settings import PlannerSettings
 from .stagenlp import build_nlp, compiler_available
 from .transcription import NU, NX, Transcription
@@ -79,7 +79,7 @@ class Planner:
         tr = self.settings.transcription
         self.transcription = Transcription.build(model, tr.N, tr.degree, tr.scheme, tr.smoothing,
                                                  self.settings.robust_sling, self.settings.scene_slots,
-                                                 self.settings.robust_mass)
+                                                 self.settings.robust_mass, self.settings.limits.hydraulics)
         compiled = self.settings.solver.compiled
         self.compiled = bool(compiler_available() if compiled is None else compiled)
         self._solvers = {}
@@ -217,8 +217,30 @@ class Planner:
                              tr.mass_errors)
             predicted = Prediction(**{**vars(predicted), "resim_min_us_gap": verdict.gap})
         else:
-            verdict = classify_failure(ret, stats_.iterations, binding(lay.row_kind, violation, tr.rows), tr.rows)
+            bind = self._hydraulic_binding(b, w0, pvec, t0) or \
+                binding(lay.row_kind, violation, tr.rows, tr.row_times(solution["t_f"], t0))
+            verdict = classify_failure(ret, stats_.iterations, bind, tr.rows)
         return self._result(verdict, req, t0, solution, ceiling, predicted, stats_, model)
+
+    def _hydraulic_binding(self, b, w0, pvec, t0) -> str | None:
+        """For a failed solve with cylinder rows: solve once without them; if that motion exists, the cylinder
+        row it breaks most binds (``rows.worst_hydraulic_row``). None otherwise."""
+        tr = self.transcription
+        hyd = [k for k, row in enumerate(tr.rows) if is_hydraulic(row)]
+        if not hyd:
+            return None
+        keep = b["keep"] & ~np.isin(tr.layout.row_kind, hyd)
+        solver = self._solver_for(keep)
+        sol = solver(x0=w0, lbx=b["lbx"], ubx=b["ubx"], lbg=b["lbg"][keep], ubg=b["ubg"][keep], p=pvec)
+        if solver.stats().get("return_status", "") not in SOLVED:
+            return None
+        solution = tr.layout.unpack(np.asarray(sol["x"]).ravel())
+        xc, ac, uc = tr.collocation_states(solution)
+        path = tr.point.map(xc.shape[0])(xc.T, ac.T, uc.T, tr.params.scenario(pvec),
+                                         solution["z"], tr.params.constants(pvec), tr.params.scene(pvec))[1]
+        h = solution["t_f"] / tr.layout.n
+        times = t0 + (np.arange(tr.layout.n)[:, None] + tr.collocation.tau[None, 1:]).ravel() * h
+        return worst_hydraulic_row(tr.rows, path, times, self.settings.limits)
 
     def _scene_values(self, req) -> np.ndarray:
         """The scene part of the NLP parameters: the faces of the request's polygons and the payload radius."""

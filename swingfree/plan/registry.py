@@ -62,7 +62,16 @@ def plan_problem(problem, mode: str | None = None, free_time: bool | None = None
         settings = replace(settings, robust_sling=problem.plan.robust_sling)
     if problem.plan.robust_mass and not settings.robust_mass:
         settings = replace(settings, robust_mass=problem.plan.robust_mass)
+    settings = with_hydraulics(settings, problem)
     return planner_for(problem.model, _with_scene(settings, problem)).plan(request, model=problem.model)
+
+
+def with_hydraulics(settings: PlannerSettings, problem) -> PlannerSettings:
+    """Settings whose limits hold the problem's cylinders and [hydraulics] supply (unchanged without the table,
+    or when the settings name their own)."""
+    if getattr(problem, "hydraulics", None) is None or settings.limits.hydraulics is not None:
+        return settings
+    return replace(settings, limits=replace(settings.limits, hydraulics=problem.hydraulics))
 
 
 def _with_scene(settings: PlannerSettings, problem) -> PlannerSettings:
@@ -145,7 +154,7 @@ def run_all(problem, settings: PlannerSettings | None = None, names=None, progre
     (with a progress bar on stderr if ``progress``)."""
     from tqdm import tqdm
 
-    settings = settings or PlannerSettings()
+    settings = with_hydraulics(settings or PlannerSettings(), problem)
     unknown = set(names or ()) - set(PLANNERS)
     if unknown:
         raise SwingfreeError(f"unknown planners {sorted(unknown)}; allowed: {list(PLANNERS)}")

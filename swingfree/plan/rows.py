@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..hydraulics import CYLINDERS, L_MIN
 from ..model import SCENARIO_PARAMS
 
 INF = np.inf
@@ -43,6 +44,7 @@ class PointValues:
     c: "NamedVector"  #: the constants of the NLP parameter vector
     points: dict = None  #: world positions (2,) of H, P and R (the payload) [m]
     scene: ca.SX = None  #: the scene part of the NLP parameters: faces (slots, FACES, 3) then the payload radius
+    qa: ca.SX = None     #: actuated joint angles (3,) [rad]
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,11 @@ def _nonpositive(_ctx) -> tuple:
 
 def _unit(_ctx) -> tuple:
     return (-1.0, 1.0)
+
+
+def _torque_bounds(ctx: BoundsContext) -> tuple:
+    """|tau_j| <= its limit, unless the machine's cylinders are given: then their rows replace these."""
+    return (-1.0, 1.0) if getattr(ctx.limits, "hydraulics", None) is None else (-INF, INF)
 
 
 def _reach(ctx: BoundsContext) -> tuple:
@@ -112,7 +119,8 @@ PATH_ROWS: tuple[PathRow, ...] = (
     PathRow("contact-A", lambda v: v.dy[0] * 1e2, _nonpositive, True, _LIFT_A),
     PathRow("contact-B", lambda v: v.dy[1] * 1e2, _nonpositive, True, "lengthen t_f"),
     *_joint_rows("joint-speed", "qad", ("joint_speed",) * 3, False, "lengthen t_f or raise Limits.joint_speed"),
-    *_joint_rows("torque", "tau", ("torque2", "torque3", "torque4"), True, "lengthen t_f or raise Limits.torque"),
+    *(PathRow(f"torque-{j + 2}", lambda v, j=j, lim=lim: v.tau[j] / v.c[lim], _torque_bounds, True,
+              "lengthen t_f or raise Limits.torque") for j, lim in enumerate(("torque2", "torque3", "torque4"))),
     PathRow("reach", lambda v: v.reach2, _reach, False, "move the poses inside the workspace"),
     *(PathRow(name, (lambda v, i=i: v.x[i]), _task(i), False, hint)
       for i, (name, hint) in enumerate(zip(_TASK, _TASK_SUGGESTIONS))),
@@ -176,16 +184,110 @@ def _clearance_bounds(ctx: BoundsContext) -> tuple:
     return (-INF, INF) if ctx.clearance is None or ctx.used_slots == 0 else (float(ctx.clearance), INF)
 
 
-def path_rows(slots: int = 0, faces: int = 4) -> tuple:
+def path_rows(slots: int = 0, faces: int = 4, hydraulics=None) -> tuple:
     """The path rows of a planner with room for ``slots`` scene polygons of ``faces`` faces each:
-    ``PATH_ROWS``, then one clearance row per body (they depend on the passive motion)."""
-    if not slots:
-        return PATH_ROWS
+    ``PATH_ROWS``, then one clearance row per body (they depend on the passive motion), then, for a
+    machine with ``hydraulics`` (a ``Hydraulics``), the cylinder rows (``hydraulic_rows``)."""
     extra = tuple(PathRow(f"clearance-{body[0]}", (lambda v, body=body: clearance_expression(v, body, slots, faces)),
                           _clearance_bounds, True,
                           "lower [plan] clearance, move the poses away from the obstacle or lengthen t_f")
-                  for body in BODIES)
-    return PATH_ROWS + extra
+                  for body in BODIES) if slots else ()
+    return PATH_ROWS + extra + (hydraulic_rows(hydraulics) if hydraulics is not None else ())
+
+
+#: scales of the cylinder rows: pressure [Pa], cylinder speed [m/s], flow [m^3/s], power [W]
+P_SCALE, V_SCALE, Q_SCALE, W_SCALE = 1e7, 0.1, 400.0 * L_MIN, 1e5
+#: smoothing of |x_d| in the pump-flow row [m/s] and of max(0, F x_d) in the pump-power row [W]: both
+#: smooth forms are above the exact ones (by at most (A_cap + A_rod) / 2 * FLOW_EPS per cylinder, W_EPS / 2)
+FLOW_EPS, W_EPS = 2e-3, 100.0
+
+
+def _cylinder_values(v: PointValues, hyd):
+    """Cylinder forces F (3,) [N] (positive pushing) and rates L_d (3,) [m/s] at a collocation point."""
+    arm = hyd.arms_symbolic(v.qa)
+    return v.tau / arm, arm * v.qad
+
+
+def supplied_flow(ld, hyd):
+    """Smooth pump flow [m^3/s] of cylinder rates ``ld`` (3,): sum of A_cap x_d+ + A_rod x_d-, from above."""
+    cap, rod = hyd.cap_areas, hyd.rod_areas
+    mag = ca.sqrt(ld**2 + FLOW_EPS**2)
+    return ca.sum1(0.5 * ca.DM(cap + rod) * mag + 0.5 * ca.DM(cap - rod) * ld)
+
+
+def supplied_power(forces, ld):
+    """Smooth pump power [W]: sum over the cylinders of max(0, F x_d) (the work the pump does), from above."""
+    work = forces * ld
+    return ca.sum1(0.5 * (work + ca.sqrt(work**2 + W_EPS**2)))
+
+
+def _hyd_bounds(kind: str, j: int = 0):
+    def bounds(ctx: BoundsContext) -> tuple:
+        hyd = ctx.limits.hydraulics
+        sup = hyd.supply
+        if kind == "force":
+            lo, hi = hyd.force_limits()
+            return (lo[j] / (hyd.cap_areas[j] * P_SCALE), hi[j] / (hyd.cap_areas[j] * P_SCALE))
+        if kind == "speed":
+            return (-sup.pump_flow / hyd.rod_areas[j] / V_SCALE, sup.pump_flow / hyd.cap_areas[j] / V_SCALE)
+        if kind == "flow":
+            return (-INF, sup.pump_flow / Q_SCALE)
+        return (-INF, INF) if sup.pump_power is None else (-INF, sup.pump_power / W_SCALE)
+    return bounds
+
+
+def hydraulic_rows(hyd) -> tuple:
+    """The cylinder rows: per cylinder its force within relief (rod side pulling, cap side pushing) and its
+    speed within what the pump alone gives it (Q / A_cap extending, Q / A_rod retracting); the shared pump
+    flow sum A_i |x_i_d| <= Q; the pump power sum max(0, F_i x_i_d) <= P (dropped without a power)."""
+    rows = []
+    for j, name in enumerate(CYLINDERS):
+        rows.append(PathRow(f"{name}-force", lambda v, j=j: _cylinder_values(v, hyd)[0][j]
+                            / (hyd.cap_areas[j] * P_SCALE), _hyd_bounds("force", j), True,
+                            f"lengthen t_f, lower the payload or raise the {name} cylinder's "
+                            "[hydraulics] relief_pressure_MPa"))
+    for j, name in enumerate(CYLINDERS):
+        rows.append(PathRow(f"{name}-speed", lambda v, j=j: _cylinder_values(v, hyd)[1][j] / V_SCALE,
+                            _hyd_bounds("speed", j), False, "lengthen t_f or raise [hydraulics] pump_flow_l_min"))
+    rows.append(PathRow("pump-flow", lambda v: supplied_flow(_cylinder_values(v, hyd)[1], hyd) / Q_SCALE,
+                        _hyd_bounds("flow"), False, "lengthen t_f or raise [hydraulics] pump_flow_l_min"))
+    rows.append(PathRow("pump-power", lambda v: supplied_power(*_cylinder_values(v, hyd)) / W_SCALE,
+                        _hyd_bounds("power"), True, "lengthen t_f or raise [hydraulics] pump_power_kW"))
+    return tuple(rows)
+
+
+HYDRAULIC_SUFFIXES = ("-force", "-speed", "pump-flow", "pump-power")
+
+
+def is_hydraulic(row: PathRow) -> bool:
+    """Whether ``row`` is one of the cylinder rows of ``hydraulic_rows``."""
+    return row.name.endswith(HYDRAULIC_SUFFIXES)
+
+
+def worst_hydraulic_row(rows: tuple, path, times, limits) -> str | None:
+    """The cylinder row that a motion planned without the cylinder rows breaks most, relative to its bound.
+
+    ``path`` (len(rows), n_points) are the rows' values at the collocation points at times ``times``
+    (n_points,) [s]; ``limits`` the ``Limits`` with the hydraulics. None when it breaks none of them.
+    """
+    ctx = BoundsContext(limits, (0.0, INF), np.zeros(15), np.zeros(15))
+    path = np.asarray(path, dtype=float)
+    best, where = 0.0, None
+    for k, row in enumerate(rows):
+        if not is_hydraulic(row):
+            continue
+        lo, hi = row.bounds(ctx)
+        excess = np.zeros(path.shape[1])
+        if np.isfinite(hi):
+            excess = np.maximum(excess, (path[k] - hi) / max(abs(hi), 1e-9))
+        if np.isfinite(lo):
+            excess = np.maximum(excess, (lo - path[k]) / max(abs(lo), 1e-9))
+        i = int(np.argmax(excess))
+        if excess[i] > best:
+            best, where = float(excess[i]), (row.name, float(times[i]))
+    if where is None or best < 1e-3:  # a motion within 0.1 % of every cylinder limit: they are not the reason
+        return None
+    return f"{where[0]} at t = {where[1]:.2f} s (without the cylinder rows the motion needs {1 + best:.2f} x its limit)"
 
 
 #: what to relax when no path row binds but the dynamics (the end at rest) cannot be met

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..errors import SwingfreeError
+from ..hydraulics import Hydraulics
 
 #: IPOPT's linear solvers; CasADi bundles MUMPS (and SPRAL), the HSL ones need a licence
 LINEAR_SOLVERS = ("mumps", "spral", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl")
@@ -49,6 +50,9 @@ class Limits:
     joint_accel: float = 1.0             #: |theta2..4_dd| [rad/s^2] (TOPP-RA; the OCP limits the task jerk instead)
     torque: tuple = (1.5e6, 6.0e5, 2.0e5)  #: |tau2|, |tau3|, |tau4| [N m]
     reach_margin: float = 0.05           #: keep |EG| this far inside the boom+stick annulus [m]
+    #: the machine's cylinders and supply (a ``hydraulics.Hydraulics``); given, the cylinder rows (forces within
+    #: relief, cylinder speeds, pump flow, pump power) replace the torque limits; None: ``torque`` limits
+    hydraulics: Hydraulics | None = None
 
     def __post_init__(self):
         _positive("Limits", self, ("task_speed", "task_accel", "task_jerk", "phi_speed", "phi_accel", "phi_jerk",
@@ -62,6 +66,8 @@ class Limits:
         object.__setattr__(self, "torque", torque)
         _require(isinstance(self.reach_margin, (int, float)) and 0 <= self.reach_margin < 1, "Limits",
                  "reach_margin", self.reach_margin, "a margin in [0, 1) m")
+        _require(self.hydraulics is None or isinstance(self.hydraulics, Hydraulics), "Limits", "hydraulics",
+                 self.hydraulics, "None or a swingfree.hydraulics.Hydraulics")
 
 
 @dataclass(frozen=True)

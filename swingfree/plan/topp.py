@@ -9,7 +9,9 @@ Constraints, on a rigid base with the payload hanging rigidly under P (toppra
 sees a fully actuated system; the simulator then shows the swing):
 
 - joint velocity and acceleration limits;
-- driving torques (17) through ``JointTorqueConstraint``;
+- driving torques (17) through ``JointTorqueConstraint``; or, for a machine with hydraulics
+  (``Limits.hydraulics``), the cylinder forces within relief (a ``SecondOrderConstraint``), the
+  cylinder speeds and the shared pump flow (limits of the path speed, ``JointVelocityConstraintVarying``);
 - the stability floor u_s >= u_min through ``SecondOrderConstraint``. With
   m_i the moment of body i about B, M_res - u_min M_ov = sum_i min(m_i, u_min m_i)
   (for u_min >= 1), a concave function of the moments, and every m_i is affine
@@ -169,7 +171,45 @@ class ToppResult:
         return self.status is PlanStatus.SUCCESS
 
 
-def _constraints(model: Excavator, phi: float | None, st: ToppSettings, which=None):
+def _path_speed_limit(path, speed_limit):
+    """A toppra velocity constraint from a limit on the path speed s_d(s) [1/s]: |q_j_d| <= |q_j_s| s_d_max(s)."""
+    def vlim(s):
+        bound = np.abs(path(s, 1)) * speed_limit(s) + 1e-12
+        return np.column_stack([-bound, bound])
+    return toppra.constraint.JointVelocityConstraintVarying(vlim)
+
+
+def _cylinder_constraints(arm: RigidArm, hyd, path) -> dict:
+    """The cylinder constraints of a machine with hydraulics along ``path``: the forces tau / (dL/dtheta) within
+    relief (a second-order constraint, exact), and the cylinder speeds and the shared pump flow as limits of the
+    path speed: with L_d = dL/dtheta q_s s_d and s_d >= 0 both are linear in s_d along the path."""
+    lo, hi = hyd.force_limits()
+    cap, rod = hyd.cap_areas, hyd.rod_areas
+    q_flow = hyd.supply.pump_flow
+
+    def force_rows(q):
+        inv = np.diag(1.0 / hyd.arms(q))
+        return np.vstack([inv, -inv])
+
+    def cylinder_rates(s):  # dL/ds of each cylinder at path position s
+        return hyd.arms(path(s)) * path(s, 1)
+
+    def speed_limit(s):
+        ls = cylinder_rates(s)
+        limit = np.where(ls > 0, q_flow / cap, q_flow / rod) / np.maximum(np.abs(ls), 1e-12)
+        return float(np.min(limit))
+
+    def flow_limit(s):
+        ls = cylinder_rates(s)
+        return q_flow / max(float(np.sum(np.where(ls > 0, cap * ls, -rod * ls))), 1e-12)
+
+    g = np.r_[hi, -lo]
+    return {"cylinder force": toppra.constraint.SecondOrderConstraint(arm.torques, force_rows, lambda q: g, dof=3),
+            "cylinder speed": _path_speed_limit(path, speed_limit),
+            "pump flow": _path_speed_limit(path, flow_limit)}
+
+
+def _constraints(model: Excavator, phi: float | None, st: ToppSettings, which=None, path=None):
     arm = RigidArm(model, phi)
     lim = st.limits
     v = np.tile([-lim.joint_speed, lim.joint_speed], (3, 1))
@@ -178,8 +218,11 @@ def _constraints(model: Excavator, phi: float | None, st: ToppSettings, which=No
     cons = {
         "joint speed": toppra.constraint.JointVelocityConstraint(v),
         "joint acceleration": toppra.constraint.JointAccelerationConstraint(a),
-        "torque": toppra.constraint.JointTorqueConstraint(arm.torques, tau, np.zeros(3)),
     }
+    if lim.hydraulics is None:
+        cons["torque"] = toppra.constraint.JointTorqueConstraint(arm.torques, tau, np.zeros(3))
+    else:  # the cylinders replace the torque limits
+        cons.update(_cylinder_constraints(arm, lim.hydraulics, path))
     if st.u_min is not None:
         f = stability_rows(st.u_min)
         cons["stability floor"] = toppra.constraint.SecondOrderConstraint(
@@ -207,7 +250,7 @@ def plan_topp_line(model: Excavator, start, end, settings: ToppSettings | None =
     path = IKPath(model, start, end)
     phi = float(path.start[2]) if path.start[2] == path.end[2] else None
     grid = np.linspace(0.0, 1.0, st.gridpoints)
-    cons = _constraints(model, phi, st)
+    cons = _constraints(model, phi, st, path=path)
     mode = "time-optimal" if duration is None else "fixed-duration"
     t = time.perf_counter()
     kind = toppra.algorithm.TOPPRA if duration is None else toppra.algorithm.TOPPRAsd
@@ -237,12 +280,15 @@ def _diagnose(model, path, grid, phi, st, algo, duration, mode, wall) -> ToppRes
         i = 0
     x, y, _ = path.pose(grid[i])[:, 0]
     binding = []
-    for name in _constraints(model, phi, st):
-        alone = toppra.algorithm.TOPPRA(list(_constraints(model, phi, st, {name}).values()), path, gridpoints=grid)
+    for name in _constraints(model, phi, st, path=path):
+        alone = toppra.algorithm.TOPPRA(list(_constraints(model, phi, st, {name}, path).values()), path,
+                                        gridpoints=grid)
         if alone.compute_trajectory(0.0, 0.0) is None:
             binding.append(name)
     names = ", ".join(binding) or "the combination of the constraints"
     hint = {"stability floor": "lower u_min", "torque": "raise Limits.torque",
+            "cylinder force": "raise [hydraulics] relief_pressure_MPa", "cylinder speed": "raise [hydraulics] "
+            "pump_flow_l_min", "pump flow": "raise [hydraulics] pump_flow_l_min or lengthen the duration",
             "joint speed": "raise Limits.joint_speed", "joint acceleration": "raise Limits.joint_accel"}
     suggestion = " or ".join(hint[b] for b in binding) if binding else "lengthen the duration or relax the limits"
     return ToppResult(PlanStatus.INFEASIBLE, f"TOPP-RA found no feasible parametrisation for {what}: infeasible at "

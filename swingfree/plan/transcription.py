@@ -123,7 +123,7 @@ def point_function(model: Excavator, smoothing: float, rows: tuple = PATH_ROWS, 
     gy = p[1] - m.params.L4x * ca.sin(p[2]) - m.params.L1y
     points = _world_points(m.params, q, sp[1]) if scene_size else None
     values = PointValues(x=x, z=z, restoring=res, overturning=ov, f_raw=f_raw, dy=dy, qad=qad, tau=q_id[1:4],
-                         reach2=gx**2 + gy**2, c=named, points=points, scene=sc)
+                         reach2=gx**2 + gy**2, c=named, points=points, scene=sc, qa=qa)
     jerk_scale = ca.vertcat(named["task_jerk"], named["task_jerk"], named["phi_jerk"])
     outs = [residual, path_expressions(values, rows), psi**2 + psi_d**2 / (m.params.g / sp[1]),
             ca.sumsqr(u / jerk_scale), us_exact, psi]
@@ -249,10 +249,11 @@ class Transcription:
 
     @classmethod
     def build(cls, model: Excavator, n: int, degree: int, scheme: str, smoothing: float,
-              robust_sling: tuple = (), slots: int = 0, robust_mass: tuple = ()) -> "Transcription":
+              robust_sling: tuple = (), slots: int = 0, robust_mass: tuple = (),
+              hydraulics=None) -> "Transcription":
         col = Collocation.of(degree, scheme)
         errors = (0.0, *robust_sling)
-        rows = path_rows(slots, FACES)
+        rows = path_rows(slots, FACES, hydraulics)
         layout = Layout.of(n, degree, len(errors) + len(robust_mass), rows)
         params = ParameterLayout(len(robust_sling), len(robust_mass), slots * FACES * 3 + 1 if slots else 0)
         point = point_function(model, smoothing, rows, params.scene_size)
@@ -293,6 +294,16 @@ class Transcription:
         ubg = np.where(kind < 0, 0.0, phi[kind])
         return {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg, "keep": np.isfinite(lbg) | np.isfinite(ubg),
                 "end": end}
+
+    def row_times(self, t_f: float, t0: float = 0.0) -> np.ndarray:
+        """The time [s] of every NLP row (a path row: its collocation point; a gap or the end: the interval's end)."""
+        lay = self.layout
+        h = t_f / lay.n
+        n_point = (lay.row_kind.size - 3 * lay.n_models) // lay.n - (lay.nx + 3 * lay.d * lay.n_models)
+        per_point = n_point // lay.d
+        local = np.r_[np.full(lay.nx + 3 * lay.d * lay.n_models, 1.0), np.repeat(self.collocation.tau[1:], per_point)]
+        stage = (np.arange(lay.n)[:, None] + local[None, :]) * h
+        return t0 + np.r_[stage.ravel(), np.full(3 * lay.n_models, t_f)]
 
     def collocation_states(self, sol: dict) -> tuple:
         """States (n d, 15), accelerations (n d, 3) and jerk (n d, 3) of the nominal model at the collocation points."""

@@ -45,11 +45,12 @@ class Verdict:
     clearance: dict | None = None  #: the re-simulation's smallest clearance (``scene.motion_clearance``)
 
 
-def binding(row_kind: np.ndarray, violation: np.ndarray, rows: tuple = PATH_ROWS) -> str:
+def binding(row_kind: np.ndarray, violation: np.ndarray, rows: tuple = PATH_ROWS, times=None) -> str:
     """Name of the most violated constraint, with its violation, from the rows' violations.
 
     ``row_kind`` and ``violation`` have one entry per NLP row; kind -1 marks a
-    dynamics row, else the row's index in ``rows``.
+    dynamics row, else the row's index in ``rows``. With ``times`` (the time [s] of
+    each row) the name says where: "pump-flow at t = 3.20 s (violation 0.3)".
     """
     path = row_kind >= 0
     per = np.array([violation[row_kind == k].max(initial=0.0) for k in range(len(rows))])
@@ -57,7 +58,11 @@ def binding(row_kind: np.ndarray, violation: np.ndarray, rows: tuple = PATH_ROWS
     if per[k] <= VIOLATION_TOL:
         dynamics = violation[~path].max(initial=0.0)
         return "dynamics (the end at rest cannot be reached in t_f)" if dynamics > VIOLATION_TOL else "none"
-    return f"{rows[k].name} (violation {per[k]:.3g})"
+    where = ""
+    if times is not None:
+        worst = np.flatnonzero(row_kind == k)[int(np.argmax(violation[row_kind == k]))]
+        where = f" at t = {float(times[worst]):.2f} s"
+    return f"{rows[k].name}{where} (violation {per[k]:.3g})"
 
 
 def suggestion_for(binding_name: str, rows: tuple = PATH_ROWS) -> str:
