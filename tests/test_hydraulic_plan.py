@@ -18,6 +18,7 @@ from swingfree.plan import PlanStatus, topp
 from swingfree.plan.registry import plan_problem
 from swingfree.plan.rows import (
     FLOW_EPS,
+    HYDRAULIC_MARGIN,
     PATH_ROWS,
     W_EPS,
     BoundsContext,
@@ -44,8 +45,9 @@ def _with_pump(problem, l_min: float):
 def test_without_hydraulics_the_rows_and_bounds_are_todays_and_with_them_the_cylinders_replace_the_torques():
     assert path_rows() is PATH_ROWS and Limits().hydraulics is None
     rows = path_rows(0, 4, HYD)
-    assert rows[:len(PATH_ROWS)] == PATH_ROWS
-    assert [r.name for r in rows[len(PATH_ROWS):]] == [
+    kept = [r for r in PATH_ROWS if not r.name.startswith("torque")]
+    assert len(kept) == len(PATH_ROWS) - 3 and rows[:len(kept)] == tuple(kept)  # the torque rows leave
+    assert [r.name for r in rows[len(kept):]] == [
         "boom-force", "stick-force", "bucket-force", "boom-speed", "stick-speed", "bucket-speed", "pump-flow",
         "pump-power"]
     ctx = BoundsContext(Limits(), (1.5, 7.5), np.zeros(15), np.ones(15))
@@ -53,9 +55,10 @@ def test_without_hydraulics_the_rows_and_bounds_are_todays_and_with_them_the_cyl
     torque = [i for i, r in enumerate(PATH_ROWS) if r.name.startswith("torque")]
     assert np.all(lo[torque] == -1.0) and np.all(hi[torque] == 1.0)
     lo, hi = path_bounds(replace(ctx, limits=Limits(hydraulics=HYD)), rows)
-    assert np.all(np.isinf(lo[torque])) and np.all(np.isinf(hi[torque]))  # left out of the NLP
     assert np.isinf(hi[-1])  # no pump power given: no power row
-    assert hi[-2] == pytest.approx(1.0)  # 400 l/min in units of 400 l/min
+    assert hi[-2] == pytest.approx(HYDRAULIC_MARGIN)  # 400 l/min in units of 400 l/min, less the margin
+    lo_f, hi_f = HYD.force_limits()
+    assert hi[len(kept)] * HYD.cap_areas[0] * 1e7 == pytest.approx(HYDRAULIC_MARGIN * hi_f[0])
 
 
 def test_limits_refuse_anything_but_hydraulics():

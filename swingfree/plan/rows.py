@@ -78,11 +78,6 @@ def _unit(_ctx) -> tuple:
     return (-1.0, 1.0)
 
 
-def _torque_bounds(ctx: BoundsContext) -> tuple:
-    """|tau_j| <= its limit, unless the machine's cylinders are given: then their rows replace these."""
-    return (-1.0, 1.0) if getattr(ctx.limits, "hydraulics", None) is None else (-INF, INF)
-
-
 def _reach(ctx: BoundsContext) -> tuple:
     lo, hi = ctx.reach
     m = ctx.limits.reach_margin
@@ -119,8 +114,7 @@ PATH_ROWS: tuple[PathRow, ...] = (
     PathRow("contact-A", lambda v: v.dy[0] * 1e2, _nonpositive, True, _LIFT_A),
     PathRow("contact-B", lambda v: v.dy[1] * 1e2, _nonpositive, True, "lengthen t_f"),
     *_joint_rows("joint-speed", "qad", ("joint_speed",) * 3, False, "lengthen t_f or raise Limits.joint_speed"),
-    *(PathRow(f"torque-{j + 2}", lambda v, j=j, lim=lim: v.tau[j] / v.c[lim], _torque_bounds, True,
-              "lengthen t_f or raise Limits.torque") for j, lim in enumerate(("torque2", "torque3", "torque4"))),
+    *_joint_rows("torque", "tau", ("torque2", "torque3", "torque4"), True, "lengthen t_f or raise Limits.torque"),
     PathRow("reach", lambda v: v.reach2, _reach, False, "move the poses inside the workspace"),
     *(PathRow(name, (lambda v, i=i: v.x[i]), _task(i), False, hint)
       for i, (name, hint) in enumerate(zip(_TASK, _TASK_SUGGESTIONS))),
@@ -192,9 +186,16 @@ def path_rows(slots: int = 0, faces: int = 4, hydraulics=None) -> tuple:
                           _clearance_bounds, True,
                           "lower [plan] clearance, move the poses away from the obstacle or lengthen t_f")
                   for body in BODIES) if slots else ()
-    return PATH_ROWS + extra + (hydraulic_rows(hydraulics) if hydraulics is not None else ())
+    if hydraulics is None:
+        return PATH_ROWS + extra
+    # the cylinders replace the torque limits: their rows leave the table (and the NLP)
+    return tuple(r for r in PATH_ROWS if not r.name.startswith("torque-")) + extra + hydraulic_rows(hydraulics)
 
 
+#: the cylinder rows hold at the collocation points; their bounds keep this share of relief, pump flow and power,
+#: so that between the points and on the unilateral re-simulation they hold too (without it Fig. 5b's paper-mode
+#: plan re-simulated 0.12 % above the pump, Fig. 6's 0.3 % above the boom's relief)
+HYDRAULIC_MARGIN = 0.99
 #: scales of the cylinder rows: pressure [Pa], cylinder speed [m/s], flow [m^3/s], power [W]
 P_SCALE, V_SCALE, Q_SCALE, W_SCALE = 1e7, 0.1, 400.0 * L_MIN, 1e5
 #: smoothing of |x_d| in the pump-flow row [m/s] and of max(0, F x_d) in the pump-power row [W]: both
@@ -225,14 +226,15 @@ def _hyd_bounds(kind: str, j: int = 0):
     def bounds(ctx: BoundsContext) -> tuple:
         hyd = ctx.limits.hydraulics
         sup = hyd.supply
+        m = HYDRAULIC_MARGIN
         if kind == "force":
             lo, hi = hyd.force_limits()
-            return (lo[j] / (hyd.cap_areas[j] * P_SCALE), hi[j] / (hyd.cap_areas[j] * P_SCALE))
+            return (m * lo[j] / (hyd.cap_areas[j] * P_SCALE), m * hi[j] / (hyd.cap_areas[j] * P_SCALE))
         if kind == "speed":
-            return (-sup.pump_flow / hyd.rod_areas[j] / V_SCALE, sup.pump_flow / hyd.cap_areas[j] / V_SCALE)
+            return (-m * sup.pump_flow / hyd.rod_areas[j] / V_SCALE, m * sup.pump_flow / hyd.cap_areas[j] / V_SCALE)
         if kind == "flow":
-            return (-INF, sup.pump_flow / Q_SCALE)
-        return (-INF, INF) if sup.pump_power is None else (-INF, sup.pump_power / W_SCALE)
+            return (-INF, m * sup.pump_flow / Q_SCALE)
+        return (-INF, INF) if sup.pump_power is None else (-INF, m * sup.pump_power / W_SCALE)
     return bounds
 
 
