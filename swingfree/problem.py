@@ -369,6 +369,8 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         plan_section.setdefault("mode", "free")
     plan = PlanOptions.from_section(plan_section, where0)
     model = Excavator.from_params(params)
+    if motion["x_h"] is None and not motion["task"] and "sling_slack_time" in sections["events"]:
+        raise ProblemError(f"{where0}[events] sling_slack_time needs a [motion]")
     if motion["task"] and "sling_slack_time" in sections["events"]:
         raise ProblemError(f"{where0}[events] sling_slack_time needs a [motion]; give sling_slack [m] for a [task]")
     events = _events(sections["events"], sections["motion"], where0)

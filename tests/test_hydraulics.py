@@ -147,3 +147,16 @@ def test_bad_hydraulics_values_name_the_field(tmp_path, line, message):
     path.write_text(HYD_PROBLEM + line + "\n")
     with pytest.raises(ProblemError, match=message):
         load_problem(path)
+
+
+def test_a_chart_problem_needs_no_motion_but_other_problems_still_do(tmp_path):
+    path = tmp_path / "chart.toml"
+    path.write_text('name = "c"\n[chart]\nradii = [5.0]\nheights = [1.0]\nduration = 3.0\n')
+    problem = load_problem(path)
+    assert problem.x_h is None and problem.task is None and problem.t_f == 3.0
+    path.write_text('name = "c"\n[chart]\nradii = [5.0]\nheights = [1.0]\n[events]\nsling_slack_time = 1.0\n')
+    with pytest.raises(ProblemError, match=r"\[events\] sling_slack_time needs a \[motion\]"):
+        load_problem(path)
+    path.write_text('name = "c"\n[payload]\nmass = 100.0\n')
+    with pytest.raises(ProblemError, match=r"\[motion\] lacks"):
+        load_problem(path)
