@@ -160,3 +160,17 @@ def test_a_chart_problem_needs_no_motion_but_other_problems_still_do(tmp_path):
     path.write_text('name = "c"\n[payload]\nmass = 100.0\n')
     with pytest.raises(ProblemError, match=r"\[motion\] lacks"):
         load_problem(path)
+
+
+def test_bad_cylinder_and_supply_data_are_refused_naming_the_field():
+    from swingfree.errors import ParameterError
+    from swingfree.hydraulics import Cylinder
+
+    with pytest.raises(ParameterError, match=r"\[boom\] rod = 0.13 must be thinner than bore = 0.12"):
+        Cylinder("boom", 2, 0.12, 0.13, 1.7, 1.4)
+    with pytest.raises(ParameterError, match=r"\[stick\] stroke = -1.0: expected a length > 0"):
+        Cylinder("stick", 1, 0.135, 0.095, 1.7, -1.0)
+    with pytest.raises(ParameterError, match=r"Supply.relief = \(1.0, 2.0\): expected one pressure"):
+        Supply(relief=(1.0, 2.0))
+    with pytest.raises(ParameterError, match=r"Supply.pump_power = 0.0: expected a power > 0"):
+        Supply(pump_power=0.0)
