@@ -126,3 +126,16 @@ def test_cli_plan_with_hydraulics_writes_the_cylinder_forces_and_the_peaks(tmp_p
         rows = list(csv.DictReader(fh))
     assert {"F_boom", "F_stick", "F_bucket"} <= set(rows[0]) and float(rows[0]["F_boom"]) > 0
     assert SampledTrajectory.from_csv(out / "plan.csv").t_motion == pytest.approx(float(rows[-1]["t"]))  # still a plan
+
+
+def test_a_pump_power_limit_holds_where_the_plan_without_it_needs_more(fig5b):
+    """Fig. 5b's line plan needs 17 kW of pump power; with pump_power = 5 kW it plans within it (re-simulated)."""
+    hyd = Hydraulics.paper(fig5b.model.params, replace(default_supply(), pump_power=5e3))
+    plan = plan_problem(replace(fig5b, hydraulics=hyd), mode="line")
+    assert plan.success, plan.message
+    r = plan.resim
+    forces, rates = hyd.forces(r.q[:, 1:4], r.tau), hyd.arms(r.q[:, 1:4]) * r.qd[:, 1:4]
+    assert np.max(np.sum(np.maximum(forces * rates, 0.0), axis=1)) <= 5e3 * 1.001
+    free = plan_problem(_with_pump(fig5b, 400.0), mode="line").resim
+    forces, rates = hyd.forces(free.q[:, 1:4], free.tau), hyd.arms(free.q[:, 1:4]) * free.qd[:, 1:4]
+    assert np.max(np.sum(np.maximum(forces * rates, 0.0), axis=1)) > 10e3
