@@ -76,7 +76,7 @@ class LagIdentifier:
     def on_track(self, error: float) -> bool:
         """Whether the lag is known and a measured tracking error [rad] (the largest joint's) is within the
         tolerance: the arm is then where the controller's model puts it."""
-        return self.identified and error <= self.settings.tolerance + 4.0 * self.settings.joint_noise
+        return (self.identified or self.settings.prior > 0) and error <= self.settings.tolerance + 4.0 * self.settings.joint_noise
 
     def observe(self, t: float, q, setpoint_integral) -> None:
         """Take the joints ``q`` (3,) [rad] measured at ``t`` [s].

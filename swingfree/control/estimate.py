@@ -67,13 +67,13 @@ class EstimatorSettings:
     sigma_stiffness: float = 0.3     #: initial standard deviation of the tyre stiffness error
     sigma_damping: float = 0.5       #: initial standard deviation of the tyre damping error
     sigma_bias: float = 0.0175       #: initial standard deviation of the sling-angle sensor's bias [rad] (1 deg)
-    sigma_heave: float = 0.005       #: initial standard deviation of the unmeasured heave s [m] and its rate [m/s]
+    sigma_heave: float = 0.02        #: initial standard deviation of the unmeasured heave s [m] and its rate [m/s]
     sigma_swing_rate: float = 0.05   #: initial standard deviation of the unmeasured swing rate [rad/s]
     drift: float = 1e-3              #: random walk of each parameter error [1/sqrt(s)]
     swing_noise: float = 1e-3        #: standard deviation of the measured sling angle [rad] (floor 2e-4)
     pitch_noise: float = 1e-5        #: standard deviation of the measured theta1 [rad] (floor 2e-5)
     pitch_rate_noise: float = 1e-4   #: standard deviation of the measured theta1_d [rad/s] (floor 2e-4)
-    state_noise: float = 1e-5        #: process noise of the base's rates per period [rad/s, m/s] (model error)
+    state_noise: float = 3e-4        #: process noise of the base's rates per period [rad/s, m/s] (model error)
     swing_state_noise: float = 2e-4  #: process noise of the swing rate per period [rad/s] (unmeasured forces)
     gate: float = 4.0                #: swing-angle innovation [standard deviations] above which it counts as a gust
     gust_floor: float = 0.005        #: ... and at least this large [rad]
