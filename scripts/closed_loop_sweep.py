@@ -57,6 +57,7 @@ def variants(data: dict, bench: str = "ideal"):
             d["disturbance"] = {"time": 4.0, "force_N": 300.0 * sign, "duration_s": 1.5}
             d["sensors"] = dict(REAL_SENSORS)
         else:
+            d.pop("actuators", None)  # ideal joints, a rigid sling
             d["disturbance"] = {"time": 4.0, "swing_rate_deg_s": 8.0 * sign}
             d["sensors"] = {"rate_hz": 20.0, "swing_noise_deg": 0.1, "delay_s": 0.05}
         yield (dm, dl, dk), d

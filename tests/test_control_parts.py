@@ -55,7 +55,7 @@ def nominal():
 # ---------------------------------------------------------------- the estimator on synthetic data
 def _synthetic(ctl: Controller, e0, bias: float, settings: EstimatorSettings, rng):
     """The controller's own period model as the truth, with the filter's process noise (the rates' and the
-    parameters' random walks), and its measurements. Returns the true filter states (K, NS) and the
+    parameters' random walks; the bias constant, as a sensor's is), and its measurements. Returns the true filter states (K, NS) and the
     measurements (K, 3)."""
     ref, sm, h = ctl.reference, ctl.step_model, ctl.period
     z, e = ref.zs[0].copy(), np.array(e0, float)
@@ -102,7 +102,7 @@ def test_the_estimator_recovers_bias_and_parameters_with_consistent_covariance(n
         x0 = ctl.reference.zs[0, 9:].copy()
         x0[1] = ys[0][2]
         est, _ = _filter(ctl, ys, settings, x0)
-        assert est.bias == pytest.approx(bias, abs=math.radians(0.05))
+        assert est.bias == pytest.approx(truth[-1, BIAS], abs=math.radians(0.05))
         assert abs(est.x[NXP + 1] - truth[-1, NXP + 1]) < 0.02  # the sling length within 2 %
         nees.append(est.nees(truth[-1]))
     mean = np.mean(nees)

@@ -70,6 +70,7 @@ class EstimatorSettings:
     sigma_heave: float = 0.02        #: initial standard deviation of the unmeasured heave s [m] and its rate [m/s]
     sigma_swing_rate: float = 0.05   #: initial standard deviation of the unmeasured swing rate [rad/s]
     drift: float = 1e-3              #: random walk of each parameter error [1/sqrt(s)]
+    bias_drift: float = 3e-4         #: random walk of the sensor bias [rad/sqrt(s)] (what a passing gust leaves)
     swing_noise: float = 1e-3        #: standard deviation of the measured sling angle [rad] (floor 2e-4)
     pitch_noise: float = 1e-5        #: standard deviation of the measured theta1 [rad] (floor 2e-5)
     pitch_rate_noise: float = 1e-4   #: standard deviation of the measured theta1_d [rad/s] (floor 2e-4)
@@ -81,7 +82,7 @@ class EstimatorSettings:
 
     def __post_init__(self):
         _positive("EstimatorSettings", self, ("sigma_mass", "sigma_sling", "sigma_stiffness", "sigma_damping",
-                                              "sigma_bias", "sigma_heave", "sigma_swing_rate", "drift",
+                                              "sigma_bias", "sigma_heave", "sigma_swing_rate", "drift", "bias_drift",
                                               "swing_noise", "pitch_noise", "pitch_rate_noise", "state_noise",
                                               "swing_state_noise", "gate", "gust_floor", "state_only"))
 
@@ -172,7 +173,7 @@ class ParameterEstimator:
             F[:NXP, NXP:NXP + NE] = Pth[9:, :] * self.theta_nominal
             self.x[:NXP] = np.asarray(zn).ravel()[9:]
             q = np.r_[np.zeros(3), s.state_noise**2, s.swing_state_noise**2, s.state_noise**2,
-                      np.full(NE, s.drift**2 * dt), 0.0]
+                      np.full(NE, s.drift**2 * dt), s.bias_drift**2 * dt]
             self.P = F @ self.P @ F.T + np.diag(q)
 
     def innovation(self, y) -> np.ndarray:
