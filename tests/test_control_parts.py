@@ -55,8 +55,8 @@ def nominal():
 # ---------------------------------------------------------------- the estimator on synthetic data
 def _synthetic(ctl: Controller, e0, bias: float, settings: EstimatorSettings, rng):
     """The controller's own period model as the truth, with the filter's process noise (the rates' and the
-    parameters' random walks; the bias constant, as a sensor's is), and its measurements. Returns the true filter states (K, NS) and the
-    measurements (K, 3)."""
+    parameters' random walks; the bias constant, as a sensor's is), and its measurements. Returns the true
+    filter states (K, NS) and the measurements (K, 3)."""
     ref, sm, h = ctl.reference, ctl.step_model, ctl.period
     z, e = ref.zs[0].copy(), np.array(e0, float)
     s = settings

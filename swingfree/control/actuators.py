@@ -74,9 +74,10 @@ class LagIdentifier:
         self.identified = not self.settings.identify  #: the estimate rests on enough travel (or is not identified)
 
     def on_track(self, error: float) -> bool:
-        """Whether the lag is known and a measured tracking error [rad] (the largest joint's) is within the
-        tolerance: the arm is then where the controller's model puts it."""
-        return (self.identified or self.settings.prior > 0) and error <= self.settings.tolerance + 4.0 * self.settings.joint_noise
+        """Whether the lag is known (identified, or told) and a measured tracking error [rad] (the largest
+        joint's) is within the tolerance: the arm is then where the controller's model puts it."""
+        known = self.identified or self.settings.prior > 0
+        return known and error <= self.settings.tolerance + 4.0 * self.settings.joint_noise
 
     def observe(self, t: float, q, setpoint_integral) -> None:
         """Take the joints ``q`` (3,) [rad] measured at ``t`` [s].
