@@ -10,8 +10,9 @@ Layout (all sections but [motion] optional)::
     name = "paper_fig5a"
     description = "..."
     [payload]     mass [kg], sling_length [m]
-    [supports]    stiffness [N/m], damping [Ns/m], unilateral (bool)
-    [motion]      x_H, y_H_start, y_H_end [m], phi_deg, duration [s]
+    [supports]    stiffness [N/m], damping [Ns/m], unilateral (bool), track [m] (slewing machine)
+    [machine]     model = "planar" (default) or "slewing" (the 3-D machine, ``swingfree.slewing``)
+    [motion]      x_H, y_H_start, y_H_end [m], phi_deg, duration [s], slew_deg_start, slew_deg_end (slewing)
     [initial]     swing_deg, swing_rate_deg_s (from the vertical, counter-clockwise +)
     [simulation]  t_end [s], rtol, atol, output_rate [Hz], method
     [parameters]  any other ExcavatorParams field, SI (e.g. m1 = 18000.0)
@@ -65,6 +66,12 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "stiffness": (_NUM, lambda v: v > 0, "support stiffness k [N/m], > 0"),
         "damping": (_NUM, lambda v: v >= 0, "support damping b [Ns/m], >= 0"),
         "unilateral": (bool, lambda v: True, "true: a support can lift off (default); false: bilateral springs"),
+        "track": (_NUM, lambda v: 0.5 <= v <= 10, "left-right distance of the tyres [m], in [0.5, 10] (slewing "
+                  "machine only; default 2.2, swingfree/data/slewing_machine.toml)"),
+    },
+    "machine": {
+        "model": (str, lambda v: v in ("planar", "slewing"),
+                  'the machine model: "planar" (default, the paper\'s) or "slewing" (3-D, swingfree.slewing)'),
     },
     "motion": {
         "x_H": (_NUM, math.isfinite, "abscissa of the vertical line of H [m]"),
@@ -72,6 +79,11 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "y_H_end": (_NUM, math.isfinite, "end height of H [m]"),
         "phi_deg": (_NUM, math.isfinite, "absolute bucket angle [deg]"),
         "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0"),
+        "slew_deg_start": (_NUM, lambda v: -720 <= v <= 720,
+                           "slew angle at the start [deg], in [-720, 720] (slewing machine only; default 0)"),
+        "slew_deg_end": (_NUM, lambda v: -720 <= v <= 720,
+                         "slew angle at the end of the motion [deg], in [-720, 720] (slewing machine only; "
+                         "default: the start)"),
     },
     "task": {
         "start": (list, _is_pose, "start pose [x_H, y_H, phi_deg] [m, m, deg]"),
@@ -210,6 +222,9 @@ class Problem:
     scene: Scene | None = None     #: ground and obstacles to keep clear of (a [task] without [terrain]: flat ground)
     payload_radius: float = 0.0    #: bounding circle of the payload [m]
     closed_loop: ClosedLoopSpec | None = None  #: [plant], [disturbance], [sensors] (None: none of them)
+    machine: str = "planar"        #: [machine] model: "planar" or "slewing" (``swingfree.slewing``)
+    track: float | None = None     #: [supports] track of the slewing machine [m] (None: its data file's)
+    slew: tuple = (0.0, 0.0)       #: [motion] slew angle at the start and end of the motion [rad] (slewing)
 
     @property
     def start_pose(self) -> tuple:
@@ -352,6 +367,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     if motion["task"] and "sling_slack_time" in sections["events"]:
         raise ProblemError(f"{where0}[events] sling_slack_time needs a [motion]; give sling_slack [m] for a [task]")
     events = _events(sections["events"], sections["motion"], where0)
+    slewing = _slewing(sections, where0)
     problem = Problem(
         name=data.get("name", Path(source).stem if source else "problem"),
         description=data.get("description", ""),
@@ -364,6 +380,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         chart=_chart(sections["chart"]),
         uncertainty=_uncertainty(sections["uncertainty"]),
         closed_loop=closed_loop_spec({k: v for k, v in sections.items() if k in data}, motion["t_f"], t_end, where0),
+        **slewing,
     )
     _check_reach_and_clearance(problem, where0)
     return problem
@@ -388,6 +405,21 @@ def _check_reach_and_clearance(problem: Problem, where: str) -> None:
         points = {k: np.array(v) for k, v in m.points(q).items()}
         check_pose(problem.scene, points, problem.payload_radius, problem.plan.clearance,
                    f"{where}{section} {what} pose")
+
+
+def _slewing(sections: dict, where: str) -> dict:
+    """[machine] model, [supports] track and the [motion] slew angles (radians); the last two need model = slewing."""
+    machine = sections["machine"].get("model", "planar")
+    given = [f"[supports] {k}" for k in ("track",) if k in sections["supports"]]
+    given += [f"[motion] {k}" for k in ("slew_deg_start", "slew_deg_end") if k in sections["motion"]]
+    if machine != "slewing" and given:
+        raise ProblemError(f"{where}{', '.join(given)} needs [machine] model = \"slewing\" (the planar machine "
+                           "has no track and no slew joint)")
+    start = float(sections["motion"].get("slew_deg_start", 0.0))
+    end = float(sections["motion"].get("slew_deg_end", start))
+    track = sections["supports"].get("track")
+    return {"machine": machine, "track": None if track is None else float(track),
+            "slew": (math.radians(start), math.radians(end))}
 
 
 def _uncertainty(section: dict) -> dict:

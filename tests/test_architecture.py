@@ -30,6 +30,7 @@ LAYERS = (
     ("outputs",),
     ("engines",),
     ("simulate",),
+    ("slewing.simulate",),
     ("plantmodel",),
     ("metrics", "identify", "validation", "scene", "plant"),
     ("problem",),

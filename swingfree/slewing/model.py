@@ -14,7 +14,9 @@ import math
 
 import casadi as ca
 import numpy as np
+import scipy.optimize
 
+from ..errors import SwingfreeError
 from ..params import ExcavatorParams
 from . import dynamics as dyn3
 from . import kinematics as kin3
@@ -51,6 +53,9 @@ def build_functions(sp: SlewingParams) -> dict[str, ca.Function]:
     add("support_forces", [q, qd], ["q", "qd"], [f_raw, dyn3.contact_gap(sp, sym), sym.dy, sym.dyd],
         ["f_raw", "gap", "dy", "dyd"])
     add("support_jacobian", [q], ["q"], [sym.Js], ["Js"])
+    dydd = ca.jtimes(sym.dyd, q, qd) + ca.jtimes(sym.dyd, qd, qdd)
+    add("support_rates", [q, qd, qdd], ["q", "qd", "qdd"], [sym.dyd, dydd, 0.5 * sp.planar.k * sym.dyd +
+        0.5 * sp.planar.b * dydd], ["dyd", "dydd", "force_rate"])
     pk = 0.25 * sp.planar.k * ca.sumsqr(sym.dy)
     add("energy", [q, qd], ["q", "qd"], [sym.T + sym.PG + pk, sym.T], ["E", "T"])
     q_id = dyn3.inverse_dynamics(sp, sym)
@@ -205,6 +210,31 @@ class SlewingExcavator:
     def static_stability(self, qa) -> float:
         """Static u_s^st for qa = [theta2, theta3, theta4, theta0]: level base, payload vertical, at rest."""
         return float(self._call("static_stability", qa)[0])
+
+    # ------------------------------------------------------------------ equilibrium
+    def full_q(self, passive, qa) -> np.ndarray:
+        """q (9,) from the passive [theta1, theta5, s, phi, psi] and actuated [theta2, theta3, theta4, theta0]."""
+        q = np.zeros(kin3.N)
+        q[_I], q[_II] = passive, qa
+        return q
+
+    def equilibrium(self, qa) -> np.ndarray:
+        """Static equilibrium q (9,) on the (bilateral) tyres for qa = [theta2, theta3, theta4, theta0], at rest."""
+        qa = np.asarray(qa, dtype=float)
+        p, zeros = self.params.planar, np.zeros(kin3.N)
+
+        def residual(z):
+            q = self.full_q(z, qa)
+            return (self.support_generalized_forces(q, zeros, unilateral=False) - self.bias(q, zeros))[_I]
+
+        z0 = np.array([0.0, -math.pi / 2 - p.delta - qa[:3].sum(), 0.0, 0.0, 0.0])
+        sol = scipy.optimize.root(residual, z0, method="hybr", options={"xtol": 1e-14})
+        weight = p.g * (p.m1 + p.m2 + p.m3 + p.m4 + p.m5)
+        if np.max(np.abs(residual(sol.x))) > 1e-9 * weight:
+            raise SwingfreeError(f"static equilibrium of the slewing machine not found for qa = {qa}: {sol.message}")
+        z = sol.x.copy()
+        z[1] = math.remainder(z[1], 2 * math.pi)
+        return self.full_q(z, qa)
 
     # ------------------------------------------------------------------ kinematics
     def points(self, q) -> dict:

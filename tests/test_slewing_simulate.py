@@ -1,0 +1,137 @@
+"""The slewing machine's hybrid simulation: the paper's figures without slew, a slewing lift, problem-file keys."""
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from swingfree.errors import ProblemError, SimulationError
+from swingfree.problem import problem_from_dict
+from swingfree.simulate import simulate
+from swingfree.slewing import kinematics as kin3
+from swingfree.slewing.simulate import simulate_problem, slewing_model
+
+from .test_problem_cli import ROOT
+
+
+def _data(name: str) -> dict:
+    return tomllib.loads((ROOT / "problems" / f"{name}.toml").read_text())
+
+
+def _slewing(data: dict, **motion) -> dict:
+    out = {**data, "machine": {"model": "slewing"}}
+    if motion:
+        out["motion"] = {**data["motion"], **motion}
+    return out
+
+
+@pytest.mark.parametrize("name", ["paper_fig5a", "paper_fig5b", "paper_fig7"])
+def test_the_paper_figures_on_the_slewing_machine(name):
+    """No slew: min u_s^dyn, max dy_A, every contact change as the planar simulator's (target 1e-5; measured ~1e-9)."""
+    planar = simulate(problem_from_dict(_data(name)))
+    r = simulate_problem(problem_from_dict(_slewing(_data(name))))
+    assert np.array_equal(r.ts, planar.ts)
+    assert abs(r.us_dyn.min() - planar.us_dyn.min()) < 1e-5
+    assert abs(r.dy[:, 2:].max() - planar.dy[:, 0].max()) < 1e-5   # tyres AR, AL: the planar support A
+    assert abs(r.dy[:, :2].max() - planar.dy[:, 1].max()) < 1e-5
+    assert np.max(np.abs(r.q[:, :6] - planar.q)) < 1e-6
+    assert np.max(np.abs(r.q[:, 6:])) < 1e-12                       # roll, slew, psi stay zero
+    assert r.critical_edge() == "front"
+    # each planar contact change happens to both tyres of that axle at the same time
+    expected = [(e.t, s, e.kind) for e in planar.events for s in (("AR", "AL") if e.support == "A" else ("BL", "BR"))]
+    got = [(e.t, e.support, e.kind) for e in r.events]
+    assert sorted(s + k for _, s, k in got) == sorted(s + k for _, s, k in expected)
+    assert np.allclose(sorted(t for t, _, _ in got), sorted(t for t, _, _ in expected), atol=1e-6)
+
+
+def _slew_lift(end_deg: float, mass: float = 2500.0):
+    data = _slewing(_data("paper_fig5a"), x_H=4.0, y_H_start=2.0, y_H_end=0.0, duration=8.0,
+                    slew_deg_start=0.0, slew_deg_end=end_deg)
+    data["payload"] = {**data["payload"], "mass": mass}
+    data["simulation"] = {"t_end": 10.0}
+    return problem_from_dict(data)
+
+
+@pytest.fixture(scope="module")
+def slew_left():
+    return simulate_problem(_slew_lift(90.0))
+
+
+def test_a_slewing_lift_swings_the_payload_across_and_turns_the_critical_edge(slew_left):
+    r = slew_left
+    assert r.q[-1, 7] == pytest.approx(math.pi / 2, abs=1e-12)
+    assert np.degrees(np.abs(r.q[:, 8]).max()) > 3.0          # slewing swings the payload out of the boom plane
+    assert r.critical[0] == kin3.EDGES.index("front") and r.critical_edge() == "left"
+    assert r.us_dyn[0] > r.us_dyn.min()
+    # the rigid four-point base unloads the diagonal tyre first: AR lifts while no edge tips (u_s > 1)
+    first = r.events[0]
+    assert (first.support, first.kind) == ("AR", "release")
+    assert r.us_dyn[np.searchsorted(r.ts, first.t)] > 1.0
+    # the ground reactions carry the weight at rest before the motion
+    p = slewing_model(_slew_lift(90.0)).params.planar
+    weight = p.g * (p.m1 + p.m2 + p.m3 + p.m4 + p.m5)
+    assert r.normal_forces[0].sum() == pytest.approx(weight, rel=1e-9)
+
+
+def test_slewing_right_mirrors_slewing_left(slew_left):
+    """The machine is symmetric about its boom plane: slewing -90 deg is the mirror image of +90 deg."""
+    r = simulate_problem(_slew_lift(-90.0))
+    flip = np.array([1.0] * 6 + [-1.0] * 3)
+    assert np.allclose(r.q, slew_left.q * flip, atol=1e-8)
+    assert np.allclose(r.us_edges, slew_left.us_edges[:, [0, 3, 2, 1]], rtol=1e-7, atol=0)
+    assert np.allclose(r.normal_forces, slew_left.normal_forces[:, [1, 0, 3, 2]], atol=1e-3)
+    mirror = {"AR": "AL", "AL": "AR", "BL": "BR", "BR": "BL"}
+    assert [(e.support, e.kind) for e in r.events] == [(mirror[e.support], e.kind) for e in slew_left.events]
+
+
+def test_an_overloaded_slew_overturns_over_the_side():
+    r = simulate_problem(_slew_lift(90.0, mass=4300.0))
+    assert r.events[-1].kind == "overturned"
+    assert r.critical_edge() == "left" and r.us_dyn.min() < 1.0
+    assert abs(r.q[-1, 6]) >= 0.35 - 1e-9                    # it rolled over (pitch stayed small)
+
+
+def test_track_is_read_and_changes_the_over_side_stability():
+    data = _slewing(_data("paper_fig5a"))
+    data["supports"] = {**data["supports"], "track": 2.6}
+    wide, narrow = slewing_model(problem_from_dict(data)), slewing_model(_slew_lift(90.0))
+    assert (wide.params.track, narrow.params.track) == (2.6, 2.2)
+    qa = np.array([0.6, -1.2, 2.4])
+    assert wide.static_stability(np.r_[qa, math.pi / 2]) > narrow.static_stability(np.r_[qa, math.pi / 2])
+    assert wide.static_stability(np.r_[qa, 0.0]) == pytest.approx(narrow.static_stability(np.r_[qa, 0.0]), rel=1e-12)
+    assert problem_from_dict(data).slew == (0.0, 0.0)
+    assert _slew_lift(90.0).slew == (0.0, pytest.approx(math.pi / 2))
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"machine": {"model": "tracked"}}, r"\[machine\] model = 'tracked' is out of range"),
+    ({"machine": {"model": 3}}, r"\[machine\] model = 3: wrong type"),
+    ({"machine": {"kind": "slewing"}}, r"unknown key \[machine\] 'kind'"),
+    ({"supports": {"track": 0.1}}, r"\[supports\] track = 0.1 is out of range"),
+    ({"motion": {"slew_deg_end": "90"}}, r"\[motion\] slew_deg_end = '90': wrong type"),
+    ({"motion": {"slew_deg_start": 1000.0}}, r"\[motion\] slew_deg_start = 1000.0 is out of range"),
+])
+def test_bad_slewing_keys_are_refused(change, match):
+    data = _slewing(_data("paper_fig5a"))
+    for section, values in change.items():
+        data[section] = {**data.get(section, {}), **values} if section != "machine" else values
+    with pytest.raises(ProblemError, match=match):
+        problem_from_dict(data)
+
+
+@pytest.mark.parametrize("section, key, value", [("supports", "track", 2.2), ("motion", "slew_deg_end", 90.0)])
+def test_slewing_keys_need_the_slewing_machine(section, key, value):
+    data = _data("paper_fig5a")
+    data[section] = {**data[section], key: value}
+    with pytest.raises(ProblemError, match=rf'\[{section}\] {key} needs \[machine\] model = "slewing"'):
+        problem_from_dict(data)
+
+
+def test_each_simulator_refuses_the_other_machine():
+    with pytest.raises(SimulationError, match="slewing.simulate.simulate_problem"):
+        simulate(problem_from_dict(_slewing(_data("paper_fig5a"))))
+    with pytest.raises(SimulationError, match='not "slewing"'):
+        simulate_problem(problem_from_dict(_data("paper_fig5a")))
+    with pytest.raises(SimulationError, match="no \\[events\\]"):
+        simulate_problem(problem_from_dict(_slewing(_data("paper_fig6") | {"events": {"sling_slack": 0.1}})))
