@@ -188,7 +188,7 @@ def test_energy_is_conserved_in_free_3d_vibration():
     es = np.array([energy(x) for x in sol.y.T])
     swing = float(np.ptp(sol.y[4]))
     assert swing > 0.2  # the out-of-plane swing really moved
-    assert np.ptp(es) < 1e-7 * abs(es[0]) + 1e-4
+    assert np.ptp(es) < 1e-9 * abs(es[0])
 
 
 def test_stability_over_the_side_is_below_over_the_front(m3):
