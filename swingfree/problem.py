@@ -49,7 +49,7 @@ def _is_number(v) -> bool:
 
 
 def _is_pose(v) -> bool:
-    return len(v) == 3 and all(_is_number(x) for x in v)
+    return len(v) in (3, 4) and all(_is_number(x) for x in v)
 
 
 def _is_points(v) -> bool:
@@ -86,8 +86,10 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
                          "default: the start)"),
     },
     "task": {
-        "start": (list, _is_pose, "start pose [x_H, y_H, phi_deg] [m, m, deg]"),
-        "end": (list, _is_pose, "end pose [x_H, y_H, phi_deg] [m, m, deg]"),
+        "start": (list, _is_pose, "start pose [x_H, y_H, phi_deg] [m, m, deg] (slewing machine: "
+                  "[x_H, y_H, phi_deg, slew_deg], x_H and y_H in the boom plane)"),
+        "end": (list, _is_pose, "end pose [x_H, y_H, phi_deg] [m, m, deg] (slewing machine: "
+                "[x_H, y_H, phi_deg, slew_deg])"),
         "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0 (the guess when free_time)"),
     },
     "terrain": {
@@ -311,7 +313,7 @@ def _motion(sections: dict, where: str) -> dict:
         missing = [k for k in ("start", "end", "duration") if k not in task]
         if missing:
             raise ProblemError(f"{where}[task] lacks {missing}; required: start, end, duration")
-        poses = tuple((float(x), float(y), math.radians(phi)) for x, y, phi in (task["start"], task["end"]))
+        poses = tuple((float(x), float(y), math.radians(phi)) for x, y, phi, *_ in (task["start"], task["end"]))
         return {"x_h": None, "y_start": None, "y_end": None, "phi": None, "t_f": float(task["duration"]),
                 "task": poses}
     missing = [k for k in ("x_H", "y_H_start", "y_H_end", "phi_deg", "duration") if k not in motion]
@@ -417,6 +419,18 @@ def _slewing(sections: dict, where: str) -> dict:
                            "has no track and no slew joint)")
     start = float(sections["motion"].get("slew_deg_start", 0.0))
     end = float(sections["motion"].get("slew_deg_end", start))
+    task = sections["task"]
+    sizes = {len(task[k]) for k in ("start", "end") if k in task}
+    if 4 in sizes:
+        if sizes != {4}:
+            raise ProblemError(f"{where}[task] start and end must both have a slew angle (4 entries) or neither")
+        if machine != "slewing":
+            raise ProblemError(f"{where}[task] poses with a slew angle (4th entry) need [machine] model = "
+                               "\"slewing\" (the planar machine has no slew joint)")
+        start, end = float(task["start"][3]), float(task["end"][3])
+        if max(abs(start), abs(end)) > 720:
+            raise ProblemError(f"{where}[task] slew angle (4th entry) {start if abs(start) > 720 else end} is out of "
+                               "range: expected [-720, 720] deg")
     track = sections["supports"].get("track")
     return {"machine": machine, "track": None if track is None else float(track),
             "slew": (math.radians(start), math.radians(end))}

@@ -135,3 +135,32 @@ def test_each_simulator_refuses_the_other_machine():
         simulate_problem(problem_from_dict(_data("paper_fig5a")))
     with pytest.raises(SimulationError, match="no \\[events\\]"):
         simulate_problem(problem_from_dict(_slewing(_data("paper_fig6") | {"events": {"sling_slack": 0.1}})))
+
+
+def _task(start, end, machine="slewing") -> dict:
+    data = {k: v for k, v in _data("paper_fig5a").items() if k not in ("motion", "initial", "plan")}
+    data["task"] = {"start": start, "end": end, "duration": 8.0}
+    data["simulation"] = {"t_end": 10.0}
+    return {**data, "machine": {"model": machine}}
+
+
+def test_task_poses_carry_the_slew_angle():
+    """[task] poses [x_H, y_H, phi_deg, slew_deg]: the same lift as the [motion] with slew_deg_start/end."""
+    task = problem_from_dict(_task([4.0, 3.0, 180.0, 0.0], [4.0, 2.0, 180.0, 90.0]))
+    assert task.slew == (0.0, pytest.approx(math.pi / 2)) and task.task[1] == (4.0, 2.0, pytest.approx(math.pi))
+    motion = _slewing(_data("paper_fig5a"), x_H=4.0, y_H_start=3.0, y_H_end=2.0, duration=8.0, slew_deg_end=90.0)
+    motion["simulation"] = {"t_end": 10.0}
+    a, b = simulate_problem(task), simulate_problem(problem_from_dict(motion))
+    assert np.allclose(a.q, b.q, atol=1e-10) and np.allclose(a.us_dyn, b.us_dyn, rtol=1e-10)
+    assert a.q[-1, 7] == pytest.approx(math.pi / 2, abs=1e-12)
+
+
+@pytest.mark.parametrize("start, end, machine, match", [
+    ([4.0, 3.0, 180.0, 0.0], [4.0, 2.0, 180.0, 90.0], "planar", r'need \[machine\] model = "slewing"'),
+    ([4.0, 3.0, 180.0, 0.0], [4.0, 2.0, 180.0], "slewing", "both have a slew angle"),
+    ([4.0, 3.0, 180.0, 0.0], [4.0, 2.0, 180.0, 900.0], "slewing", r"slew angle \(4th entry\) 900.0 is out of range"),
+    ([4.0, 3.0, 180.0, 0.0, 1.0], [4.0, 2.0, 180.0, 9.0], "slewing", r"\[task\] start = .* is out of range"),
+])
+def test_bad_task_slew_angles_are_refused(start, end, machine, match):
+    with pytest.raises(ProblemError, match=match):
+        problem_from_dict(_task(start, end, machine))
