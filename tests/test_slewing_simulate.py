@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from swingfree.errors import ProblemError, SimulationError
-from swingfree.problem import problem_from_dict
+from swingfree.problem import load_problem, problem_from_dict
 from swingfree.simulate import simulate
 from swingfree.slewing import kinematics as kin3
 from swingfree.slewing.simulate import simulate_problem, slewing_model
@@ -55,7 +55,8 @@ def _slew_lift(end_deg: float, mass: float = 2500.0):
 
 @pytest.fixture(scope="module")
 def slew_left():
-    return simulate_problem(_slew_lift(90.0))
+    """The shipped problems/slewing_lift.toml (the lift of ``_slew_lift(90.0)``)."""
+    return simulate_problem(load_problem(ROOT / "problems" / "slewing_lift.toml"))
 
 
 def test_a_slewing_lift_swings_the_payload_across_and_turns_the_critical_edge(slew_left):
