@@ -59,10 +59,11 @@ def slew_lifts() -> None:
         wall = time.perf_counter() - t
         i = int(np.argmin(r.us_dyn))
         after = r.ts > 8.0
-        res = f"{math.degrees(np.abs(r.q[after, 8]).max()):.2f}" if after.any() else "-"
+        res = f"{math.degrees(r.swing[after].max()):.2f}" if after.any() else "-"
         print(f"90 deg slew, {mass:.0f} kg, H (4, 2 -> 0) m in 8 s: min u_s^dyn {r.us_dyn.min():.4f} at "
               f"{r.ts[i]:.2f} s (edge {r.critical_edge()}, slew {math.degrees(r.q[i, 7]):.1f} deg); max |psi| "
-              f"{math.degrees(np.abs(r.q[:, 8]).max()):.2f} deg, after the motion {res} deg; max |roll| "
+              f"{math.degrees(np.abs(r.q[:, 8]).max()):.2f} deg; spherical swing max "
+              f"{math.degrees(r.swing.max()):.2f} deg, after the motion {res} deg; max |roll| "
               f"{math.degrees(np.abs(r.q[:, 6]).max()):.2f} deg; {wall:.2f} s")
         print("  events: " + ", ".join(f"{e.t:.3f} {e.support} {e.kind}" for e in r.events))
 

@@ -38,6 +38,7 @@ def test_the_paper_figures_on_the_slewing_machine(name):
     assert np.max(np.abs(r.q[:, :6] - planar.q)) < 1e-6
     assert np.max(np.abs(r.q[:, 6:])) < 1e-12                       # roll, slew, psi stay zero
     assert r.critical_edge() == "front"
+    assert np.max(np.abs(r.swing - np.abs(planar.swing))) < 1e-6   # the spherical swing is the planar one
     # each planar contact change happens to both tyres of that axle at the same time
     expected = [(e.t, s, e.kind) for e in planar.events for s in (("AR", "AL") if e.support == "A" else ("BL", "BR"))]
     got = [(e.t, e.support, e.kind) for e in r.events]
@@ -73,6 +74,13 @@ def test_a_slewing_lift_swings_the_payload_across_and_turns_the_critical_edge(sl
     p = slewing_model(_slew_lift(90.0)).params.planar
     weight = p.g * (p.m1 + p.m2 + p.m3 + p.m4 + p.m5)
     assert r.normal_forces[0].sum() == pytest.approx(weight, rel=1e-9)
+
+
+def test_the_result_columns(slew_left):
+    cols = slew_left.columns()
+    assert {"theta0", "psi_d", "us_left", "N_AR", "dy_BL", "tau0", "swing_deg", "critical_edge"} <= set(cols)
+    assert all(v.shape == slew_left.ts.shape for v in cols.values())
+    assert np.degrees(slew_left.swing[slew_left.ts >= 8.0]).max() > 1.0   # the joint quintics leave a swing
 
 
 def test_slewing_right_mirrors_slewing_left(slew_left):

@@ -30,9 +30,9 @@ from .params import SlewingParams
 
 _I, _II = list(kin3.PASSIVE), list(kin3.ACTUATED)
 NP = len(_I)
-#: output row layout: q, qd, qdd (9 each), us_dyn, us per edge (4), normal forces, dy, gap, tau (4 each)
+#: output row layout: q, qd, qdd (9 each), us_dyn, us per edge (4), normal forces, dy, gap, tau (4 each), swing
 _ROW = {"q": slice(0, 9), "qd": slice(9, 18), "qdd": slice(18, 27), "us_dyn": 27, "us_edges": slice(28, 32),
-        "normal": slice(32, 36), "dy": slice(36, 40), "gap": slice(40, 44), "tau": slice(44, 48)}
+        "normal": slice(32, 36), "dy": slice(36, 40), "gap": slice(40, 44), "tau": slice(44, 48), "swing": 48}
 
 
 @dataclass(frozen=True)
@@ -93,6 +93,7 @@ class SlewingResult:
     critical : (N,) index of the critical edge
     normal_forces, dy, gap : (N, 4) ground reaction [N] (>= 0), deformation [m], contact function [m] per tyre
     tau : (N, 4) driving torques [tau2, tau3, tau4, tau0] [N m]
+    swing : (N,) spherical swing: the sling's angle from the downward vertical [rad], >= 0
     t_motion : end of the prescribed motion [s]
     events : contact changes, in time order (``support`` one of ``kinematics.SUPPORTS``)
     """
@@ -107,6 +108,7 @@ class SlewingResult:
     dy: np.ndarray
     gap: np.ndarray
     tau: np.ndarray
+    swing: np.ndarray
     t_motion: float
     events: list = field(default_factory=list)
     stats: dict = field(default_factory=dict)
@@ -115,6 +117,20 @@ class SlewingResult:
     def critical(self) -> np.ndarray:
         """Index (N,) of the critical edge at each sample (into ``kinematics.EDGES``)."""
         return np.argmin(self.us_edges, axis=1)
+
+    def columns(self) -> dict:
+        """Name -> (N,) array of every series, SI and radians (for CSV output); tyres and edges by name."""
+        cols = {"t": self.ts}
+        for suffix, arr in (("", self.q), ("_d", self.qd), ("_dd", self.qdd)):
+            cols.update({name + suffix: arr[:, i] for i, name in enumerate(kin3.Q_NAMES)})
+        cols["us_dyn"] = self.us_dyn
+        cols.update({f"us_{edge}": self.us_edges[:, i] for i, edge in enumerate(kin3.EDGES)})
+        cols["critical_edge"] = self.critical.astype(float)
+        for prefix, arr in (("N", self.normal_forces), ("dy", self.dy)):
+            cols.update({f"{prefix}_{tyre}": arr[:, i] for i, tyre in enumerate(kin3.SUPPORTS)})
+        cols.update({name: self.tau[:, i] for i, name in enumerate(("tau2", "tau3", "tau4", "tau0"))})
+        cols["swing_deg"] = np.degrees(self.swing)
+        return cols
 
     def critical_edge(self) -> str:
         """The edge of the smallest u_s^dyn over the run."""
@@ -136,14 +152,17 @@ class _Machine:
         us_dyn, us_e, _, _, _ = f["stability"](fq, fqd, fqdd)
         tau = f["inverse_dynamics"](fq, fqd, fqdd)[_II]
         rhs = model.passive_rhs(xp, qa, qad, qadd, mode)
-        row = ca.vertcat(fq, fqd, fqdd, us_dyn, us_e, -mode * f_raw, dy, gap, tau)
+        pts = f["points"](fq)
+        sling = pts[kin3.POINTS.index("R"), :] - pts[kin3.POINTS.index("P"), :]
+        swing = ca.atan2(ca.sqrt(sling[0] ** 2 + sling[2] ** 2), -sling[1])  # from the downward vertical
+        row = ca.vertcat(fq, fqd, fqdd, us_dyn, us_e, -mode * f_raw, dy, gap, tau, swing)
         self.rhs = BufferedFunction(ca.Function("rhs", [t, xp, mode], [rhs]))
         self.contact = BufferedFunction(ca.Function("contact", [t, xp, mode], [gap, dy, dyd, frate]))
         self.rows = ca.Function("rows", [t, xp, mode], [row])
         self.k_tyre = 0.5 * model.params.planar.k
 
     def rows_at(self, ts, xs, mode) -> np.ndarray:
-        """Output rows (n, 48) of n samples in one contact mode."""
+        """Output rows (n, 49) of n samples in one contact mode."""
         n = len(ts)
         out = self.rows.map(n)(np.asarray(ts, float)[None, :], np.asarray(xs, float).T, np.tile(mode[:, None], n))
         return np.asarray(out).T
@@ -269,7 +288,7 @@ def simulate_slewing(model: SlewingExcavator, trajectory: SlewingTrajectory, t_e
     return SlewingResult(ts=ts, q=r[:, _ROW["q"]], qd=r[:, _ROW["qd"]], qdd=r[:, _ROW["qdd"]],
                          us_dyn=r[:, _ROW["us_dyn"]], us_edges=r[:, _ROW["us_edges"]],
                          normal_forces=r[:, _ROW["normal"]], dy=r[:, _ROW["dy"]], gap=r[:, _ROW["gap"]],
-                         tau=r[:, _ROW["tau"]], t_motion=trajectory.t_motion, events=log,
+                         tau=r[:, _ROW["tau"]], swing=r[:, _ROW["swing"]], t_motion=trajectory.t_motion, events=log,
                          stats={"segments": pieces, "rhs_evaluations": nfev})
 
 
