@@ -45,6 +45,12 @@ def over_side() -> None:
         row = [m.static_stability(np.r_[qa, math.radians(a)]) for a in (0, 30, 60, 90, 180)]
         print(f"  x_H = {x_h}, y_H = {y_h}: " + ", ".join(f"{a}: {u:.3f}" for a, u in zip((0, 30, 60, 90, 180), row))
               + f"; over side / over front {row[3] / row[0]:.3f}")
+    print("static tipping loads [kg] (u_s^st = 1 on the critical edge; rated = 75 %), phi = 180 deg:")
+    for x_h, y_h in ((4.0, 0.0), (5.0, 0.0), (5.0, 2.0), (6.0, 0.0)):
+        qa = inverse_kinematics(planar, x_h, y_h, math.pi)
+        front, side, rear = (m.tipping_loads(np.r_[qa, math.radians(a)]).min() for a in (0.0, 90.0, 180.0))
+        print(f"  x_H = {x_h}, y_H = {y_h}: over front {front:.0f}, over side {side:.0f}, over rear {rear:.0f}; "
+              f"side / front {side / front:.3f}")
 
 
 def slew_lifts() -> None:

@@ -240,6 +240,21 @@ def test_at_equilibrium_the_edge_moments_balance_the_tyre_reactions(m3):
         assert res["m_res"][i] - res["m_ov"][i] == pytest.approx(-reactions, rel=1e-9), name
 
 
+def test_tipping_loads_over_the_polygon(m3):
+    """The static tipping load of an edge makes its u_s^st exactly 1; over the side it is below over the front."""
+    p = m3.params.planar
+    qa = Excavator.paper().inverse_kinematics(5.0, 0.0, math.pi)
+    front = m3.tipping_loads(np.r_[qa, 0.0])
+    side = m3.tipping_loads(np.r_[qa, math.pi / 2])
+    assert np.isfinite(front[0]) and np.all(np.isinf(front[1:]))      # only the front edge has the load outside
+    assert kin3.EDGES[int(np.argmin(side))] == "left" and side.min() < front.min()
+    heavy = SlewingExcavator.from_params(m3.params.replace(planar=p.replace(m5=float(side.min()))))
+    assert heavy.static_stability(np.r_[qa, math.pi / 2]) == pytest.approx(1.0, abs=1e-12)
+    for x_h, y_h in ((4.0, 0.0), (5.0, 2.0), (6.0, 0.0)):
+        qa = Excavator.paper().inverse_kinematics(x_h, y_h, math.pi)
+        assert m3.tipping_loads(np.r_[qa, math.pi / 2]).min() < m3.tipping_loads(np.r_[qa, 0.0]).min()
+
+
 def test_bad_parameters_are_refused():
     with pytest.raises(ParameterError, match="m_up"):
         SlewingParams.paper(m_up=18.0e3)

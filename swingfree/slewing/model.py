@@ -101,7 +101,7 @@ def build_functions(sp: SlewingParams) -> dict[str, ca.Function]:
     q_st = full(ca.vertcat(0.0, t5, 0.0, 0.0, 0.0), qa_s)
     zero = ca.DM.zeros(kin3.N)
     out = stab(q_st, zero, zero)
-    add("static_stability", [qa_s], ["qa"], [out[0], out[1]], ["us_st", "us_edges"])
+    add("static_stability", [qa_s], ["qa"], [out[0], out[1], out[4]], ["us_st", "us_edges", "moments"])
     return fn
 
 
@@ -235,6 +235,23 @@ class SlewingExcavator:
         z = sol.x.copy()
         z[1] = math.remainder(z[1], 2 * math.pi)
         return self.full_q(z, qa)
+
+    def tipping_loads(self, qa) -> np.ndarray:
+        """Static tipping load per edge (4,) [kg]: the payload mass at which u_s^st of that edge is 1.
+
+        qa = [theta2, theta3, theta4, theta0]; level undeformed base, payload hanging vertically, at rest.
+        The payload's moment about an edge is -m5 g l (l its lever beyond the edge), the other bodies' do not
+        depend on m5, so the load is (M_res - M_ov of the others) / (g l); inf where the payload hangs inside
+        the polygon, 0 where the machine tips without it. (Rated loads are 75 % of it for excavators, ISO 10567.)
+        """
+        moments = np.asarray(self._call("static_stability", qa)[2])
+        payload = STABILITY_BODIES.index("payload")
+        others = np.delete(moments, payload, axis=1)
+        balance = np.clip(others, 0.0, None).sum(axis=1) - np.clip(-others, 0.0, None).sum(axis=1)
+        lever = -moments[:, payload] / (self.params.planar.m5 * self.params.planar.g)
+        with np.errstate(divide="ignore"):
+            load = balance / (self.params.planar.g * np.where(lever > 0, lever, 1.0))
+        return np.where(lever > 0.0, np.clip(load, 0.0, None), np.inf)
 
     # ------------------------------------------------------------------ kinematics
     def points(self, q) -> dict:
