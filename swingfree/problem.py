@@ -228,6 +228,13 @@ class Problem:
     track: float | None = None     #: [supports] track of the slewing machine [m] (None: its data file's)
     slew: tuple = (0.0, 0.0)       #: [motion] slew angle at the start and end of the motion [rad] (slewing)
 
+    def require_planar(self, what: str) -> None:
+        """Raise ProblemError (one line) if this problem is not for the planar machine: ``what`` cannot run it yet."""
+        if self.machine != "planar":
+            raise ProblemError(f"{self.source or self.name}: {what} runs the planar machine only; this problem has "
+                               f"[machine] model = {self.machine!r} (simulate it with "
+                               "swingfree.slewing.simulate.simulate_problem)")
+
     @property
     def start_pose(self) -> tuple:
         """(x_H, y_H, phi) at t = 0 [m, m, rad]."""

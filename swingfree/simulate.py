@@ -248,8 +248,8 @@ def simulate(model_or_problem, trajectory=None, t_end: float | None = None, *,
     if trajectory is None:
         problem = model_or_problem
         if getattr(problem, "machine", "planar") != "planar":
-            raise SimulationError(f"problem {problem.name!r} has [machine] model = {problem.machine!r}: simulate it "
-                                  "with swingfree.slewing.simulate.simulate_problem")
+            raise SimulationError(f"problem {problem.name!r} has [machine] model = {problem.machine!r}, which the "
+                                  "planar simulator does not run: use swingfree.slewing.simulate.simulate_problem")
         return simulate(problem.model, problem.trajectory, problem.t_end,
                         x0=x0, initial_swing=problem.initial_swing,
                         initial_swing_rate=problem.initial_swing_rate, settings=settings or problem.simulation,

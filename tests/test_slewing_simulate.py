@@ -137,6 +137,12 @@ def test_slewing_keys_need_the_slewing_machine(section, key, value):
         problem_from_dict(data)
 
 
+def test_a_planar_only_caller_can_refuse_a_slewing_problem():
+    problem_from_dict(_data("paper_fig5a")).require_planar("load-chart")  # planar: nothing happens
+    with pytest.raises(ProblemError, match=r"x.toml: load-chart runs the planar machine only; .*'slewing'"):
+        problem_from_dict(_slewing(_data("paper_fig5a")), source="x.toml").require_planar("load-chart")
+
+
 def test_each_simulator_refuses_the_other_machine():
     with pytest.raises(SimulationError, match="slewing.simulate.simulate_problem"):
         simulate(problem_from_dict(_slewing(_data("paper_fig5a"))))
