@@ -8,7 +8,7 @@ import pytest
 
 from swingfree.errors import ProblemError, SimulationError
 from swingfree.problem import load_problem, problem_from_dict
-from swingfree.simulate import simulate
+from swingfree.simulate import SimulationSettings, simulate
 from swingfree.slewing import kinematics as kin3
 from swingfree.slewing.simulate import simulate_problem, slewing_model
 
@@ -179,3 +179,22 @@ def test_task_poses_carry_the_slew_angle():
 def test_bad_task_slew_angles_are_refused(start, end, machine, match):
     with pytest.raises(ProblemError, match=match):
         problem_from_dict(_task(start, end, machine))
+
+
+def test_work_of_the_drives_is_the_energy_gained_plus_the_tyres_dissipation():
+    """Power balance of a slewing lift on bilateral tyres: E(t) - E(0) = int tau . qa_d dt - int sum b/2 dyd^2 dt.
+
+    E (Lagrangian energy), tau (d'Alembert inverse dynamics) and the simulated motion are three separate
+    computations; the slew drive does work on the machine as the arm does.
+    """
+    problem = load_problem(ROOT / "problems" / "slewing_lift.toml")
+    r = simulate_problem(problem, settings=SimulationSettings(unilateral=False, output_rate=1000.0, rtol=1e-10,
+                                                              atol=1e-11))
+    m, n = slewing_model(problem), r.ts.size
+    energy = np.asarray(m.functions["energy"].map(n)(r.q.T, r.qd.T)[0]).ravel()
+    dyd = np.asarray(m.functions["support_forces"].map(n)(r.q.T, r.qd.T)[3]).T
+    power = np.sum(r.tau * r.qd[:, list(kin3.ACTUATED)], axis=1) - 0.5 * m.params.planar.b * np.sum(dyd**2, axis=1)
+    work = np.r_[0.0, np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(r.ts))]
+    assert np.abs(r.tau[:, 3]).max() > 1e3                            # the slew drive works
+    assert np.ptp(energy) > 1e4
+    assert np.max(np.abs(energy - energy[0] - work)) < 1e-7 * np.ptp(energy)   # measured 1e-8
