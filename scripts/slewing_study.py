@@ -26,7 +26,7 @@ def data(name: str) -> dict:
 
 def figures() -> None:
     print("paper figures, slewing machine (no slew) minus planar simulator:")
-    for name in ("paper_fig5a", "paper_fig5b", "paper_fig7"):
+    for name in ("paper_fig5a", "paper_fig5b", "paper_fig6", "paper_fig7"):
         planar = simulate(problem_from_dict(data(name)))
         t = time.perf_counter()
         r = simulate_problem(problem_from_dict({**data(name), "machine": {"model": "slewing"}}))

@@ -12,6 +12,7 @@ from swingfree.simulate import SimulationSettings, simulate
 from swingfree.slewing import kinematics as kin3
 from swingfree.slewing.simulate import simulate_problem, slewing_model
 
+from .test_paper_regression import TOL_DY, TOL_US
 from .test_problem_cli import ROOT
 
 
@@ -26,15 +27,16 @@ def _slewing(data: dict, **motion) -> dict:
     return out
 
 
-@pytest.mark.parametrize("name", ["paper_fig5a", "paper_fig5b", "paper_fig7"])
+@pytest.mark.parametrize("name", ["paper_fig5a", "paper_fig5b", "paper_fig6", "paper_fig7"])
 def test_the_paper_figures_on_the_slewing_machine(name):
-    """No slew: min u_s^dyn, max dy_A, every contact change as the planar simulator's (target 1e-5; measured ~1e-9)."""
+    """No slew: min u_s^dyn, max dy_A, every contact change as the planar simulator's: within the issue's 1e-5
+    and within the band one decade of rtol moves the planar results (test_paper_regression: 5e-9, 1e-8 m)."""
     planar = simulate(problem_from_dict(_data(name)))
     r = simulate_problem(problem_from_dict(_slewing(_data(name))))
     assert np.array_equal(r.ts, planar.ts)
-    assert abs(r.us_dyn.min() - planar.us_dyn.min()) < 1e-5
-    assert abs(r.dy[:, 2:].max() - planar.dy[:, 0].max()) < 1e-5   # tyres AR, AL: the planar support A
-    assert abs(r.dy[:, :2].max() - planar.dy[:, 1].max()) < 1e-5
+    assert abs(r.us_dyn.min() - planar.us_dyn.min()) < min(1e-5, TOL_US)
+    assert abs(r.dy[:, 2:].max() - planar.dy[:, 0].max()) < min(1e-5, TOL_DY)   # tyres AR, AL: the planar A
+    assert abs(r.dy[:, :2].max() - planar.dy[:, 1].max()) < min(1e-5, TOL_DY)
     assert np.max(np.abs(r.q[:, :6] - planar.q)) < 1e-6
     assert np.max(np.abs(r.q[:, 6:])) < 1e-12                       # roll, slew, psi stay zero
     assert r.critical_edge() == "front"
