@@ -255,6 +255,29 @@ def test_tipping_loads_over_the_polygon(m3):
         assert m3.tipping_loads(np.r_[qa, math.pi / 2]).min() < m3.tipping_loads(np.r_[qa, 0.0]).min()
 
 
+def _outputs(result) -> list:
+    return list(result) if isinstance(result, (list, tuple)) else [result]
+
+
+def test_the_parametric_functions_are_the_model_of_their_scenario(m3):
+    """``parametric`` with (m5, L6x, k, b) as an input equals the model built with those values."""
+    values = dict(m5=4300.0, L6x=1.8, k=3.0e6, b=30.0e3)
+    other = SlewingExcavator.from_params(m3.params.replace(planar=m3.params.planar.replace(**values)))
+    sp = np.array([values[n] for n in ("m5", "L6x", "k", "b")])
+    assert np.array_equal(other.scenario_values, sp)
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        q, qd, qdd = _random_full_state(rng)
+        for name, args in (("mass_matrix", (q,)), ("bias", (q, qd)), ("support_forces", (q, qd)),
+                           ("stability", (q, qd, qdd)), ("energy", (q, qd))):
+            for a, b in zip(_outputs(m3.parametric[name](*args, sp)), _outputs(other.functions[name](*args))):
+                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-9)
+        xp, qa = np.r_[q[list(kin3.PASSIVE)], qd[list(kin3.PASSIVE)]], q[list(kin3.ACTUATED)]
+        rest = (qd[list(kin3.ACTUATED)], qdd[list(kin3.ACTUATED)], np.array([1.0, 0.0, 1.0, 1.0]))
+        np.testing.assert_allclose(np.asarray(m3.parametric["passive_rhs"](xp, qa, *rest, sp)),
+                                   np.asarray(other.passive_rhs(xp, qa, *rest)), rtol=1e-10, atol=1e-9)
+
+
 def test_bad_parameters_are_refused():
     with pytest.raises(ParameterError, match="m_up"):
         SlewingParams.paper(m_up=18.0e3)

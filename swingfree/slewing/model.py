@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import functools
 import math
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
 import scipy.optimize
 
 from ..errors import SwingfreeError
+from ..model import SCENARIO_PARAMS
 from ..params import ExcavatorParams
 from . import dynamics as dyn3
 from . import kinematics as kin3
@@ -37,15 +39,37 @@ def _cse(outputs: list) -> list:
     return out
 
 
-def build_functions(sp: SlewingParams) -> dict[str, ca.Function]:
-    """Every Function of the 3-D model, by name."""
+class _ScenarioView:
+    """``params`` with the planar scenario parameters (``model.SCENARIO_PARAMS``) replaced by CasADi symbols."""
+
+    def __init__(self, params: SlewingParams, symbols: ca.SX):
+        self._params = params
+        self.planar = SimpleNamespace(**{n: getattr(params.planar, n) for n in params.planar.names()})
+        for i, name in enumerate(SCENARIO_PARAMS):
+            setattr(self.planar, name, symbols[i])
+
+    def __getattr__(self, name):
+        return getattr(self._params, name)
+
+
+def _bind(fn: ca.Function, values) -> ca.Function:
+    """``fn`` with its last input (the scenario parameters) fixed to ``values``."""
+    args = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in() - 1)]
+    return ca.Function(fn.name(), args, fn.call(args + [ca.DM(values)]), fn.name_in()[:-1], fn.name_out())
+
+
+def build_functions(params: SlewingParams) -> dict[str, ca.Function]:
+    """Every Function of the 3-D model, by name, each with the scenario parameters ``sp`` (m5, L6x, k, b
+    of ``model.SCENARIO_PARAMS``) as its last input; the other parameters are constants."""
+    spv = ca.SX.sym("sp", len(SCENARIO_PARAMS))
+    sp = _ScenarioView(params, spv)
     sym = dyn3.build_symbolic(sp)
     q, qd, qdd = sym.q, sym.qd, sym.qdd
     fn = {}
 
     def add(name, inputs, names_in, outputs, names_out):
-        fn[name] = ca.Function(name, inputs, _cse(outputs), names_in, names_out)
-        return fn[name]
+        fn[name] = ca.Function(name, [*inputs, spv], _cse(outputs), [*names_in, "sp"], names_out)
+        return lambda *args: fn[name](*args, spv)
 
     add("mass_matrix", [q], ["q"], [sym.M], ["M"])
     add("bias", [q, qd], ["q", "qd"], [sym.V + sym.G], ["h"])
@@ -83,10 +107,10 @@ def build_functions(sp: SlewingParams) -> dict[str, ca.Function]:
         return ca.vertcat(*out)
 
     fq, fqd = full(xp[:npas], qa), full(xp[npas:], qad)
-    mass_k = ca.Function("mass_kane", [q], [ca.cse(ca.jacobian(q_id, qdd))])(fq)
+    mass_k = ca.Function("mass_kane", [q, spv], [ca.cse(ca.jacobian(q_id, qdd))])(fq, spv)
     bias_k = inv(fq, fqd, ca.DM.zeros(kin3.N))
-    f_sup = mode * ca.Function("f", [q, qd], [f_raw])(fq, fqd)
-    gen_sup = -(ca.Function("js", [q], [sym.Js])(fq).T @ f_sup)
+    f_sup = mode * ca.Function("f", [q, qd, spv], [f_raw])(fq, fqd, spv)
+    gen_sup = -(ca.Function("js", [q, spv], [sym.Js])(fq, spv).T @ f_sup)
     qdd_I = ca.solve(mass_k[_I, _I], gen_sup[_I] - bias_k[_I] - mass_k[_I, _II] @ qadd)
     fqdd = full(qdd_I, qadd)
     us_, _, _, _, _ = stab(fq, fqd, fqdd)
@@ -122,8 +146,11 @@ class SlewingExcavator:
 
     def __init__(self, params: SlewingParams):
         self.params = params
-        #: every compiled Function, by name (``build_functions``)
-        self.functions = build_functions(params)
+        #: every Function with the scenario parameters (m5, L6x, k, b) as a last input ``sp``
+        self.parametric = build_functions(params)
+        self.scenario_values = np.array([getattr(params.planar, n) for n in SCENARIO_PARAMS])
+        #: the same Functions for these parameters, by name
+        self.functions = {name: _bind(fn, self.scenario_values) for name, fn in self.parametric.items()}
         f = self.functions
         self.passive_rhs, self.passive_outputs = f["passive_rhs"], f["passive_outputs"]
 
