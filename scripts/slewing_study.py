@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swingfree import Excavator
 from swingfree.kinematics import inverse_kinematics
 from swingfree.problem import problem_from_dict
 from swingfree.simulate import simulate
@@ -22,6 +23,37 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def data(name: str) -> dict:
     return tomllib.loads((ROOT / "problems" / f"{name}.toml").read_text())
+
+
+def reduction(n: int = 1000) -> None:
+    """Largest relative deviations from the planar model at n random reduced states (as tests/conftest.py draws)."""
+    planar, m = Excavator.paper(), SlewingExcavator.paper()
+    rng = np.random.default_rng(20)
+    q6 = np.column_stack([rng.uniform(-0.05, 0.05, n), rng.uniform(0.2, 1.3, n), rng.uniform(-2.6, -0.6, n),
+                          rng.uniform(2.0, 4.5, n), rng.uniform(-1.0, 1.0, n), rng.uniform(-0.05, 0.02, n)]).T
+    qd6, qdd6 = rng.normal(0.0, 0.3, (6, n)), rng.normal(0.0, 1.0, (6, n))
+    q9, qd9, qdd9 = (np.vstack([a, np.zeros((3, n))]) for a in (q6, qd6, qdd6))
+    sp = np.tile(planar.scenario_values[:, None], n)
+
+    def both(name, args6, args9, k=0):
+        a = np.asarray(planar.parametric[name].map(n)(*args6, sp)[k] if k is not None else
+                       planar.parametric[name].map(n)(*args6, sp))
+        b = np.asarray(m.functions[name].map(n)(*args9)[k] if k is not None else m.functions[name].map(n)(*args9))
+        return a, b
+
+    m6, m9 = both("mass_matrix", (q6,), (q9,), None)
+    m6, m9 = m6.reshape(6, n, 6), m9.reshape(9, n, 9)
+    h6, h9 = both("bias", (q6, qd6), (q9, qd9), None)
+    f6, f9 = both("support_forces", (q6, qd6), (q9, qd9))
+    u6, _ = both("stability", (q6, qd6, qdd6), (q9, qd9, qdd9))
+    u9 = np.asarray(m.functions["stability"].map(n)(q9, qd9, qdd9)[1])[0]
+    fin = np.isfinite(u6.ravel())
+    dev_m = np.abs(m9[:6, :, :6] - m6).max() / np.abs(m6).max()
+    dev_h = np.abs(h9[:6] - h6).max() / np.abs(h6).max()
+    dev_f = np.abs(f9 - 0.5 * f6[[1, 1, 0, 0]]).max() / np.abs(f6).max()
+    dev_u = np.max(np.abs(u9[fin] - u6.ravel()[fin]) / u6.ravel()[fin])
+    print(f"reduction at {n} states (largest deviation / largest entry): M {dev_m:.1e}, V + G {dev_h:.1e}, "
+          f"tyre forces {dev_f:.1e}, u_s (relative) {dev_u:.1e}")
 
 
 def figures() -> None:
@@ -75,6 +107,7 @@ def slew_lifts() -> None:
 
 
 if __name__ == "__main__":
+    reduction()
     figures()
     over_side()
     slew_lifts()
