@@ -10,8 +10,9 @@ Layout (all sections optional but [motion], or [task], or a [chart])::
     name = "paper_fig5a"
     description = "..."
     [payload]     mass [kg], sling_length [m]
-    [supports]    stiffness [N/m], damping [Ns/m], unilateral (bool)
-    [motion]      x_H, y_H_start, y_H_end [m], phi_deg, duration [s]
+    [supports]    stiffness [N/m], damping [Ns/m], unilateral (bool), track [m] (slewing machine)
+    [machine]     model = "planar" (default) or "slewing" (the 3-D machine, ``swingfree.slewing``)
+    [motion]      x_H, y_H_start, y_H_end [m], phi_deg, duration [s], slew_deg_start, slew_deg_end (slewing)
     [initial]     swing_deg, swing_rate_deg_s (from the vertical, counter-clockwise +)
     [simulation]  t_end [s], rtol, atol, output_rate [Hz], method
     [parameters]  any other ExcavatorParams field, SI (e.g. m1 = 18000.0)
@@ -50,7 +51,7 @@ def _is_number(v) -> bool:
 
 
 def _is_pose(v) -> bool:
-    return len(v) == 3 and all(_is_number(x) for x in v)
+    return len(v) in (3, 4) and all(_is_number(x) for x in v)
 
 
 def _is_relief(v) -> bool:
@@ -73,6 +74,12 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "stiffness": (_NUM, lambda v: v > 0, "support stiffness k [N/m], > 0"),
         "damping": (_NUM, lambda v: v >= 0, "support damping b [Ns/m], >= 0"),
         "unilateral": (bool, lambda v: True, "true: a support can lift off (default); false: bilateral springs"),
+        "track": (_NUM, lambda v: 0.5 <= v <= 10, "left-right distance of the tyres [m], in [0.5, 10] (slewing "
+                  "machine only; default 2.2, swingfree/data/slewing_machine.toml)"),
+    },
+    "machine": {
+        "model": (str, lambda v: v in ("planar", "slewing"),
+                  'the machine model: "planar" (default, the paper\'s) or "slewing" (3-D, swingfree.slewing)'),
     },
     "motion": {
         "x_H": (_NUM, math.isfinite, "abscissa of the vertical line of H [m]"),
@@ -80,10 +87,17 @@ _SCHEMA: dict[str, dict[str, tuple]] = {
         "y_H_end": (_NUM, math.isfinite, "end height of H [m]"),
         "phi_deg": (_NUM, math.isfinite, "absolute bucket angle [deg]"),
         "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0"),
+        "slew_deg_start": (_NUM, lambda v: -720 <= v <= 720,
+                           "slew angle at the start [deg], in [-720, 720] (slewing machine only; default 0)"),
+        "slew_deg_end": (_NUM, lambda v: -720 <= v <= 720,
+                         "slew angle at the end of the motion [deg], in [-720, 720] (slewing machine only; "
+                         "default: the start)"),
     },
     "task": {
-        "start": (list, _is_pose, "start pose [x_H, y_H, phi_deg] [m, m, deg]"),
-        "end": (list, _is_pose, "end pose [x_H, y_H, phi_deg] [m, m, deg]"),
+        "start": (list, _is_pose, "start pose [x_H, y_H, phi_deg] [m, m, deg] (slewing machine: "
+                  "[x_H, y_H, phi_deg, slew_deg], x_H and y_H in the boom plane)"),
+        "end": (list, _is_pose, "end pose [x_H, y_H, phi_deg] [m, m, deg] (slewing machine: "
+                "[x_H, y_H, phi_deg, slew_deg])"),
         "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0 (the guess when free_time)"),
     },
     "terrain": {
@@ -227,6 +241,16 @@ class Problem:
     payload_radius: float = 0.0    #: bounding circle of the payload [m]
     closed_loop: ClosedLoopSpec | None = None  #: [plant], [disturbance], [sensors] (None: none of them)
     hydraulics: Hydraulics | None = None  #: the cylinders and the [hydraulics] supply (None: no [hydraulics])
+    machine: str = "planar"        #: [machine] model: "planar" or "slewing" (``swingfree.slewing``)
+    track: float | None = None     #: [supports] track of the slewing machine [m] (None: its data file's)
+    slew: tuple = (0.0, 0.0)       #: [motion] slew angle at the start and end of the motion [rad] (slewing)
+
+    def require_planar(self, what: str) -> None:
+        """Raise ProblemError (one line) if this problem is not for the planar machine: ``what`` cannot run it yet."""
+        if self.machine != "planar":
+            raise ProblemError(f"{self.source or self.name}: {what} runs the planar machine only; this problem has "
+                               f"[machine] model = {self.machine!r} (simulate it with "
+                               "swingfree.slewing.simulate.simulate_problem)")
 
     @property
     def start_pose(self) -> tuple:
@@ -313,7 +337,7 @@ def _motion(sections: dict, where: str) -> dict:
         missing = [k for k in ("start", "end", "duration") if k not in task]
         if missing:
             raise ProblemError(f"{where}[task] lacks {missing}; required: start, end, duration")
-        poses = tuple((float(x), float(y), math.radians(phi)) for x, y, phi in (task["start"], task["end"]))
+        poses = tuple((float(x), float(y), math.radians(phi)) for x, y, phi, *_ in (task["start"], task["end"]))
         return {"x_h": None, "y_start": None, "y_end": None, "phi": None, "t_f": float(task["duration"]),
                 "task": poses}
     missing = [k for k in ("x_H", "y_H_start", "y_H_end", "phi_deg", "duration") if k not in motion]
@@ -374,6 +398,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     if motion["task"] and "sling_slack_time" in sections["events"]:
         raise ProblemError(f"{where0}[events] sling_slack_time needs a [motion]; give sling_slack [m] for a [task]")
     events = _events(sections["events"], sections["motion"], where0)
+    slewing = _slewing(sections, where0)
     problem = Problem(
         name=data.get("name", Path(source).stem if source else "problem"),
         description=data.get("description", ""),
@@ -388,6 +413,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         closed_loop=closed_loop_spec({k: v for k, v in sections.items() if k in data}, motion["t_f"], t_end, where0),
         hydraulics=Hydraulics.paper(params, Supply.from_section(sections["hydraulics"]))
         if "hydraulics" in data else None,
+        **slewing,
     )
     if problem.x_h is not None or problem.task:
         _check_reach_and_clearance(problem, where0)
@@ -413,6 +439,33 @@ def _check_reach_and_clearance(problem: Problem, where: str) -> None:
         points = {k: np.array(v) for k, v in m.points(q).items()}
         check_pose(problem.scene, points, problem.payload_radius, problem.plan.clearance,
                    f"{where}{section} {what} pose")
+
+
+def _slewing(sections: dict, where: str) -> dict:
+    """[machine] model, [supports] track and the [motion] slew angles (radians); the last two need model = slewing."""
+    machine = sections["machine"].get("model", "planar")
+    given = [f"[supports] {k}" for k in ("track",) if k in sections["supports"]]
+    given += [f"[motion] {k}" for k in ("slew_deg_start", "slew_deg_end") if k in sections["motion"]]
+    if machine != "slewing" and given:
+        raise ProblemError(f"{where}{', '.join(given)} needs [machine] model = \"slewing\" (the planar machine "
+                           "has no track and no slew joint)")
+    start = float(sections["motion"].get("slew_deg_start", 0.0))
+    end = float(sections["motion"].get("slew_deg_end", start))
+    task = sections["task"]
+    sizes = {len(task[k]) for k in ("start", "end") if k in task}
+    if 4 in sizes:
+        if sizes != {4}:
+            raise ProblemError(f"{where}[task] start and end must both have a slew angle (4 entries) or neither")
+        if machine != "slewing":
+            raise ProblemError(f"{where}[task] poses with a slew angle (4th entry) need [machine] model = "
+                               "\"slewing\" (the planar machine has no slew joint)")
+        start, end = float(task["start"][3]), float(task["end"][3])
+        if max(abs(start), abs(end)) > 720:
+            raise ProblemError(f"{where}[task] slew angle (4th entry) {start if abs(start) > 720 else end} is out of "
+                               "range: expected [-720, 720] deg")
+    track = sections["supports"].get("track")
+    return {"machine": machine, "track": None if track is None else float(track),
+            "slew": (math.radians(start), math.radians(end))}
 
 
 def _uncertainty(section: dict) -> dict:
