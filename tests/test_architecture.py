@@ -33,6 +33,7 @@ LAYERS = (
     ("slewing.simulate",),
     ("plantmodel",),
     ("metrics", "identify", "validation", "scene", "plant"),
+    ("schema",),
     ("problem",),
     ("report",),
     ("plots",),
