@@ -16,7 +16,7 @@ from pathlib import Path
 from swingfree.closedloop import make_controller, run_closed_loop, run_summary, simulate_on_plant, summarize_run
 from swingfree.control import ControllerSettings, LagSettings
 from swingfree.problem import problem_from_dict
-from swingfree.report import markdown_table, write_atomic, write_json
+from swingfree.report import markdown_table, update_readme, write_atomic, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 SENSORS = {"rate_hz": 20.0, "delay_s": 0.05, "swing_noise_deg": 0.2, "swing_bias_deg": 0.3, "pitch_noise_deg": 0.02,
@@ -88,13 +88,15 @@ def main():
               + (f"; lag unknown: {row['blind_residual_deg']:.4f} deg" if "blind_residual_deg" in row else ""))
     out = ROOT / "results" / "closed_loop"
     write_json(out / "realism.json", rows)
-    write_atomic(out / "realism.md", markdown_table(rows, [
+    table = markdown_table(rows, [
         ("bench", "bench", ""), ("open_residual_deg", "open-loop plan residual [deg]", ".3f"),
         ("status", "closed loop", ""), ("residual_deg", "residual swing [deg]", ".4f"),
         ("min_us", "min u_s^dyn", ".4f"), ("sling_m", "sling estimate [m] (true 1.65)", ".4f"),
         ("mass_kg", "mass estimate [kg] (true 2500)", ".0f"), ("bias_deg", "bias estimate [deg] (true 0.3)", ".3f"),
         ("lag_s", "lag estimate [s]", ".3f"), ("blind_residual_deg", "lag unknown: residual [deg]", ".4f"),
-        ("blind_min_us", "lag unknown: min u_s", ".4f")]))
+        ("blind_min_us", "lag unknown: min u_s", ".4f"), ("blind_status", "lag unknown: status", "")])
+    write_atomic(out / "realism.md", table)
+    update_readme(ROOT / "README.md", "closed-loop-realism", table)
 
 
 if __name__ == "__main__":

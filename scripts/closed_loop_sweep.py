@@ -32,7 +32,7 @@ from swingfree.closedloop import (
 )
 from swingfree.errors import SwingfreeError
 from swingfree.problem import problem_from_dict
-from swingfree.report import markdown_table, write_atomic, write_json
+from swingfree.report import markdown_table, update_readme, write_atomic, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 BASES = ("closed_loop_fig5b", "closed_loop_heavy")
@@ -153,6 +153,39 @@ def report(rows: list, bench: str) -> None:
           f"overruns {sum(r['overruns'] for r in rows)}; not ok: {bad or 'none'}")
 
 
+def readme_summary() -> None:
+    """The README's summary of both benches (from the sweep_<bench>.json files there are)."""
+    rows = []
+    for bench in ("ideal", "real"):
+        path = ROOT / "results" / "closed_loop" / f"sweep_{bench}.json"
+        if not path.exists():
+            continue
+        runs = json.loads(path.read_text())
+        ok = [r for r in runs if r["true_ceiling"] >= r["u_min"] + 0.01]
+        bad = [r for r in runs if r not in ok]
+        rows.append({
+            "bench": BENCH_LABELS[bench], "feasible": f"{sum(r['status'] == 'ok' for r in ok)} of {len(ok)} ok",
+            "residual": f"{min(r['residual_deg'] for r in ok):.3f}-{max(r['residual_deg'] for r in ok):.3f}",
+            "open": f"{min(r['open_residual_deg'] for r in ok):.1f}-{max(r['open_residual_deg'] for r in ok):.1f}",
+            "margin": f"{min(r['min_us'] - r['u_min'] for r in ok):+.3f}",
+            "liftoff": "none" if max(r["liftoff_s"] for r in ok) == 0 else "yes",
+            "sling": f"{max(abs(r['sling_error']) for r in ok):.1%}",
+            "mass": f"{max(abs(r['mass_error']) for r in ok):.1%}",
+            "bias": f"{max(abs(r.get('bias_error_deg', 0.0)) for r in ok):.3f}",
+            "stops": sum(r.get("limiter") == "stop" for r in ok),
+            "infeasible": ", ".join(f"{r['status']}" for r in bad)})
+    table = markdown_table(rows, [
+        ("bench", "bench", ""), ("feasible", "feasible plants", ""), ("residual", "residual swing [deg]", ""),
+        ("open", "open-loop plan's [deg]", ""), ("margin", "min u_s - u_min", ""), ("liftoff", "lift-off", ""),
+        ("sling", "sling error", ""), ("mass", "mass error", ""), ("bias", "bias error [deg]", ""),
+        ("stops", "false stops", ""), ("infeasible", "the 4 infeasible plants", "")])
+    update_readme(ROOT / "README.md", "closed-loop-sweep", table)
+
+
+BENCH_LABELS = {"ideal": "ideal joints, rigid sling, ±8 deg/s rate jumps, 0.1 deg swing noise only",
+                "real": "0.2 s servos (told 0.15), elastic sling, ±300 N gusts, every sensor noisy with a bias"}
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bench", choices=("ideal", "real"), default="real")
@@ -162,3 +195,4 @@ if __name__ == "__main__":
         report(json.loads((ROOT / "results" / "closed_loop" / f"sweep_{args.bench}.json").read_text()), args.bench)
     else:
         main(args.bench)
+    readme_summary()
