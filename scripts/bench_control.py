@@ -19,4 +19,6 @@ if __name__ == "__main__":
     for name, r in out["problems"].items():
         print(f"{name}: {r['updates']} updates, median {r['update_ms_median']:.1f} ms, "
               f"p95 {r['update_ms_p95']:.1f} ms, "
-              f"max {r['update_ms_max']:.1f} ms (QP median {r['qp_ms_median']:.1f} ms)")
+              f"max {r['update_ms_max']:.1f} ms (QP median {r['qp_ms_median']:.1f} ms; limiter median "
+              f"{r.get('limiter_ms_median', float('nan')):.2f}, p95 {r.get('limiter_ms_p95', float('nan')):.2f}, "
+              f"max {r.get('limiter_ms_max', float('nan')):.2f} ms)")

@@ -98,7 +98,7 @@ def _limiter(ctl) -> dict:
     """The stability limiter's outcome of one run: level, first stop [s], warned updates, the reason."""
     r = ctl.limiter_report()
     return {"limiter": r["level"], "first_stop_s": r["first_stop_t"], "warns": r["warn_count"],
-            "limiter_reason": r["reason"] if r["aborted"] else ""}
+            "limiter_reason": r["reason"] if r["aborted"] else "", "min_ceiling_estimate": r["min_ceiling_estimate"]}
 
 
 def report(rows: list) -> None:

@@ -277,7 +277,7 @@ def bench_control(problem_paths, repeat: int = 3) -> dict:
     for path in problem_paths:
         problem = load_problem(path)
         run_closed_loop(problem, make_controller(problem), seed=99)  # warm-up
-        walls, phases, iters, runs, renewed = [], [], [], [], []
+        walls, phases, iters, runs, renewed, limiter = [], [], [], [], [], []
         for seed in range(repeat):
             run = run_closed_loop(problem, make_controller(problem), seed=seed)
             walls.append(run.update_s * 1e3)
@@ -285,6 +285,7 @@ def bench_control(problem_paths, repeat: int = 3) -> dict:
             phases += [h["times"] for h in hist if h.get("times")]
             renewed += [bool(h["relinearised"]) for h in hist if h.get("times")]
             iters += [h["iterations"] for h in hist if h.get("iterations") is not None]
+            limiter += [h["limiter_ms"] for h in hist if "limiter_ms" in h]
             s = run_summary(run)
             runs.append({k: s[k] for k in ("update_ms_median", "update_ms_max", "residual_swing_deg", "min_us_dyn",
                                            "liftoff_time")})
@@ -299,6 +300,8 @@ def bench_control(problem_paths, repeat: int = 3) -> dict:
             "mpc_ms_median_without_linearisation": float(np.median(ph[~new].sum(axis=1))) if (~new).any() else 0.0,
             "condense_ms_median": float(np.median(ph[:, 1])), "qp_ms_median": float(np.median(ph[:, 2])),
             "qp_ms_max": float(np.max(ph[:, 2])), "qp_iterations_median": float(np.median(iters)),
+            **({"limiter_ms_median": float(np.median(limiter)), "limiter_ms_p95": float(np.percentile(limiter, 95)),
+                "limiter_ms_max": float(np.max(limiter))} if limiter else {}),
             "runs": runs,
         }
     return out

@@ -3,12 +3,14 @@
 - ``stepmodel``: the machine over one control period (compiled CasADi functions);
 - ``estimate``: the extended Kalman filter on the passive state, the scenario parameters and the sensor bias;
 - ``mpc``: the linear time-varying tracking MPC (one condensed QP per period);
+- ``limiter``: the predictive stability limiter (its monitor, levels and safe manoeuvre);
 - ``controller``: ``Controller``, its ``Measurement`` and ``Command``, the last guard and the landing.
 """
 
 from .controller import Command, Controller, ControllerSettings, Measurement
 from .estimate import EstimatorSettings, ParameterEstimator
+from .limiter import LimiterSettings
 from .mpc import MPCSettings, TrackingMPC
 
-__all__ = ["Command", "Controller", "ControllerSettings", "EstimatorSettings", "MPCSettings", "Measurement",
-           "ParameterEstimator", "TrackingMPC"]
+__all__ = ["Command", "Controller", "ControllerSettings", "EstimatorSettings", "LimiterSettings", "MPCSettings",
+           "Measurement", "ParameterEstimator", "TrackingMPC"]

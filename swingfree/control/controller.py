@@ -24,7 +24,13 @@ Design (measured in ``scripts/bench_control.py`` and ``swingfree closed-loop``):
 5. **Last guard** (``_guard``): before a command leaves, the jerk is clipped to its
    limits and, if the period would break a joint-speed, task-rate, task-acceleration
    or pose bound, the correction is halved (then dropped, then the safest candidate
-   is taken); every such change is counted in ``Controller.guarded``.
+   is taken); every such change is counted in ``Controller.guarded``. It also predicts u_s and the support
+   forces over the period on the estimated machine (``limiter.period_margin``) and takes a candidate that holds
+   the floor; if none does, the command stays the MPC's and the limiter stops.
+6. **The stability limiter** (``limiter``): after the MPC, ``StabilityMonitor.assess`` sets the level (ok, warn,
+   stop) from the MPC's prediction, the end pose's ceiling and their lower bounds; on a stop a
+   ``SafeManoeuvre`` (brake, back along the path to the nearest safe pose, held) replaces the plan
+   (``Controller.aborted``, ``Controller.limiter_report()``).
 
 After t_f the controller holds the end pose (any remaining task deviation is
 removed by a three-period dead-beat landing, exact for the triple integrator).

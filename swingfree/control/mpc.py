@@ -54,8 +54,7 @@ from .stepmodel import NTH, NZ, StepModel, rest_state
 
 #: what one unit of the task deviation cost is: (x_H, y_H, phi) [m, m, rad], their rates, accelerations
 TASK_REF = np.array([0.1, 0.1, 0.05, 0.1, 0.1, 0.05, 0.2, 0.2, 0.1])
-#: the swing of one unit of the swing cost [rad]
-PSI_REF = 1e-3
+PSI_REF = 1e-3  #: the swing of one unit of the swing cost [rad]
 QP_SOLVERS = ("qpoases", "osqp")
 
 
@@ -297,7 +296,7 @@ class TrackingMPC:
 
     def _solve_qp(self, qp: dict) -> tuple:
         """The QP with the tip constraints hard (the safety slack <= us_margin - hard_margin), else soft:
-        (solution, stats, hard). qpOASES reports an infeasible QP on the standard output: silenced."""
+        (solution, stats, whether the hard rows hold). qpOASES reports an infeasible QP on stdout: silenced."""
         with _quiet_stdout():
             if self.s.hard_tip:
                 ubx = qp["ubx"].copy()
@@ -312,7 +311,8 @@ class TrackingMPC:
             st = self.qp.stats()
             if not st.get("success", False):
                 self.qp = self._new_qp()
-        return sol, st, not self.s.hard_tip
+        cap = self.s.us_margin - self.s.hard_margin  # a hard QP that failed numerically: its soft one holds the cap
+        return sol, st, bool(self.s.hard_tip and float(np.asarray(sol["x"]).ravel()[-2]) <= cap + 1e-7)
 
     def _prediction(self, k: int, info: dict, v) -> "Prediction":
         """u_s, N_A, N_B now and at the row points after the QP (v None: without its correction)."""
@@ -481,7 +481,8 @@ def _safety_sensitivities(sm: StepModel, zs, theta, A, P, C, rel: float = 1e-6) 
         step = rel * max(abs(theta[j]), 1e-9)
         th = theta.copy()
         th[j] += step
-        direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
+        with np.errstate(invalid="ignore", over="ignore"):  # a diverged rollout: nan, as its outputs
+            direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
     return np.einsum("nij,njp->nip", C[:, 0:3, :], Z) + direct
 
 
