@@ -127,25 +127,31 @@ class StabilityMonitor:
         self.assessments: list[Assessment] = []
         self.stop_reason = ""
         self._since = None          # time the current estimate-based stop condition began
-        self._ceilings = {}         # pose -> (theta, ceiling, gradient in e)
+        self._ceilings = {}         # pose -> (theta, ceiling, gradient in e, theta of the gradient)
 
     # ------------------------------------------------------------------ the ceiling
     def ceiling(self, pose, theta, exact: bool = False) -> tuple:
         """u_s at rest in the task pose ``pose`` (3,) for ``theta``, and its gradient in the relative errors (4,).
 
-        Recomputed (five rest-state solves) when theta moved by more than 1e-3 relative since the last
-        solve at this pose (or ``exact``); in between extrapolated to first order.
+        The value is solved again (one rest state) when theta moved by more than 1e-3 relative since the last
+        solve at this pose, the gradient (four more, forward differences) when it moved by more than 2e-2
+        or ``exact``; in between the value is extrapolated to first order.
         """
         key = tuple(np.round(np.asarray(pose, float), 9))
         theta = np.asarray(theta, float)
         hit = self._ceilings.get(key)
-        if hit is not None and not exact and np.max(np.abs(_shift(theta, hit[0], self.nominal))) <= 1e-3:
+        moved = np.inf if hit is None else np.max(np.abs(_shift(theta, hit[0], self.nominal)))
+        if not exact and moved <= 1e-3:
             return hit[1] + float(hit[2] @ _shift(theta, hit[0], self.nominal)), hit[2]
         c0 = rest_ceiling(self.model, self.sm, pose, theta)
-        de = 1e-4
-        grad = np.array([(rest_ceiling(self.model, self.sm, pose, theta + de * self.nominal * np.eye(NTH)[i]) - c0)
-                         / de for i in range(NTH)])
-        self._ceilings[key] = (theta.copy(), c0, grad)
+        if exact or hit is None or np.max(np.abs(_shift(theta, hit[3], self.nominal))) > 2e-2:
+            de = 1e-4
+            grad = np.array([(rest_ceiling(self.model, self.sm, pose, theta + de * self.nominal * np.eye(NTH)[i])
+                              - c0) / de for i in range(NTH)])
+            theta_grad = theta.copy()
+        else:
+            grad, theta_grad = hit[2], hit[3]
+        self._ceilings[key] = (theta.copy(), c0, grad, theta_grad)
         return c0, grad
 
     def _sigma(self, grad, cov) -> np.ndarray:
