@@ -65,7 +65,7 @@ class LimiterSettings:
     hold_margin: float = 0.02         #: the hold pose's ceiling (lower bound) holds u_min + this
     manoeuvre_duration: float = 4.0   #: duration of the move to the hold pose [s] (lengthened if the jerk needs it)
     settle_swing: float = 0.002       #: at the hold pose a swing amplitude above this [rad] gets a new move there
-    settle_duration: float = 3.0      #: ... of this duration [s]
+    settle_duration: float = 4.5      #: ... of this duration [s] (two pendulum periods of a 1.3 m sling)
     guard: bool = True                #: the last guard refuses commands whose predicted u_s or support force breaks
     #: the floor (u_min, tyre_floor) over their period
 
