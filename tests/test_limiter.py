@@ -18,6 +18,7 @@ from swingfree.control.limiter import (
     min_jerk_move,
     period_margin,
     rest_ceiling,
+    safety_sensitivities,
 )
 from swingfree.control.mpc import MPCSettings, Prediction, TrackingMPC
 from swingfree.errors import SwingfreeError
@@ -49,7 +50,7 @@ def ctl(tmp_path_factory):
 def _prediction(theta, us, n_a=2e4, n_b=2e4, ye=None):
     us = np.asarray(us, float)
     y = np.column_stack([us, np.broadcast_to(n_a, us.shape), np.broadcast_to(n_b, us.shape)])
-    return Prediction(np.arange(us.size), y, np.zeros((us.size, 3, 4)) if ye is None else ye, np.asarray(theta))
+    return Prediction(np.arange(us.size), y, np.asarray(theta), Ye=np.zeros((us.size, 3, 4)) if ye is None else ye)
 
 
 def _end(ctl):
@@ -151,7 +152,7 @@ def test_safety_sensitivities_match_perturbed_rollouts(ctl):
         th = theta.copy()
         th[j] *= 1 + rel
         fd = (outputs(th) - outputs(theta)) / (rel * theta[j])
-        sens = mpc.lin.Ye[:, 0, j]
+        sens = safety_sensitivities(sm, mpc.lin)[:, 0, j]
         assert np.max(np.abs(sens - fd[:, 0])) < 0.02 * np.max(np.abs(fd[:, 0])), j
 
 

@@ -257,8 +257,7 @@ class Controller:
             info = self.manoeuvre.solve(k, z_k, self.theta, self.commands[k].jerk, self._covariance)
         elif k < ref.K:
             self.du, info = self.mpc.solve(k, z_k, self.du, self.theta)
-        mpc = self.manoeuvre.mpc if self.manoeuvre is not None else self.mpc
-        self._limiter_s = mpc.sensitivity_s if info.get("relinearised") else 0.0  # the limiter's part of the MPC
+        self._limiter_s = 0.0  # the limiter's wall time of this update (monitor, manoeuvre, the guard's floor)
         level = self._limit(k, info, finite, math.inf)
         command = self._next_command(k + 1)
         if self._guard_margin < 0 and self.manoeuvre is None:  # the guard found no command that holds the floor

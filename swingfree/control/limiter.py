@@ -45,7 +45,7 @@ import numpy as np
 
 from ..errors import SwingfreeError
 from .mpc import MPCSettings, Prediction, Reference, TrackingMPC
-from .stepmodel import NTH, StepModel, rest_state
+from .stepmodel import NTH, NZ, StepModel, rest_state
 
 LEVELS = ("ok", "warn", "stop")
 
@@ -128,6 +128,7 @@ class StabilityMonitor:
         self.stop_reason = ""
         self._since = None          # time the current estimate-based stop condition began
         self._ceilings = {}         # pose -> (theta, ceiling, gradient in e, theta of the gradient)
+        self._sensitivities = (None, None)  # (linearisation, its safety_sensitivities)
 
     # ------------------------------------------------------------------ the ceiling
     def ceiling(self, pose, theta, exact: bool = False) -> tuple:
@@ -154,6 +155,17 @@ class StabilityMonitor:
         self._ceilings[key] = (theta.copy(), c0, grad, theta_grad)
         return c0, grad
 
+    def sensitivities(self, prediction: Prediction) -> np.ndarray:
+        """d(u_s, N_A, N_B)/dtheta at the prediction's points (m, 3, 4): its own, or its linearisation's
+        (computed once per linearisation, when first asked)."""
+        if prediction.Ye is not None:
+            return prediction.Ye
+        if prediction.lin is None:
+            return np.zeros((prediction.y.shape[0], 3, NTH))
+        if self._sensitivities[0] is not prediction.lin:
+            self._sensitivities = (prediction.lin, safety_sensitivities(self.sm, prediction.lin))
+        return self._sensitivities[1][prediction.rows]
+
     def _sigma(self, grad, cov) -> np.ndarray:
         """Standard deviation of g . e for gradients ``grad`` (..., 4) and the covariance of e (4, 4)."""
         return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", grad, cov, grad), 0.0))
@@ -166,16 +178,18 @@ class StabilityMonitor:
         s, u_min, c = self.s, self.u_min, self.s.confidence
         theta = np.asarray(theta, float)
         cov = np.asarray(cov, float) if cov is not None else np.zeros((NTH, NTH))
-        us_min = us_low = tyre_min = math.nan
-        if prediction is not None:
+        us_min = us_low = tyre_min = ceil = ceil_low = math.nan
+        judged = t >= s.grace - 1e-9  # within the grace nothing is predicted (the estimates still converge)
+        if prediction is not None and judged:
             de = _shift(theta, prediction.theta, self.nominal)
-            Ye = prediction.Ye * self.nominal  # per unit of relative error
+            Ye = self.sensitivities(prediction) * self.nominal  # per unit of relative error
             y = prediction.y + Ye @ de
             sig = self._sigma(Ye[:, 0, :], cov)
             us_min, us_low = float(np.min(y[:, 0])), float(np.min(y[:, 0] - c * sig))
             tyre_min = float(np.min(y[:, 1:3]))
-        ceil, grad = self.ceiling(end_pose, theta)
-        ceil_low = ceil - c * float(self._sigma(grad, cov))
+        if judged:
+            ceil, grad = self.ceiling(end_pose, theta)
+            ceil_low = ceil - c * float(self._sigma(grad, cov))
         mass = theta[0]
         mass_pm = c * math.sqrt(max(cov[0, 0], 0.0)) * self.nominal[0]
         told = f"with payload {mass:.0f} kg ± {mass_pm:.0f}"
@@ -198,8 +212,6 @@ class StabilityMonitor:
         if us_low < u_min + s.warn_margin:
             warn.append(f"predicted min u_s {us_min:.3f}, lower bound {us_low:.3f} < u_min {u_min:g} + "
                         f"{s.warn_margin:g}")
-        if t < s.grace - 1e-9:  # the estimates are still converging: nothing but a sensor failure counts yet
-            lasting, warn = [], []
         if lasting:
             self._since = t if self._since is None else self._since
         else:
@@ -229,6 +241,27 @@ class StabilityMonitor:
                 "min_ceiling_estimate": min((a.ceiling for a in finite), default=None),
                 "min_ceiling_lower_bound": min((a.ceiling_low for a in finite), default=None),
                 "levels": levels}
+
+
+def safety_sensitivities(sm: StepModel, lin, rel: float = 1e-6) -> np.ndarray:
+    """d(u_s, N_A, N_B)/dtheta (n + 1, 3, 4) [1/SI unit of theta] along the rollout of a linearisation ``lin``
+    (``mpc.Linearisation``) with fixed jerks: through the state (dz/dtheta propagated by its period Jacobians A
+    and dz+/dtheta P) and directly (forward differences of the outputs)."""
+    zs, A, P, C, theta = lin.zs, lin.A, lin.P, lin.C, np.asarray(lin.theta, float)
+    n1 = zs.shape[0]
+    Z = np.zeros((n1, NZ, NTH))
+    for i in range(n1 - 1):
+        Z[i + 1] = A[i] @ Z[i] + P[i]
+    out = sm.outputs.map(n1)
+    y0 = np.asarray(out(zs.T, theta))[0:3]
+    direct = np.empty((n1, 3, NTH))
+    for j in range(NTH):
+        step = rel * max(abs(theta[j]), 1e-9)
+        th = theta.copy()
+        th[j] += step
+        with np.errstate(invalid="ignore", over="ignore"):  # a diverged rollout: nan, as its outputs
+            direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
+    return np.einsum("nij,njp->nip", C[:, 0:3, :], Z) + direct
 
 
 def rest_ceiling(model, step_model: StepModel, pose, theta) -> float:

@@ -164,8 +164,10 @@ class Prediction:
 
     ks: np.ndarray      #: period indices of the points (m,): the current one first, then the row points
     y: np.ndarray       #: predicted u_s, N_A [N], N_B [N] there (m, 3) with the planned corrections
-    Ye: np.ndarray      #: their sensitivities to theta (m, 3, 4) [1/SI unit] (the linearisation's, fixed jerks)
     theta: np.ndarray   #: the parameters of the linearisation (4,) (SI)
+    lin: "Linearisation | None" = None  #: the linearisation it was made on ...
+    rows: np.ndarray | None = None      #: ... and the points' indices in it (m,)
+    Ye: np.ndarray | None = None        #: sensitivities to theta (m, 3, 4) if given (else from lin, by the limiter)
 
 
 @dataclass
@@ -182,7 +184,7 @@ class Linearisation:
     C: np.ndarray       #: their Jacobians (n + 1, NY, 15)
     xp_rest: np.ndarray  #: passive rest state at the end pose for theta (6,)
     W: np.ndarray       #: tail weight (6, 6)
-    Ye: np.ndarray      #: sensitivities of (u_s, N_A, N_B) along zs to theta (n + 1, 3, 4) [1/SI unit of theta]
+    P: np.ndarray       #: dz+/dtheta (n, 15, 4)
 
 
 class TrackingMPC:
@@ -202,7 +204,6 @@ class TrackingMPC:
         self.relinearisations = 0
         self.failures = 0
         self.ceiling = float("nan")  #: u_s at rest in the end pose with the last linearisation's parameters
-        self.sensitivity_s = 0.0
         self.soft = 0                #: QPs that could keep the tip constraints only softly (hard QP infeasible)
         self.prediction: Prediction | None = None  #: the last update's predicted u_s and support forces
 
@@ -231,10 +232,7 @@ class TrackingMPC:
         A, B, P = _step_jacobians(self.sm, zs[:-1], us, theta, ref.h)
         y, C = self.sm.output_rows(zs, theta)
         xp_rest, W = self._rest(theta)
-        t = time.perf_counter()
-        Ye = _safety_sensitivities(self.sm, zs, theta, A, P, C)
-        self.sensitivity_s = time.perf_counter() - t  #: wall time of the last linearisation's sensitivities [s]
-        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, Ye)
+        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, P)
         self.relinearisations += 1
 
     def needs_linearisation(self, k: int, theta) -> bool:
@@ -322,7 +320,7 @@ class TrackingMPC:
         y = np.vstack([(lin.y[o] + lin.C[o] @ info["r0"])[None, 0:3], info["safety_y"]])
         if v is not None:
             y[1:] += np.einsum("mic,c->mi", info["safety_G"], v)
-        return Prediction(k + sel, y, lin.Ye[o + sel], lin.theta.copy())
+        return Prediction(k + sel, y, lin.theta.copy(), lin, o + sel)
 
     def _predict(self, k: int, z_k, du_plan, bl) -> tuple:
         """Affine prediction of the state deviation from the linearisation: r (n + 1, 15) + S (n + 1, 15, nv) v."""
@@ -464,26 +462,6 @@ def _step_jacobians(sm: StepModel, zs, us, theta, h: float) -> tuple:
     n = zs.shape[0]
     _, A, B, P = sm.step_jac.map(n)(zs.T, us.T, np.asarray(theta, float), h)
     return tuple(np.asarray(M).reshape(NZ, n, c).transpose(1, 0, 2) for M, c in ((A, NZ), (B, 3), (P, NTH)))
-
-
-def _safety_sensitivities(sm: StepModel, zs, theta, A, P, C, rel: float = 1e-6) -> np.ndarray:
-    """d(u_s, N_A, N_B)/dtheta (n + 1, 3, 4) along a rollout ``zs`` (n + 1, 15) with fixed jerks: through the state
-    (dz/dtheta propagated by the period Jacobians A, P) and directly (forward differences of the outputs)."""
-    theta = np.asarray(theta, float)
-    n1 = zs.shape[0]
-    Z = np.zeros((n1, NZ, NTH))
-    for i in range(n1 - 1):
-        Z[i + 1] = A[i] @ Z[i] + P[i]
-    out = sm.outputs.map(n1)
-    y0 = np.asarray(out(zs.T, theta))[0:3]
-    direct = np.empty((n1, 3, NTH))
-    for j in range(NTH):
-        step = rel * max(abs(theta[j]), 1e-9)
-        th = theta.copy()
-        th[j] += step
-        with np.errstate(invalid="ignore", over="ignore"):  # a diverged rollout: nan, as its outputs
-            direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
-    return np.einsum("nij,njp->nip", C[:, 0:3, :], Z) + direct
 
 
 def _two_sided(G, y, lo: float, hi: float, scale: float) -> list:
