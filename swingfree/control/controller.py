@@ -427,8 +427,8 @@ def _guard(x0, u_plan, correction, ref: Reference, h: float, model: Excavator, l
     halved, then dropped, if the period would break a limit or (``floor``: jerk -> predicted margin of u_s and
     the support forces to their floor over the period) the floor; if none holds both, the first within the
     limits (else the least violating), as without the floor: the MPC plans ahead, a greedy step would not.
-    Returns (jerk, whether the guard changed or refused it, the floor margin of the best candidate (inf: not
-    checked))."""
+    Returns (jerk, whether the guard changed or refused it, the largest floor margin of the candidates: < 0 when
+    none holds the floor, inf when not checked)."""
     wanted = u_plan + correction
     candidates = [np.clip(u_plan + f * correction, ref.ulo, ref.uhi) for f in (1.0, 0.5, 0.0)]
     violations, margins = [], []

@@ -212,6 +212,8 @@ class StabilityMonitor:
         if us_low < u_min + s.warn_margin:
             warn.append(f"predicted min u_s {us_min:.3f}, lower bound {us_low:.3f} < u_min {u_min:g} + "
                         f"{s.warn_margin:g}")
+        if not judged:  # within the grace nothing but a sensor failure counts
+            lasting, warn = [], []
         if lasting:
             self._since = t if self._since is None else self._since
         else:

@@ -81,7 +81,7 @@ class MPCSettings:
     solver: str = "qpoases"           #: CasADi conic plugin: "qpoases" (dense active set) or "osqp"
     qp_time_limit: float = 0.1        #: qpOASES CPU time per QP [s]; a QP stopped by it keeps the last solution
     hard_tip: bool = True             #: u_s >= u_min + hard_margin and the supports loaded are hard (the slack
-    #: <= us_margin - hard_margin); only when that QP is infeasible is the soft one solved (status "soft")
+    #: <= us_margin - hard_margin), the soft QP only if that one fails; "soft": the solution breaks the hard rows
     hard_margin: float = 0.005        #: the hard rows' margin above u_min (room for the model's nonlinearity)
 
     def __post_init__(self):
@@ -310,7 +310,7 @@ class TrackingMPC:
             if not st.get("success", False):
                 self.qp = self._new_qp()
         cap = self.s.us_margin - self.s.hard_margin  # a hard QP that failed numerically: its soft one holds the cap
-        return sol, st, bool(self.s.hard_tip and float(np.asarray(sol["x"]).ravel()[-2]) <= cap + 1e-7)
+        return sol, st, bool(float(np.asarray(sol["x"]).ravel()[-2]) <= cap + 1e-7)
 
     def _prediction(self, k: int, info: dict, v) -> "Prediction":
         """u_s, N_A, N_B now and at the row points after the QP (v None: without its correction)."""
