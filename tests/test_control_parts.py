@@ -29,7 +29,8 @@ from swingfree.control import (
     Measurement,
     ParameterEstimator,
 )
-from swingfree.control.controller import _guard, _land
+from swingfree.control.command import land_jerk
+from swingfree.control.controller import _guard
 from swingfree.control.estimate import BIAS, NE, NS, NXP
 from swingfree.problem import problem_from_dict
 
@@ -259,7 +260,7 @@ def test_the_landing_puts_the_task_state_at_rest_at_the_end_in_three_periods():
     end = np.r_[4.0, -3.0, 3.1, np.zeros(6)]
     x = end + np.r_[0.01, -0.02, 0.005, 0.03, 0.01, -0.02, 0.1, -0.05, 0.02]
     for left in (3, 2, 1):
-        u = _land(x, end, left, h)
+        u = land_jerk(x, end, left, h)
         x = np.r_[x[0:3] + x[3:6] * h + x[6:9] * h * h / 2 + u * h**3 / 6, x[3:6] + x[6:9] * h + u * h * h / 2,
                   x[6:9] + u * h]
     assert np.max(np.abs(x - end)) < 1e-12

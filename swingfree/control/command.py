@@ -8,10 +8,14 @@ the set-points) is the desired motion led by the lag the controller compensates
 derivative comes from CasADi's forward mode). The lead ``L(t) = lead + lead_rate (t - t0)``
 changes linearly within a period, so the set-points stay continuous when the identified lag
 changes. With no lead the set-points are the desired motion.
+
+``land_jerk`` and ``brake_jerk`` are the task jerks of a dead-beat landing at the plan's end and of a
+stop (rate and acceleration to zero within the jerk limits).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -134,3 +138,34 @@ class Command:
     def end_task(self) -> np.ndarray:
         """Task state at t1 (9,): where the next period starts."""
         return np.hstack([c[0] for c in self.task_at([self.t1])])
+
+
+def brake_jerk(x0, h: float, periods: int, ulo, uhi) -> np.ndarray:
+    """Jerk of the next period of a stop: the task rate and acceleration brought to zero over the fewest
+    constant-jerk periods (at least ``periods``) whose least-squares jerks stay within the limits (the pose
+    left free; jerk limits ``ulo``, ``uhi`` (3,)); clipped to them if even 400 periods are not enough."""
+    phi = np.array([[1.0, h], [0.0, 1.0]])
+    gamma = np.array([h * h / 2, h])
+    state = np.vstack([x0[3:6], x0[6:9]])  # (rate, acceleration) x (x_H, y_H, phi)
+    lo, hi = np.where(np.isfinite(ulo), ulo, -np.inf), np.where(np.isfinite(uhi), uhi, np.inf)
+    n = periods
+    while True:
+        M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
+        jerks = np.linalg.lstsq(M, -np.linalg.matrix_power(phi, n) @ state, rcond=None)[0]  # (n, 3)
+        if np.all((jerks >= lo - 1e-12) & (jerks <= hi + 1e-12)) or n >= 400:
+            return np.clip(jerks[0], ulo, uhi)
+        n = int(math.ceil(n * 1.25))
+
+
+def land_jerk(x0, end, steps_left: int, h: float) -> np.ndarray:
+    """Jerk of the next period of a dead-beat landing: constant-jerk periods that put the task state exactly
+    at ``end`` (9,) at rest after three periods (exact for the triple integrator); zero once it is there."""
+    dev = np.asarray(x0, float) - end
+    if steps_left < 1 or np.max(np.abs(dev)) < 1e-12:
+        return np.zeros(3)
+    n = min(3, steps_left)
+    phi = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    gamma = np.array([h**3 / 6, h * h / 2, h])
+    M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
+    free = np.linalg.matrix_power(phi, n) @ np.vstack([dev[0:3], dev[3:6], dev[6:9]])  # (3 derivatives, 3 coords)
+    return np.linalg.lstsq(M, -free, rcond=None)[0][0]

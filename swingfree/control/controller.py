@@ -31,7 +31,13 @@ Design (measured in ``scripts/bench_control.py``, ``scripts/closed_loop_realism.
 7. **Last guard** (``_guard``): before a command leaves, the jerk is clipped to its
    limits and, if the period would break a joint-speed, task-rate, task-acceleration
    or pose bound, the correction is halved (then dropped, then the safest candidate
-   is taken); every such change is counted in ``Controller.guarded``.
+   is taken); every such change is counted in ``Controller.guarded``. It also predicts u_s and the support
+   forces over the period on the estimated machine (``limiter.period_margin``) and takes a candidate that holds
+   the floor; if none does, the command stays the MPC's and the limiter stops.
+6. **The stability limiter** (``limiter``): after the MPC, ``StabilityMonitor.assess`` sets the level (ok, warn,
+   stop) from the MPC's prediction, the end pose's ceiling and their lower bounds; on a stop a
+   ``SafeManoeuvre`` (brake, back along the path to the nearest safe pose, held) replaces the plan
+   (``Controller.aborted``, ``Controller.limiter_report()``).
 
 After t_f the controller holds the end pose (any remaining task deviation is
 removed by a three-period dead-beat landing, exact for the triple integrator).
@@ -58,7 +64,7 @@ from ..plan.request import PlanRequest
 from ..plan.settings import PlannerSettings
 from ..plan.transcription import state_bounds
 from .actuators import ArmModel, LagIdentifier, LagSettings
-from .command import Command
+from .command import Command, brake_jerk, land_jerk
 from .estimate import EstimatorSettings, ParameterEstimator
 from .limiter import LimiterSettings, SafeManoeuvre, StabilityMonitor, period_margin
 from .mpc import MPCSettings, Reference, TrackingMPC
@@ -238,8 +244,7 @@ class Controller:
             info = self.manoeuvre.solve(k, z_k, self.theta, self.commands[k].jerk, self._covariance)
         elif k < ref.K and finite:
             self.du, info = self.mpc.solve(k, z_k, self.du, self.theta)
-        mpc = self.manoeuvre.mpc if self.manoeuvre is not None else self.mpc
-        self._limiter_s = mpc.sensitivity_s if info.get("relinearised") else 0.0  # the limiter's part of the MPC
+        self._limiter_s = 0.0  # the limiter's wall time of this update (monitor, manoeuvre, the guard's floor)
         level = self._limit(k, info, finite, math.inf)
         command = self._next_command(k + 1)
         if self._guard_margin < 0 and self.manoeuvre is None:  # the guard found no command that holds the floor
@@ -320,6 +325,12 @@ class Controller:
     # ------------------------------------------------------------------ internals
     def _command_at(self, t: float) -> Command:
         return self.commands[min(int(math.floor(t / self.period + 1e-9)), len(self.commands) - 1)]
+
+    def _forecast_model(self, xp, t_a: float, t_b: float) -> np.ndarray:
+        """The passive state (6,) at t_b from xp at t_a on the told machine (no filter yet)."""
+        for task, jerk, dt in self._pieces(t_a, t_b):
+            xp = np.asarray(self.step_model.step(np.r_[task, xp], jerk, self.theta_nominal, dt)).ravel()[9:]
+        return xp
 
     def _pieces(self, t_a: float, t_b: float) -> list:
         """The arm's motion between t_a and t_b [s] as (task state (9,), jerk (3,), duration [s]) pieces.
@@ -408,49 +419,18 @@ class Controller:
         x0 = self.commands[j - 1].end_task
         self._guard_margin = math.inf
         if self.failure is not None and m is None:  # no limiter to take over: brake to rest and hold
-            u, guarded = _brake(x0, h, BRAKE_PERIODS, ref), False
+            u, guarded = brake_jerk(x0, h, BRAKE_PERIODS, ref.ulo, ref.uhi), False
         elif jl < ref.K:
             u, guarded, self._guard_margin = _guard(x0, ref.us[jl], du[jl], ref, h, self.model, self.limits,
                                                     self._floor_margin(j))
             du[jl] = u - ref.us[jl]
         else:
-            u, guarded = _land(x0, ref.zs[-1, :9], ref.K + 3 - jl, h), False
+            u, guarded = land_jerk(x0, ref.zs[-1, :9], ref.K + 3 - jl, h), False
         self.guarded += int(guarded)
         lead = self.commands[j - 1].end_lead
         most = self.settings.lag.lead_rate * h  # the lead follows the identified lag at a bounded rate
         step = float(np.clip(self.lag.tau - lead, -most, most))
         return Command(j * h, (j + 1) * h, x0, u, self.model.ik_rates, guarded, lead, step / h)
-
-
-def _brake(x0, h: float, periods: int, ref: Reference) -> np.ndarray:
-    """Jerk of the next period of a stop: the task rate and acceleration brought to zero over the fewest
-    constant-jerk periods (at least ``periods``) whose least-squares jerks stay within the limits (the pose
-    left free); clipped to the limits if even 400 periods are not enough."""
-    phi = np.array([[1.0, h], [0.0, 1.0]])
-    gamma = np.array([h * h / 2, h])
-    state = np.vstack([x0[3:6], x0[6:9]])  # (rate, acceleration) x (x_H, y_H, phi)
-    lo, hi = np.where(np.isfinite(ref.ulo), ref.ulo, -np.inf), np.where(np.isfinite(ref.uhi), ref.uhi, np.inf)
-    n = periods
-    while True:
-        M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
-        jerks = np.linalg.lstsq(M, -np.linalg.matrix_power(phi, n) @ state, rcond=None)[0]  # (n, 3)
-        if np.all((jerks >= lo - 1e-12) & (jerks <= hi + 1e-12)) or n >= 400:
-            return np.clip(jerks[0], ref.ulo, ref.uhi)
-        n = int(math.ceil(n * 1.25))
-
-
-def _land(x0, end, steps_left: int, h: float) -> np.ndarray:
-    """Jerk of the next period of a dead-beat landing: constant-jerk periods that put the task state exactly
-    at ``end`` (9,) at rest after three periods (exact for the triple integrator); zero once it is there."""
-    dev = np.asarray(x0, float) - end
-    if steps_left < 1 or np.max(np.abs(dev)) < 1e-12:
-        return np.zeros(3)
-    n = min(3, steps_left)
-    phi = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
-    gamma = np.array([h**3 / 6, h * h / 2, h])
-    M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
-    free = np.linalg.matrix_power(phi, n) @ np.vstack([dev[0:3], dev[3:6], dev[6:9]])  # (3 derivatives, 3 coords)
-    return np.linalg.lstsq(M, -free, rcond=None)[0][0]
 
 
 def _period_violation(x0, u, ref: Reference, h: float, model: Excavator, limits) -> float:
@@ -478,8 +458,8 @@ def _guard(x0, u_plan, correction, ref: Reference, h: float, model: Excavator, l
     halved, then dropped, if the period would break a limit or (``floor``: jerk -> predicted margin of u_s and
     the support forces to their floor over the period) the floor; if none holds both, the first within the
     limits (else the least violating), as without the floor: the MPC plans ahead, a greedy step would not.
-    Returns (jerk, whether the guard changed or refused it, the floor margin of the best candidate (inf: not
-    checked))."""
+    Returns (jerk, whether the guard changed or refused it, the largest floor margin of the candidates: < 0 when
+    none holds the floor, inf when not checked)."""
     wanted = u_plan + correction
     candidates = [np.clip(u_plan + f * correction, ref.ulo, ref.uhi) for f in (1.0, 0.5, 0.0)]
     violations, margins = [], []

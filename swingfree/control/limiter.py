@@ -45,7 +45,7 @@ import numpy as np
 
 from ..errors import SwingfreeError
 from .mpc import MPCSettings, Prediction, Reference, TrackingMPC
-from .stepmodel import NTH, StepModel, rest_state
+from .stepmodel import NTH, NZ, StepModel, rest_state
 
 LEVELS = ("ok", "warn", "stop")
 
@@ -65,7 +65,7 @@ class LimiterSettings:
     hold_margin: float = 0.02         #: the hold pose's ceiling (lower bound) holds u_min + this
     manoeuvre_duration: float = 4.0   #: duration of the move to the hold pose [s] (lengthened if the jerk needs it)
     settle_swing: float = 0.002       #: at the hold pose a swing amplitude above this [rad] gets a new move there
-    settle_duration: float = 3.0      #: ... of this duration [s]
+    settle_duration: float = 4.5      #: ... of this duration [s] (two pendulum periods of a 1.3 m sling)
     guard: bool = True                #: the last guard refuses commands whose predicted u_s or support force breaks
     #: the floor (u_min, tyre_floor) over their period
 
@@ -127,26 +127,44 @@ class StabilityMonitor:
         self.assessments: list[Assessment] = []
         self.stop_reason = ""
         self._since = None          # time the current estimate-based stop condition began
-        self._ceilings = {}         # pose -> (theta, ceiling, gradient in e)
+        self._ceilings = {}         # pose -> (theta, ceiling, gradient in e, theta of the gradient)
+        self._sensitivities = (None, None)  # (linearisation, its safety_sensitivities)
 
     # ------------------------------------------------------------------ the ceiling
     def ceiling(self, pose, theta, exact: bool = False) -> tuple:
         """u_s at rest in the task pose ``pose`` (3,) for ``theta``, and its gradient in the relative errors (4,).
 
-        Recomputed (five rest-state solves) when theta moved by more than 1e-3 relative since the last
-        solve at this pose (or ``exact``); in between extrapolated to first order.
+        The value is solved again (one rest state) when theta moved by more than 1e-3 relative since the last
+        solve at this pose, the gradient (four more, forward differences) when it moved by more than 2e-2
+        or ``exact``; in between the value is extrapolated to first order.
         """
         key = tuple(np.round(np.asarray(pose, float), 9))
         theta = np.asarray(theta, float)
         hit = self._ceilings.get(key)
-        if hit is not None and not exact and np.max(np.abs(_shift(theta, hit[0], self.nominal))) <= 1e-3:
+        moved = np.inf if hit is None else np.max(np.abs(_shift(theta, hit[0], self.nominal)))
+        if not exact and moved <= 1e-3:
             return hit[1] + float(hit[2] @ _shift(theta, hit[0], self.nominal)), hit[2]
         c0 = rest_ceiling(self.model, self.sm, pose, theta)
-        de = 1e-4
-        grad = np.array([(rest_ceiling(self.model, self.sm, pose, theta + de * self.nominal * np.eye(NTH)[i]) - c0)
-                         / de for i in range(NTH)])
-        self._ceilings[key] = (theta.copy(), c0, grad)
+        if exact or hit is None or np.max(np.abs(_shift(theta, hit[3], self.nominal))) > 2e-2:
+            de = 1e-4
+            grad = np.array([(rest_ceiling(self.model, self.sm, pose, theta + de * self.nominal * np.eye(NTH)[i])
+                              - c0) / de for i in range(NTH)])
+            theta_grad = theta.copy()
+        else:
+            grad, theta_grad = hit[2], hit[3]
+        self._ceilings[key] = (theta.copy(), c0, grad, theta_grad)
         return c0, grad
+
+    def sensitivities(self, prediction: Prediction) -> np.ndarray:
+        """d(u_s, N_A, N_B)/dtheta at the prediction's points (m, 3, 4): its own, or its linearisation's
+        (computed once per linearisation, when first asked)."""
+        if prediction.Ye is not None:
+            return prediction.Ye
+        if prediction.lin is None:
+            return np.zeros((prediction.y.shape[0], 3, NTH))
+        if self._sensitivities[0] is not prediction.lin:
+            self._sensitivities = (prediction.lin, safety_sensitivities(self.sm, prediction.lin))
+        return self._sensitivities[1][prediction.rows]
 
     def _sigma(self, grad, cov) -> np.ndarray:
         """Standard deviation of g . e for gradients ``grad`` (..., 4) and the covariance of e (4, 4)."""
@@ -160,16 +178,18 @@ class StabilityMonitor:
         s, u_min, c = self.s, self.u_min, self.s.confidence
         theta = np.asarray(theta, float)
         cov = np.asarray(cov, float) if cov is not None else np.zeros((NTH, NTH))
-        us_min = us_low = tyre_min = math.nan
-        if prediction is not None:
+        us_min = us_low = tyre_min = ceil = ceil_low = math.nan
+        judged = t >= s.grace - 1e-9  # within the grace nothing is predicted (the estimates still converge)
+        if prediction is not None and judged:
             de = _shift(theta, prediction.theta, self.nominal)
-            Ye = prediction.Ye * self.nominal  # per unit of relative error
+            Ye = self.sensitivities(prediction) * self.nominal  # per unit of relative error
             y = prediction.y + Ye @ de
             sig = self._sigma(Ye[:, 0, :], cov)
             us_min, us_low = float(np.min(y[:, 0])), float(np.min(y[:, 0] - c * sig))
             tyre_min = float(np.min(y[:, 1:3]))
-        ceil, grad = self.ceiling(end_pose, theta)
-        ceil_low = ceil - c * float(self._sigma(grad, cov))
+        if judged:
+            ceil, grad = self.ceiling(end_pose, theta)
+            ceil_low = ceil - c * float(self._sigma(grad, cov))
         mass = theta[0]
         mass_pm = c * math.sqrt(max(cov[0, 0], 0.0)) * self.nominal[0]
         told = f"with payload {mass:.0f} kg ± {mass_pm:.0f}"
@@ -192,7 +212,7 @@ class StabilityMonitor:
         if us_low < u_min + s.warn_margin:
             warn.append(f"predicted min u_s {us_min:.3f}, lower bound {us_low:.3f} < u_min {u_min:g} + "
                         f"{s.warn_margin:g}")
-        if t < s.grace - 1e-9:  # the estimates are still converging: nothing but a sensor failure counts yet
+        if not judged:  # within the grace nothing but a sensor failure counts
             lasting, warn = [], []
         if lasting:
             self._since = t if self._since is None else self._since
@@ -223,6 +243,27 @@ class StabilityMonitor:
                 "min_ceiling_estimate": min((a.ceiling for a in finite), default=None),
                 "min_ceiling_lower_bound": min((a.ceiling_low for a in finite), default=None),
                 "levels": levels}
+
+
+def safety_sensitivities(sm: StepModel, lin, rel: float = 1e-6) -> np.ndarray:
+    """d(u_s, N_A, N_B)/dtheta (n + 1, 3, 4) [1/SI unit of theta] along the rollout of a linearisation ``lin``
+    (``mpc.Linearisation``) with fixed jerks: through the state (dz/dtheta propagated by its period Jacobians A
+    and dz+/dtheta P) and directly (forward differences of the outputs)."""
+    zs, A, P, C, theta = lin.zs, lin.A, lin.P, lin.C, np.asarray(lin.theta, float)
+    n1 = zs.shape[0]
+    Z = np.zeros((n1, NZ, NTH))
+    for i in range(n1 - 1):
+        Z[i + 1] = A[i] @ Z[i] + P[i]
+    out = sm.outputs.map(n1)
+    y0 = np.asarray(out(zs.T, theta))[0:3]
+    direct = np.empty((n1, 3, NTH))
+    for j in range(NTH):
+        step = rel * max(abs(theta[j]), 1e-9)
+        th = theta.copy()
+        th[j] += step
+        with np.errstate(invalid="ignore", over="ignore"):  # a diverged rollout: nan, as its outputs
+            direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
+    return np.einsum("nij,njp->nip", C[:, 0:3, :], Z) + direct
 
 
 def rest_ceiling(model, step_model: StepModel, pose, theta) -> float:

@@ -54,8 +54,7 @@ from .stepmodel import NTH, NZ, StepModel, rest_state
 
 #: what one unit of the task deviation cost is: (x_H, y_H, phi) [m, m, rad], their rates, accelerations
 TASK_REF = np.array([0.1, 0.1, 0.05, 0.1, 0.1, 0.05, 0.2, 0.2, 0.1])
-#: the swing of one unit of the swing cost [rad]
-PSI_REF = 1e-3
+PSI_REF = 1e-3  #: the swing of one unit of the swing cost [rad]
 QP_SOLVERS = ("qpoases", "osqp")
 
 
@@ -82,7 +81,7 @@ class MPCSettings:
     solver: str = "qpoases"           #: CasADi conic plugin: "qpoases" (dense active set) or "osqp"
     qp_time_limit: float = 0.1        #: qpOASES CPU time per QP [s]; a QP stopped by it keeps the last solution
     hard_tip: bool = True             #: u_s >= u_min + hard_margin and the supports loaded are hard (the slack
-    #: <= us_margin - hard_margin); only when that QP is infeasible is the soft one solved (status "soft")
+    #: <= us_margin - hard_margin), the soft QP only if that one fails; "soft": the solution breaks the hard rows
     hard_margin: float = 0.005        #: the hard rows' margin above u_min (room for the model's nonlinearity)
 
     def __post_init__(self):
@@ -165,8 +164,10 @@ class Prediction:
 
     ks: np.ndarray      #: period indices of the points (m,): the current one first, then the row points
     y: np.ndarray       #: predicted u_s, N_A [N], N_B [N] there (m, 3) with the planned corrections
-    Ye: np.ndarray      #: their sensitivities to theta (m, 3, 4) [1/SI unit] (the linearisation's, fixed jerks)
     theta: np.ndarray   #: the parameters of the linearisation (4,) (SI)
+    lin: "Linearisation | None" = None  #: the linearisation it was made on ...
+    rows: np.ndarray | None = None      #: ... and the points' indices in it (m,)
+    Ye: np.ndarray | None = None        #: sensitivities to theta (m, 3, 4) if given (else from lin, by the limiter)
 
 
 @dataclass
@@ -183,7 +184,7 @@ class Linearisation:
     C: np.ndarray       #: their Jacobians (n + 1, NY, 15)
     xp_rest: np.ndarray  #: passive rest state at the end pose for theta (6,)
     W: np.ndarray       #: tail weight (6, 6)
-    Ye: np.ndarray      #: sensitivities of (u_s, N_A, N_B) along zs to theta (n + 1, 3, 4) [1/SI unit of theta]
+    P: np.ndarray       #: dz+/dtheta (n, 15, 4)
 
 
 class TrackingMPC:
@@ -203,7 +204,6 @@ class TrackingMPC:
         self.relinearisations = 0
         self.failures = 0
         self.ceiling = float("nan")  #: u_s at rest in the end pose with the last linearisation's parameters
-        self.sensitivity_s = 0.0
         self.soft = 0                #: QPs that could keep the tip constraints only softly (hard QP infeasible)
         self.prediction: Prediction | None = None  #: the last update's predicted u_s and support forces
 
@@ -232,10 +232,7 @@ class TrackingMPC:
         A, B, P = _step_jacobians(self.sm, zs[:-1], us, theta, ref.h)
         y, C = self.sm.output_rows(zs, theta)
         xp_rest, W = self._rest(theta)
-        t = time.perf_counter()
-        Ye = _safety_sensitivities(self.sm, zs, theta, A, P, C)
-        self.sensitivity_s = time.perf_counter() - t  #: wall time of the last linearisation's sensitivities [s]
-        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, Ye)
+        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, P)
         self.relinearisations += 1
 
     def needs_linearisation(self, k: int, theta) -> bool:
@@ -303,7 +300,7 @@ class TrackingMPC:
 
     def _solve_qp(self, qp: dict) -> tuple:
         """The QP with the tip constraints hard (the safety slack <= us_margin - hard_margin), else soft:
-        (solution, stats, hard). qpOASES reports an infeasible QP on the standard output: silenced."""
+        (solution, stats, whether the hard rows hold). qpOASES reports an infeasible QP on stdout: silenced."""
         with _quiet_stdout():
             if self.s.hard_tip:
                 ubx = qp["ubx"].copy()
@@ -318,7 +315,8 @@ class TrackingMPC:
             st = self.qp.stats()
             if not st.get("success", False):
                 self.qp = self._new_qp()
-        return sol, st, not self.s.hard_tip
+        cap = self.s.us_margin - self.s.hard_margin  # a hard QP that failed numerically: its soft one holds the cap
+        return sol, st, bool(float(np.asarray(sol["x"]).ravel()[-2]) <= cap + 1e-7)
 
     def _prediction(self, k: int, info: dict, v) -> "Prediction":
         """u_s, N_A, N_B now and at the row points after the QP (v None: without its correction)."""
@@ -328,7 +326,7 @@ class TrackingMPC:
         y = np.vstack([(lin.y[o] + lin.C[o] @ info["r0"])[None, 0:3], info["safety_y"]])
         if v is not None:
             y[1:] += np.einsum("mic,c->mi", info["safety_G"], v)
-        return Prediction(k + sel, y, lin.Ye[o + sel], lin.theta.copy())
+        return Prediction(k + sel, y, lin.theta.copy(), lin, o + sel)
 
     def _predict(self, k: int, z_k, du_plan, bl) -> tuple:
         """Affine prediction of the state deviation from the linearisation: r (n + 1, 15) + S (n + 1, 15, nv) v."""
@@ -474,25 +472,6 @@ def _step_jacobians(sm: StepModel, zs, us, theta, h: float) -> tuple:
     n = zs.shape[0]
     _, A, B, P = sm.step_jac.map(n)(zs.T, us.T, np.asarray(theta, float), h)
     return tuple(np.asarray(M).reshape(NZ, n, c).transpose(1, 0, 2) for M, c in ((A, NZ), (B, 3), (P, NTH)))
-
-
-def _safety_sensitivities(sm: StepModel, zs, theta, A, P, C, rel: float = 1e-6) -> np.ndarray:
-    """d(u_s, N_A, N_B)/dtheta (n + 1, 3, 4) along a rollout ``zs`` (n + 1, 15) with fixed jerks: through the state
-    (dz/dtheta propagated by the period Jacobians A, P) and directly (forward differences of the outputs)."""
-    theta = np.asarray(theta, float)
-    n1 = zs.shape[0]
-    Z = np.zeros((n1, NZ, NTH))
-    for i in range(n1 - 1):
-        Z[i + 1] = A[i] @ Z[i] + P[i]
-    out = sm.outputs.map(n1)
-    y0 = np.asarray(out(zs.T, theta))[0:3]
-    direct = np.empty((n1, 3, NTH))
-    for j in range(NTH):
-        step = rel * max(abs(theta[j]), 1e-9)
-        th = theta.copy()
-        th[j] += step
-        direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
-    return np.einsum("nij,njp->nip", C[:, 0:3, :], Z) + direct
 
 
 def _two_sided(G, y, lo: float, hi: float, scale: float) -> list:
