@@ -90,8 +90,9 @@ def test_the_estimator_recovers_bias_and_parameters_with_consistent_covariance(n
     error squared (NEES) of the whole filter state
     within its chi-square bounds over seeds (a filter that is over- or under-confident fails)."""
     _, ctl = nominal
+    # the filter's model as the truth's: a constant bias (no gust to forget), no gust or outlier rules
     settings = EstimatorSettings(swing_noise=math.radians(0.2), pitch_noise=math.radians(0.02),
-                                 pitch_rate_noise=math.radians(0.1), state_only=100.0, gate=100.0)
+                                 pitch_rate_noise=math.radians(0.1), state_only=100.0, gate=100.0, bias_drift=1e-9)
     # (at errors twice these the linearisation makes the filter overconfident in the sling length: mean NEES
     # 16.1 over the same seeds against the bound 14.8, measured)
     e_true = np.array([0.05, 0.05, -0.1, -0.2])

@@ -70,7 +70,7 @@ class EstimatorSettings:
     sigma_heave: float = 0.02        #: initial standard deviation of the unmeasured heave s [m] and its rate [m/s]
     sigma_swing_rate: float = 0.05   #: initial standard deviation of the unmeasured swing rate [rad/s]
     drift: float = 1e-3              #: random walk of each parameter error [1/sqrt(s)]
-    bias_drift: float = 3e-4         #: random walk of the sensor bias [rad/sqrt(s)] (what a passing gust leaves)
+    bias_drift: float = 5e-4         #: random walk of the sensor bias [rad/sqrt(s)] (what a passing gust leaves)
     swing_noise: float = 1e-3        #: standard deviation of the measured sling angle [rad] (floor 2e-4)
     pitch_noise: float = 1e-5        #: standard deviation of the measured theta1 [rad] (floor 2e-5)
     pitch_rate_noise: float = 1e-4   #: standard deviation of the measured theta1_d [rad/s] (floor 2e-4)
@@ -78,7 +78,7 @@ class EstimatorSettings:
     swing_state_noise: float = 2e-4  #: process noise of the swing rate per period [rad/s] (unmeasured forces)
     gate: float = 4.0                #: swing-angle innovation [standard deviations] above which it counts as a gust
     gust_floor: float = 0.005        #: ... and at least this large [rad]
-    state_only: float = 3.0          #: above this many standard deviations the update corrects the state only
+    state_only: float = 2.0          #: above this many standard deviations the update corrects the state only
 
     def __post_init__(self):
         _positive("EstimatorSettings", self, ("sigma_mass", "sigma_sling", "sigma_stiffness", "sigma_damping",
