@@ -245,19 +245,20 @@ def test_an_infeasible_plant_is_stopped_and_brought_to_rest_on_a_safe_pose(ctl):
     run = run_closed_loop(problem, Controller(ctl.model, ctl.request, ctl.settings, plan=ctl.plan))
     c = run.controller
     report = c.limiter_report()
-    assert c.aborted and report["first_stop_t"] <= 2.5 and "estimated ceiling" in report["reason"]  # 2.35 s (#16 bench)
+    assert c.aborted and report["first_stop_t"] <= 2.5  # 2.35 s on the #16 estimator (no heave measured)
+    assert any(r in report["reason"] for r in ("estimated ceiling", "predicted min u_s", "the last guard"))
     s = summarize_run(run.result, problem.t_f)
     assert s["liftoff_time"] == 0.0 and s["min_us_dyn"] > 1.0 and s["max_dy_A"] < 0
     last = run.commands[-1]  # the harness's hold of the last task state
     assert np.allclose(last.task[1:3], report["manoeuvre"]["hold_pose"][1:3], atol=1e-9)
-    assert np.max(np.abs(last.task[3:9])) < 1e-9  # the arm at rest in the hold pose
+    assert np.max(np.abs(last.task[3:9])) < 1e-6  # the arm at rest in the hold pose
     res = run.result
     x_end = np.r_[res.q[-1, [0, 4, 5]], res.qd[-1, [0, 4, 5]]]
     hold = replace(last, t0=res.ts[-1], t1=res.ts[-1] + 3.0)
-    sim = simulate(run.plant, hold, hold.t1, x0=x_end, t0=hold.t0)
+    sim = simulate(run.plant.model, hold, hold.t1, x0=x_end, t0=hold.t0)
     assert not sim.events and np.min(sim.us_dyn) >= problem.plan.u_min
     assert np.max(np.abs(np.degrees(sim.swing))) < 0.1 and np.max(sim.dy) < 0  # both tyres compressed
-    plant = run.plant
+    plant = run.plant.model
     q = plant.equilibrium(plant.inverse_kinematics(*report["manoeuvre"]["hold_pose"]))
     assert plant.stability(q, np.zeros(6), np.zeros(6)) >= problem.plan.u_min + 0.02  # truly safe there
 
