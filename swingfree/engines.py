@@ -12,7 +12,9 @@ Two engines integrate a piece:
 
 ``CvodesEngine`` (method ``"cvodes"``, the default)
     CasADi's CVODES (Adams, functional iteration: the model is not stiff) on
-    the closed-form right-hand side of the trajectory. One integrator call
+    the right-hand side of the trajectory: a closed form, or a sampled
+    trajectory's own piecewise polynomial (``trajectories.SampledMotion``); its
+    Functions are the shared ``machines.CvodesMachine``. One integrator call
     covers ``chunk`` output samples, the next one twice as many (up to
     ``MAX_CALL``) while nothing happens, and the last one ends exactly at the
     bound, so that CVODES never steps across it; the integrator's output grid
@@ -24,7 +26,7 @@ Two engines integrate a piece:
     before it (to 1e-12 s), and the piece ends there.
 ``ScipyEngine`` (a ``solve_ivp`` method, e.g. ``"DOP853"``)
     scipy's integrator with terminal events and dense output, as before; used
-    for trajectories without a closed form (sampled plans).
+    for trajectories without either form, and as the cross-check.
 
 Sign changes are detected between output samples (5 ms apart at 200 Hz; the
 DOP853 engine checks them between its steps, typically 20-60 ms apart).
@@ -32,10 +34,7 @@ DOP853 engine checks them between its steps, typically 20-60 ms apart).
 
 from __future__ import annotations
 
-import functools
 import math
-import os
-import shutil
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -46,8 +45,13 @@ import scipy.optimize
 from . import kinematics as kin
 from . import outputs as out
 from .errors import SimulationError
-from .fastcall import BufferedFunction, DirectBuffer, MappedFunction
-from .model import SCENARIO_PARAMS, Excavator
+from .fastcall import BufferedFunction, MappedFunction
+from .machines import CvodesMachine, compiler, machine
+from .model import Excavator
+from .trajectories import SampledMotion
+
+__all__ = ["CvodesEngine", "CvodesMachine", "EventSpec", "NoClosedForm", "Piece", "ScipyEngine", "compiler",
+           "machine"]
 
 #: event columns: gap_A, gap_B (terminal, contact change), dy_A, dy_B (lift-off, logged only),
 #: overturning (|theta1| - limit), sling tightening (|P - R0| - L)
@@ -114,91 +118,14 @@ class EventSpec:
         return np.where(d > 0, up, down) & self.active()
 
 
-class CvodesMachine:
-    """The CasADi Functions of ``CvodesEngine`` for one machine geometry and one joint motion ``(t, theta) -> joints``.
-
-    Shared (``machine``) by every run on that geometry and every motion of that kind:
-    the scenario parameters ``sp`` (payload, sling, supports) and ``theta``, the
-    motion's numbers (e.g. line, heights and duration of a quintic), are inputs,
-    so a new payload or a new motion needs no new integrator. With ``compiled``
-    the right-hand side and the output rows are compiled to C once (CasADi's JIT).
-    """
-
-    def __init__(self, geometry: Excavator, motion: ca.Function, rtol: float, atol: float, compiled: bool,
-                 extension=None):
-        n_motion, n_ext = motion.nnz_in(1), 0 if extension is None else extension.n_values
-        self.n_x = 6 if extension is None else extension.n_x  #: state size (an extension appends states)
-        t, xp, mode = ca.SX.sym("t"), ca.SX.sym("xp", self.n_x), ca.SX.sym("mode", 2)
-        sp, theta = ca.SX.sym("sp", len(SCENARIO_PARAMS)), ca.SX.sym("theta", n_motion + n_ext)
-        self.n_theta, self.compiled = n_motion + n_ext, bool(compiled)
-        jit = _jit_options() if compiled else {}
-        args = [t, xp, mode, sp, theta]
-        if extension is None:
-            qa, qad, qadd = motion(t, theta)
-            xp_dot = geometry.parametric["passive_rhs"](xp, qa, qad, qadd, mode, sp)
-            row = out.parametric_rows(geometry)(xp, qa, qad, qadd, mode, sp)
-            self.extra_names = ()
-        else:  # the extension's equations under the motion's set-points; its values follow the motion's theta
-            xp_dot, row = extension.equations(geometry, t, xp, mode, sp, theta[n_motion:], *motion(t, theta[:n_motion]))
-            self.extra_names = tuple(extension.extra_names)
-        #: output rows per sample: ``outputs.ROWS``, then ``extra_names``
-        self.n_rows = len(out.ROWS) + len(self.extra_names)
-        self.rhs = ca.Function("rhs", args, [xp_dot], jit)
-        rows = ca.Function("rows", args, [row], jit)
-        self.rows_map = MappedFunction(rows)
-        self.rows_one = DirectBuffer(rows)
-        self.opts = {"reltol": rtol, "abstol": atol, "linear_multistep_method": "adams",
-                     "nonlinear_solver_iteration": "functional", "max_num_steps": 200000,
-                     "disable_internal_warnings": True}
-        self._integrators: dict[int, DirectBuffer] = {}
-
-    def integrator(self, n: int) -> DirectBuffer:
-        """CVODES over n equal steps of a scaled time: p = (t_a, T, mode, sp, theta); outputs at t_a + T k / n."""
-        fn = self._integrators.pop(n, None)
-        if fn is None:
-            if len(self._integrators) >= 32:  # keep the 32 last used sizes
-                self._integrators.pop(next(iter(self._integrators)))
-            sym = ca.MX.sym if self.compiled else ca.SX.sym  # SX inlines the right-hand side; MX calls the compiled one
-            x, p, tau = sym("x", self.n_x), sym("p", 4 + len(SCENARIO_PARAMS) + self.n_theta), sym("tau")
-            k = 4 + len(SCENARIO_PARAMS)
-            dae = {"t": tau, "x": x, "p": p, "ode": p[1] * self.rhs(p[0] + tau * p[1], x, p[2:4], p[4:k], p[k:])}
-            grid = np.arange(1, n + 1) / n
-            fn = DirectBuffer(ca.integrator(f"cvodes{n}", "cvodes", dae, 0.0, grid, self.opts))
-        self._integrators[n] = fn
-        return fn
-
-
-def _jit_options() -> dict:
-    return {"jit": True, "compiler": "shell", "jit_cleanup": True,
-            "jit_options": {"compiler": compiler(), "flags": ["-O1"], "verbose": False}}
-
-
-def compiler() -> str | None:
-    """The C compiler CasADi's JIT would use (``$CC``, gcc or cc), or None."""
-    return shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
-
-
-@functools.lru_cache(maxsize=16)
-def machine(geometry: Excavator, motion: ca.Function, rtol: float, atol: float, compiled: bool,
-            extension=None) -> CvodesMachine:
-    """The shared ``CvodesMachine`` of a geometry, a parametric joint motion and an optional (hashable)
-    extension of the plant (compiled if asked and possible)."""
-    if compiled:
-        try:
-            return CvodesMachine(geometry, motion, rtol, atol, True, extension)
-        except RuntimeError:  # the compiler failed: CasADi's virtual machine gives the same numbers
-            pass
-    return CvodesMachine(geometry, motion, rtol, atol, False, extension)
-
-
 class CvodesEngine:
     """Pieces integrated by CVODES on a closed-form trajectory (see the module docstring).
 
     Parameters
     ----------
     model : Excavator
-    trajectory : object with ``symbolic(t)`` returning CasADi expressions, and optionally
-        ``parametric() -> (Function (t, theta) -> (qa, qad, qadd), theta)`` to share the integrators
+    trajectory : object with ``parametric() -> (Function (t, theta) -> (qa, qad, qadd) or SampledMotion, theta)``
+        (shared integrators), or ``symbolic(t)`` returning CasADi expressions
     rtol, atol : float
         CVODES relative and absolute tolerances.
     h : float
@@ -221,26 +148,32 @@ class CvodesEngine:
         if param is not None:
             motion, theta = param
             compiled = compiler() is not None if compiled is None else bool(compiled)
-            self._m = machine(geometry, motion, rtol, atol, compiled, extension)
+            self._lookup = motion if isinstance(motion, SampledMotion) else None
+            self._m = machine(geometry, motion if self._lookup is None else SampledMotion, rtol, atol, compiled,
+                              extension)
         else:
             t = ca.SX.sym("t")
             sym = trajectory.symbolic(t)
             if sym is None:
                 raise NoClosedForm("the cvodes engine needs a trajectory with a closed form (symbolic)")
             motion, theta = ca.Function("motion", [t, ca.SX.sym("theta", 0)], list(sym)), np.zeros(0)
-            self._m = CvodesMachine(geometry, motion, rtol, atol, False, extension)
+            self._m, self._lookup = CvodesMachine(geometry, motion, rtol, atol, False, extension), None
         self.model, self.h, self.chunk = model, float(h), int(chunk)
         self.n_x, self.extra_names = self._m.n_x, self._m.extra_names
         self._sp = np.asarray(model.scenario_values, dtype=float)
-        self._theta = np.r_[np.asarray(theta, dtype=float), np.asarray(extension_values, dtype=float)]
-        self._p_tail = np.r_[self._sp, self._theta]
+        self._p_tail = self._m.p_tail(self._sp, theta, extension_values)
+        # the rows' inputs after (t, x, mode): sp, then theta or (for samples) the extension's values and the joints
+        n_ext = self._m.n_ext
+        self._theta = self._p_tail[self._sp.size:self._sp.size + n_ext] if self._m.joint_input \
+            else self._p_tail[self._sp.size:]
+        self._joints = trajectory.evaluate if self._m.joint_input else None
         self.nfev = 0
 
     def integrate(self, t_a: float, x_a, span: float, n: int, mode) -> np.ndarray:
         """States (n, n_x) at t_a + span k / n, k = 1..n, from state x_a at t_a."""
         if span <= 0.0:
             return np.tile(np.asarray(x_a, dtype=float), (n, 1))
-        fn = self._m.integrator(n)
+        fn = self._m.integrator(n, self._lookup)
         try:
             xf = fn(x_a, (), np.r_[t_a, span, mode[0], mode[1], self._p_tail])[0]
         except RuntimeError as exc:
@@ -253,13 +186,15 @@ class CvodesEngine:
         """Output rows (n, len(ROWS)) of n samples in one contact mode."""
         ts = np.asarray(ts, dtype=float)
         n = ts.size
+        joints = () if self._joints is None else self._joints(ts)
         return self._m.rows_map(ts, xs, np.broadcast_to(np.asarray(mode, dtype=float), (n, 2)),
                                 np.broadcast_to(self._sp, (n, self._sp.size)),
-                                np.broadcast_to(self._theta, (n, self._theta.size)))
+                                np.broadcast_to(self._theta, (n, self._theta.size)), *joints)
 
     def rows_one(self, t: float, x, mode) -> np.ndarray:
         """Output row (len(ROWS),) of one sample."""
-        return self._m.rows_one(t, x, mode, self._sp, self._theta)[0].copy()
+        joints = () if self._joints is None else (v[0] for v in self._joints([t]))
+        return self._m.rows_one(t, x, mode, self._sp, self._theta, *joints)[0].copy()
 
     def piece(self, t: float, x, t_stop: float, inside, spec: EventSpec) -> Piece:
         """Integrate from (t, x) to ``t_stop`` or the first terminal event; samples at ``inside``."""

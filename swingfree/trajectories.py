@@ -3,7 +3,11 @@
 A trajectory answers ``evaluate(ts) -> (qa, qad, qadd)``, each of shape
 (N, 3) [rad, rad/s, rad/s^2], and holds still after ``t_motion``. Those with
 a closed form also give ``symbolic(t)``, CasADi expressions the simulator
-fuses into one compiled right-hand side.
+fuses into one compiled right-hand side, and ``parametric()``: one shared
+Function of (t, theta) and this motion's numbers theta. A ``SampledTrajectory``
+gives ``parametric()`` too: its own quintic Hermite pieces, exactly, as a
+``SampledMotion`` (a piecewise polynomial looked up by CasADi interpolants), so
+CVODES integrates samples as it integrates closed forms.
 """
 
 from __future__ import annotations
@@ -195,6 +199,61 @@ class LineTrajectory:
         return joint_samples(self._fn, ts)
 
 
+class SampledMotion:
+    """A sampled trajectory's own piecewise polynomial as CasADi Functions: (t MX) -> (qa, qad, qadd).
+
+    Two linear interpolants (``casadi.interpolant``) hold the data inside the
+    Functions (nothing is copied per evaluation): the first maps t to the
+    fractional interval index, the second, at the integer index k, gives the
+    interval's start and its 18 power-basis coefficients (exact: the weight of the
+    neighbour is 0). Outside the samples the joints hold (zero rates), as
+    ``SampledTrajectory.evaluate``.
+
+    Parameters
+    ----------
+    poly : scipy.interpolate.BPoly
+        The pieces (x: (N,) [s], values (3,)).
+    first, last : (3,) array
+        Joint angles held before and after [rad].
+    """
+
+    def __init__(self, poly, first, last):
+        pp = scipy.interpolate.PPoly.from_bernstein_basis(poly)
+        x, c = pp.x, pp.c  # c: (degree + 1, N - 1, 3), highest power first
+        n = x.size - 1
+        coef = np.zeros((n, 3, 6))
+        coef[:, :, :c.shape[0]] = c[::-1].transpose(1, 2, 0)
+        dx = np.diff(x)
+        uniform = bool(np.all(np.abs(dx - dx.mean()) <= 1e-9 * dx.mean()))
+        lookup = {"lookup_mode": ["exact" if uniform else "binary"]}
+        self.t0, self.t1, self.n = float(x[0]), float(x[-1]), n
+        self._index = ca.interpolant("sampled_index", "linear", [x], np.arange(n + 1.0), lookup)
+        table = np.column_stack([x[:-1], coef.reshape(n, 18)])
+        table = np.vstack([table, table[-1:]])  # the node after the last interval (never weighted)
+        k_grid = np.arange(n + 1.0)
+        self._table = ca.interpolant("sampled_table", "linear", [k_grid], table.T.ravel(order="F"),
+                                     {"lookup_mode": ["exact"]})
+        self.first, self.last = np.asarray(first, float), np.asarray(last, float)
+
+    def joints(self, t) -> tuple:
+        """(qa, qad, qadd), each (3,) MX, at the MX time ``t``."""
+        tc = ca.fmin(ca.fmax(t, self.t0), self.t1)
+        k = ca.fmin(ca.fmax(ca.floor(self._index(tc)), 0), self.n - 1)
+        row = self._table(k)
+        s = tc - row[0]
+        c = ca.reshape(row[1:], 6, 3)
+        inside = ca.logic_and(t >= self.t0, t <= self.t1)
+        powers = ca.vertcat(1, s, s**2, s**3, s**4, s**5)
+        rates = ca.vertcat(0, 1, 2 * s, 3 * s**2, 4 * s**3, 5 * s**4)
+        accels = ca.vertcat(0, 0, 2, 6 * s, 12 * s**2, 20 * s**3)
+        return c.T @ powers, inside * (c.T @ rates), inside * (c.T @ accels)
+
+    def function(self) -> ca.Function:
+        """(t) -> (qa, qad, qadd) as an MX Function."""
+        t = ca.MX.sym("t")
+        return ca.Function("sampled", [t], list(self.joints(t)))
+
+
 class SampledTrajectory:
     """Joint trajectory from samples of q, qd, qdd, interpolated by quintic Hermite pieces.
 
@@ -233,9 +292,16 @@ class SampledTrajectory:
         self._ddpoly = self._dpoly.derivative()
         self._first = arrays[0][0]
         self._last = arrays[0][-1]
+        self._motion = None
 
     def symbolic(self, t):
         return None
+
+    def parametric(self):
+        """The samples' own quintic Hermite pieces as (``SampledMotion``, no theta) (see ``SampledMotion``)."""
+        if self._motion is None:
+            self._motion = SampledMotion(self._poly, self._first, self._last)
+        return self._motion, np.zeros(0)
 
     def evaluate(self, ts):
         """Joint samples (qa, qad, qadd), each shape (N, 3), at times ``ts`` (N,) [s]."""

@@ -15,13 +15,14 @@ PACKAGE = ROOT / "swingfree"
 #: the layers of the README, bottom first: a module imports only from layers below its own
 LAYERS = (
     ("errors",),
-    ("params", "fastcall", "csvio", "data"),
+    ("params", "fastcall", "csvio", "data", "jitcache"),
     ("kinematics",),
     ("dynamics",),
     ("stability",),
     ("model",),
     ("trajectories",),
     ("outputs",),
+    ("machines",),
     ("engines",),
     ("simulate",),
     ("plantmodel",),

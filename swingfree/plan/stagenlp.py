@@ -21,21 +21,15 @@ machine; the result is identical, only slower.
 
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
+import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ..errors import SwingfreeError
+from ..jitcache import announce, cache_dir, compile_library, compiled_functions, compiler, library_key
 
-#: compiler flags of the derivative libraries
-CFLAGS = ("-O1", "-fPIC", "-shared")
+__all__ = ["Block", "block_functions", "build_nlp", "cache_dir", "compiled_functions", "compiler_available"]
 
 
 @dataclass(frozen=True)
@@ -52,30 +46,14 @@ class Block:
     index: np.ndarray
 
 
-def cache_dir() -> Path:
-    """Where compiled derivative libraries are kept: ``$SWINGFREE_CACHE`` or ``~/.cache/swingfree``.
-
-    A folder in the system's temporary directory when that one cannot be written.
-    """
-    path = Path(os.environ.get("SWINGFREE_CACHE", Path.home() / ".cache" / "swingfree"))
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        if os.access(path, os.W_OK):
-            return path
-    except OSError:
-        pass
-    fallback = Path(tempfile.gettempdir()) / "swingfree-cache"
-    fallback.mkdir(parents=True, exist_ok=True)
-    return fallback
-
-
 def compiler_available() -> bool:
     """Whether a C compiler (``$CC``, gcc or cc) is on the PATH."""
-    return _compiler() is not None
+    return compiler() is not None
 
 
-def _compiler():
-    return shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+def _library_key(blocks: list[Block]) -> str:
+    """The cache key of the blocks' derivative library."""
+    return library_key([b.fn for b in blocks])
 
 
 def _derivatives(fn: ca.Function, name: str) -> list[ca.Function]:
@@ -94,31 +72,6 @@ def _derivatives(fn: ca.Function, name: str) -> list[ca.Function]:
     ]
 
 
-def _library_key(blocks: list[Block]) -> str:
-    h = hashlib.sha256(ca.__version__.encode() + " ".join(CFLAGS).encode())
-    for b in blocks:
-        h.update(b.fn.serialize().encode())
-    return h.hexdigest()[:20]
-
-
-def _compile(functions: list[ca.Function], target: Path) -> None:
-    """Generate C for ``functions`` and compile it to the shared library ``target`` (atomic)."""
-    compiler = _compiler()
-    if compiler is None:
-        raise SwingfreeError("no C compiler found (set CC or install gcc), or use PlannerSettings(compiled=False)")
-    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        cg = ca.CodeGenerator("blocks.c", {"with_header": False})
-        for f in functions:
-            cg.add(f)
-        cg.generate(tmp + os.sep)
-        out = Path(tmp) / target.name
-        run = subprocess.run([compiler, *CFLAGS, str(Path(tmp) / "blocks.c"), "-o", str(out), "-lm"],
-                             capture_output=True, text=True, check=False)
-        if run.returncode != 0:
-            raise SwingfreeError(f"compiling the derivative library failed: {run.stderr.strip()[:500]}")
-        os.replace(out, target)
-
-
 def block_functions(blocks: list[Block], compiled: bool) -> tuple[list[list[ca.Function]], dict]:
     """Per block [fg, jac, grad, hess] Functions, compiled (cached on disk) or interpreted.
 
@@ -131,7 +84,12 @@ def block_functions(blocks: list[Block], compiled: bool) -> tuple[list[list[ca.F
         kinds = ("fg", "jac", "grad", "hess")
         while True:
             if not lib.exists():
-                _compile([f for b, n in zip(blocks, names) for f in _derivatives(b.fn, n)], lib)
+                t0 = time.perf_counter()
+                announce(f"building the planner's exact derivatives ({len(blocks)} blocks), then compiling them to C: "
+                         "the first plan on this machine waits for it, once")
+                fns = [f for b, n in zip(blocks, names) for f in _derivatives(b.fn, n)]
+                announce(f"  derivatives built in {time.perf_counter() - t0:.0f} s")
+                compile_library(fns, lib, "the planner's derivatives")
                 info["compiled_now"] = True
             try:
                 fns = [[ca.external(f"{n}_{k}", str(lib)) for k in kinds] for n in names]
@@ -143,29 +101,6 @@ def block_functions(blocks: list[Block], compiled: bool) -> tuple[list[list[ca.F
         info["library"] = str(lib)
         return fns, info
     return [_derivatives(b.fn, n) for b, n in zip(blocks, names)], info
-
-
-def compiled_functions(functions: list[ca.Function], compiled: bool) -> list[ca.Function]:
-    """``functions`` (SX) compiled to one C library, cached on disk by their hash, or as they are.
-
-    The same cache as the NLP blocks (``cache_dir``); a damaged library is compiled again once.
-    """
-    if not compiled:
-        return list(functions)
-    h = hashlib.sha256(ca.__version__.encode() + " ".join(CFLAGS).encode())
-    for f in functions:
-        h.update(f.serialize().encode())
-    lib = cache_dir() / f"functions_{h.hexdigest()[:20]}.so"
-    for attempt in range(2):
-        if not lib.exists():
-            _compile(list(functions), lib)
-        try:
-            return [ca.external(f.name(), str(lib)) for f in functions]
-        except RuntimeError:  # a damaged cached library
-            if attempt:
-                raise
-            lib.unlink()
-    raise AssertionError("unreachable")
 
 
 def _assembly(n_out: int, targets: np.ndarray) -> ca.DM:
