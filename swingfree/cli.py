@@ -16,7 +16,7 @@ from .errors import SwingfreeError
 
 
 def _cmd_simulate(args) -> int:
-    from . import metrics, plots, report
+    from . import metrics, report
     from .problem import load_problem
     from .simulate import simulate
     from .study import clearance_of
@@ -38,6 +38,8 @@ def _cmd_simulate(args) -> int:
     report.write_csv(out / "timeseries.csv", result.columns())
     report.write_json(out / "summary.json", summary)
     if args.plots:
+        from . import plots
+
         plots.deformation_and_stability({problem.name: result}, out / "deformation_stability.png", problem.description)
         plots.stability_vs_height({problem.name: result}, out / "stability_vs_height.png", problem.description)
     _print_summary(summary)
@@ -99,7 +101,7 @@ def _cmd_plan(args) -> int:
           f"solve {s.solve_time:.2f} s")
     if not plan.success:
         raise PlanFailed(f"plan failed ({plan.status.value}): {plan.message}; suggestion: {plan.suggestion}")
-    summary = write_plan(args.out, problem, plan)
+    summary = write_plan(args.out, problem, plan, figures=args.plots)
     print(f"t_f             {plan.t_f:.3f} s; z = {plan.z:.4f}, ceiling {plan.ceiling:.4f}")
     _print_summary(summary)
     q = summary["quintic"]
@@ -310,7 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="plan a swing-free, tip-safe motion by optimal control and verify it")
     p.add_argument("problem", type=_existing_file, help="problem file (TOML)")
     p.add_argument("--out", required=True, type=_folder,
-                   help="folder for plan.csv, summary.json and the comparison plots")
+                   help="folder for plan.csv, summary.json (and with --plots the comparison figures)")
+    p.add_argument("--plots", action="store_true",
+                   help="also draw comparison.png, joints.png and stability_vs_height.png (about 1 s)")
     p.add_argument("--mode", choices=["paper", "line", "corridor", "free"],
                    help="path freedom (default: the problem's [plan] mode)")
     p.add_argument("--free-time", action="store_true", help="minimise the duration (needs u_min)")

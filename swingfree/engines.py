@@ -39,8 +39,6 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-import scipy.integrate
-import scipy.optimize
 
 from . import kinematics as kin
 from . import outputs as out
@@ -266,6 +264,8 @@ class CvodesEngine:
         if np.sign(g_b) == np.sign(e_a[col]) or e_a[col] == 0.0:
             r = t_b  # the crossing is within integration noise of the sample
         else:
+            import scipy.optimize  # scipy's import only when an event is located
+
             r = scipy.optimize.brentq(g, t_a, t_b, xtol=ROOT_XTOL, maxiter=200)
         d = spec.directions()[col]
         for k in range(4):  # step just past the root, onto the new side
@@ -324,6 +324,8 @@ class ScipyEngine:
         evs.append(_overturn_event(spec.overturn_pitch))
         if spec.sling is not None:
             evs.append(_sling_event(self.model.params, self.trajectory, spec.sling))
+        import scipy.integrate
+
         sol = scipy.integrate.solve_ivp(lambda tt, xx: dyn.rhs(tt, xx, mode), (t, t_stop), np.asarray(x, dtype=float),
                                         method=self.method, rtol=self.rtol, atol=self.atol, events=evs,
                                         dense_output=True)

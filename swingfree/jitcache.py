@@ -28,9 +28,9 @@ from .errors import SwingfreeError
 
 #: compiler flags of the libraries
 CFLAGS = ("-O1", "-fPIC", "-shared")
-#: measured compile rate of generated C with ``CFLAGS`` on the 2-core reference machine [bytes/s]
-#: (the planner's 7.6 MB of block derivatives: about 2 minutes; an integrator's 0.3 MB: a few seconds)
-COMPILE_RATE = 65e3
+#: compile rate of generated C with ``CFLAGS`` [bytes/s], for the announced estimate: measured on this
+#: project's 2-core machine with the simulator's equations (42 kB of C in 0.5 s with gcc, under load); rough
+COMPILE_RATE = 80e3
 PROGRESS_EVERY = 10.0  #: seconds between two progress lines of a running compile
 
 
@@ -99,7 +99,8 @@ def compile_library(functions: list[ca.Function], target: Path, what: str, why: 
         cg.generate(tmp + os.sep)
         source = Path(tmp) / "blocks.c"
         size = source.stat().st_size
-        announce(f"compiling {what} to C ({size / 1e6:.1f} MB of code, {why}); about "
+        code = f"{size / 1e6:.1f} MB" if size >= 1e6 else f"{size / 1e3:.0f} kB"
+        announce(f"compiling {what} to C ({code} of code, {why}); about "
                  f"{_duration(estimate_seconds(size))}, once: cached in {target}", stream)
         out = Path(tmp) / target.name
         done = threading.Event()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import metrics, plots, report
+from . import metrics, report
 from .plan.registry import plan_problem, run_all
 from .problem import load_problem
 from .scene import motion_clearance
@@ -30,8 +30,9 @@ def clearance_of(problem, result) -> dict:
     return motion_clearance(problem.scene, problem.model.params, result.ts, result.q, problem.payload_radius)
 
 
-def write_plan(out_dir, problem, plan, quintic=None) -> dict:
-    """Write plan.csv, summary.json and the comparison figures against the quintic into ``out_dir``."""
+def write_plan(out_dir, problem, plan, quintic=None, figures: bool = True) -> dict:
+    """Write plan.csv, summary.json and (with ``figures``) the comparison figures against the quintic into
+    ``out_dir``."""
     out = Path(out_dir)
     quintic = quintic or simulate(problem)
     quintic_summary = {**metrics.summarize(quintic).as_dict(), **clearance_of(problem, quintic)}
@@ -39,6 +40,10 @@ def write_plan(out_dir, problem, plan, quintic=None) -> dict:
                "quintic": {k: v for k, v in quintic_summary.items() if k not in ("liftoff_intervals", "events")}}
     report.write_csv(out / "plan.csv", plan_table(plan.trajectory(), plan.t0, plan.t0 + plan.t_f))
     report.write_json(out / "summary.json", summary)
+    if not figures:
+        return summary
+    from . import plots  # matplotlib only when figures are drawn
+
     label = f"OCP {plan.request.mode.value}" + (" free time" if plan.request.free_time else "")
     runs = {"quintic (paper)": quintic, label: plan.resim}
     plots.overlay(runs, out / "comparison.png", f"{problem.name}: quintic vs {label}")
@@ -129,6 +134,8 @@ def compare(problem, out_dir, ocp_settings=None, robustness: bool = True) -> lis
     report.write_atomic(out / "table.md", f"### {problem.name}\n\n{problem.description}\n\n{table}")
     report.write_json(out / "run.json", {"problem": problem.name, "source": report.source_from(out, problem.source)})
     results = {name: r for name, (r, _) in runs.items()}
+    from . import plots
+
     plots.overlay(results, out / "overlay.png", f"{problem.name}: every planner on the full model")
     plots.stability_vs_height(results, out / "stability_vs_height.png", f"{problem.name}: u_s along the path")
     plots.joints(results, out / "joints.png", f"{problem.name}: joint motions")
@@ -216,6 +223,8 @@ def animate(result_dir, out, fps: float = 10.0) -> Path:
         runs = {problem.name: simulate(problem)}
     else:
         runs = {problem.name: run_of(info["trajectory"])}
+    from . import plots
+
     return plots.animate({k: (problem.model.params, r) for k, r in runs.items()}, out, problem.scene,
                          problem.payload_radius, fps, f"{problem.name}: {problem.description}"[:110])
 

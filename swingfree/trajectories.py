@@ -19,7 +19,6 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-import scipy.interpolate
 
 from .csvio import read_columns
 from .errors import TrajectoryError
@@ -218,6 +217,8 @@ class SampledMotion:
     """
 
     def __init__(self, poly, first, last):
+        import scipy.interpolate
+
         pp = scipy.interpolate.PPoly.from_bernstein_basis(poly)
         x, c = pp.x, pp.c  # c: (degree + 1, N - 1, 3), highest power first
         n = x.size - 1
@@ -287,6 +288,8 @@ class SampledTrajectory:
         self.t_motion = float(ts[-1])
         self.breakpoints = (float(ts[0]), float(ts[-1]))
         y = np.stack(arrays, axis=1)  # (N, 3 derivatives, 3 joints)
+        import scipy.interpolate  # only for samples
+
         self._poly = scipy.interpolate.BPoly.from_derivatives(ts, y, extrapolate=False)
         self._dpoly = self._poly.derivative()
         self._ddpoly = self._dpoly.derivative()

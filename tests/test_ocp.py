@@ -118,7 +118,7 @@ def test_replan_from_a_perturbed_state(fig5a, line_plan):
 
 def test_cli_plan_writes_a_plan_the_simulator_accepts(tmp_path):
     out = tmp_path / "plan"
-    assert main(["plan", str(ROOT / "problems/paper_fig5a.toml"), "--mode", "line", "--out", str(out)]) == 0
+    assert main(["plan", str(ROOT / "problems/paper_fig5a.toml"), "--mode", "line", "--out", str(out), "--plots"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "success"
     rows = (out / "plan.csv").read_text().splitlines()

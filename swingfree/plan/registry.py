@@ -16,7 +16,7 @@ from typing import Protocol
 from ..errors import SwingfreeError
 from ..scene import SLOTS
 from ..trajectories import LineTrajectory, TaskSpaceTrajectory
-from . import shaping, topp
+from . import shaping
 from .ocp import planner_for
 from .request import PlanRequest
 from .result import PlanResult, PlanStatus
@@ -82,6 +82,8 @@ def quintic(problem, settings: PlannerSettings) -> Outcome:
 
 def _topp(name: str, fixed: bool):
     def run(problem, settings: PlannerSettings) -> Outcome:
+        from . import topp  # toppra (and the matplotlib it imports) only when a TOPP planner runs
+
         floor = problem.plan.u_min if problem.plan.u_min is not None else topp.DEFAULT_FLOOR
         st = topp.ToppSettings(limits=settings.limits, u_min=floor if floor >= 1.0 else None)
         res = topp.plan_topp_line(problem.model, problem.start_pose, problem.end_pose, st,
