@@ -20,6 +20,12 @@ solver is ever shipped with a task. Tasks are submitted with ``pure=False``;
 a task that draws random numbers must get its seed as an argument
 (``task_seeds``), so that serial and parallel runs draw the same numbers.
 A progress bar (tqdm over ``as_completed``) goes to stderr.
+
+Small tasks go in *batches*: one dask task runs several consecutive calls
+(``SweepSettings.batch``; by default enough tasks per batch that each worker
+gets about ``BATCHES_PER_WORKER`` batches), so the scheduler's per-task cost
+and the pickling of arguments shared by many tasks (pickle stores an object
+that recurs in one batch once) are paid per batch, not per task.
 """
 
 from __future__ import annotations
@@ -39,6 +45,8 @@ from .model import EMPTY_HOOK_MASS, Excavator
 from .problem import load_problem
 from .simulate import simulate
 
+BATCHES_PER_WORKER = 8  #: automatic batching: about this many batches per worker (load balance vs overhead)
+
 
 @dataclass(frozen=True)
 class SweepSettings:
@@ -51,6 +59,9 @@ class SweepSettings:
     serial: bool = False             #: run in this process, in order, without any cluster
     progress: bool = True            #: show a progress bar on stderr
     connect_timeout: float = 30.0    #: seconds to reach the scheduler, or for the local workers to start
+    #: tasks per dask task (consecutive tasks run together in one worker); None: about
+    #: ``BATCHES_PER_WORKER`` batches per worker
+    batch: int | None = None
 
     def __post_init__(self):
         if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
@@ -58,11 +69,20 @@ class SweepSettings:
             raise SwingfreeError(f"workers must be a whole number >= 1, got {self.workers!r}")
         if self.scheduler is not None and "://" not in str(self.scheduler):
             raise SwingfreeError(f"scheduler must be an address such as tcp://127.0.0.1:8786, got {self.scheduler!r}")
+        if self.batch is not None and (isinstance(self.batch, bool) or not isinstance(self.batch, int)
+                                       or self.batch < 1):
+            raise SwingfreeError(f"batch must be a whole number >= 1 (tasks per dask task) or None, got {self.batch!r}")
 
     @property
     def is_serial(self) -> bool:
         """True when the tasks run in this process."""
         return self.scheduler is None and (self.serial or self.workers == 1)
+
+    def batch_size(self, n_tasks: int, n_workers: int) -> int:
+        """Tasks per batch for ``n_tasks`` tasks on ``n_workers`` workers."""
+        if self.batch is not None:
+            return self.batch
+        return max(1, n_tasks // (BATCHES_PER_WORKER * max(1, n_workers)))
 
     def n_workers(self) -> int:
         """Local worker processes to start: ``workers``, or one per core available to this process."""
@@ -121,21 +141,30 @@ def run(fn, tasks, settings: SweepSettings | None = None, label: str = "tasks") 
         return _gather(client, fn, tasks, settings, label)
 
 
+def run_batch(fn, batch: list) -> list:
+    """A dask task: ``[fn(*args) for args in batch]`` (``batch``: consecutive tasks of ``run``)."""
+    return [fn(*args) for args in batch]
+
+
 def _gather(client, fn, tasks, settings: SweepSettings, label: str) -> list:
     from distributed import as_completed
 
-    futures = [client.submit(fn, *args, pure=False) for args in tasks]
+    n_workers = len(client.scheduler_info().get("workers", {})) or settings.n_workers()
+    size = settings.batch_size(len(tasks), n_workers)
+    batches = [tasks[i:i + size] for i in range(0, len(tasks), size)]
+    futures = [client.submit(run_batch, fn, b, pure=False) for b in batches]
     index = {f.key: i for i, f in enumerate(futures)}
-    results = [None] * len(tasks)
+    results = [None] * len(batches)
     try:
         with _bar(len(tasks), label, settings.progress) as bar:
             for future in as_completed(futures):
-                results[index[future.key]] = future.result()  # raises the task's exception
-                bar.update()
+                i = index[future.key]
+                results[i] = future.result()  # raises the task's exception
+                bar.update(len(batches[i]))
     except BaseException:
         client.cancel(futures)
         raise
-    return results
+    return [r for batch in results for r in batch]
 
 
 class _client:

@@ -11,6 +11,8 @@ import pytest
 
 import swingfree
 from swingfree.errors import SwingfreeError
+from swingfree.montecarlo import study
+from swingfree.problem import load_problem
 from swingfree.sweep import SweepSettings, quintic_summary, run, task_seeds
 
 from .test_problem_cli import ROOT
@@ -41,6 +43,7 @@ def test_serial_runs_in_this_process_in_order(serial):
 def test_local_cluster_gives_the_serial_numbers(serial):
     parallel = run(quintic_summary, TASKS, SweepSettings(workers=2, progress=False))
     assert_same(parallel, serial)
+    assert SweepSettings().batch_size(800, 2) == 50 and SweepSettings().batch_size(16, 2) == 1
     assert os.getpid() not in {r["pid"] for r in parallel}
 
 
@@ -74,6 +77,14 @@ def test_external_scheduler_with_two_workers(serial, tmp_path):
         assert len({r["pid"] for r in results} - {os.getpid()}) in (1, 2)
         with Client(address, timeout=30) as client:  # the cluster outlives the run
             assert len(client.scheduler_info()["workers"]) == 2
+        # the documented `swingfree robustness --scheduler ADDRESS` path: the Monte Carlo study's tasks, in
+        # batches of 3, on the two workers: the serial study's rows
+        problem = load_problem(ROOT / "problems/robustness_fig5b.toml")
+        rows = {k: study(problem, 5, SweepSettings(progress=False, **kw), names=("quintic",))["rows"]
+                for k, kw in (("serial", dict(workers=1)), ("cluster", dict(scheduler=address, batch=3)))}
+        assert len(rows["serial"]) == 5 and len({r["min_us_dyn"] for r in rows["serial"]}) == 5
+        np.testing.assert_equal([sorted(r.items()) for r in rows["cluster"]],
+                                [sorted(r.items()) for r in rows["serial"]])
     finally:
         for p in reversed(procs):
             p.terminate()
@@ -96,6 +107,7 @@ def test_task_seeds_are_reproducible_and_distinct():
     (dict(workers=0), "workers must be a whole number >= 1"),
     (dict(workers=2.5), "workers must be a whole number >= 1"),
     (dict(scheduler="127.0.0.1:8786"), "scheduler must be an address such as tcp://"),
+    (dict(batch=0), "batch must be a whole number >= 1"),
 ])
 def test_bad_settings_name_the_field(kwargs, message):
     with pytest.raises(SwingfreeError, match=message):
