@@ -84,7 +84,15 @@ def trajectory_of(problem, problem_path: str, spec: tuple):
         return _rebuilt(str(problem_path), spec[1])
     if spec[0] == "plan":
         return PlanTrajectory(spec[1], spec[2], spec[3], spec[4], problem.model.ik_rates)
-    return SampledTrajectory(*(np.asarray(a) for a in spec[1:]))
+    key = id(spec)  # the tasks of one batch share the unpickled spec: one trajectory (and integrators) per batch
+    if key not in _SAMPLED or _SAMPLED[key][0] is not spec:
+        if len(_SAMPLED) >= 4:
+            _SAMPLED.pop(next(iter(_SAMPLED)))
+        _SAMPLED[key] = (spec, SampledTrajectory(*(np.asarray(a) for a in spec[1:])))
+    return _SAMPLED[key][1]
+
+
+_SAMPLED: dict = {}  #: id(spec) -> (spec, SampledTrajectory) of the last few sampled motions of this process
 
 
 def run_sample(problem_path: str, spec: tuple, values: dict) -> dict:
