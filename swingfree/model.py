@@ -289,12 +289,17 @@ class Excavator:
         qa = np.asarray(qa, dtype=float)
         z0 = np.array([0.0, float(kin.theta5_vertical(self.params, np.r_[0.0, qa])), 0.0])
 
+        def fun(z):
+            g, jac = self._eq(z, qa)
+            return np.asarray(g).ravel(), np.asarray(jac)
+
+        import scipy.optimize  # here, not at import: only a simulation's start needs it
+
+        sol = scipy.optimize.root(fun, z0, jac=True, method="hybr", options={"xtol": 1e-13})
         weight = self.params.g * sum(getattr(self.params, f"m{i}") for i in range(1, 6))
-        z = np.asarray(_equilibrium_root(self._eq, 1e-12 * weight)(z0, qa)).ravel()  # CasADi's Newton
-        residual = np.abs(np.asarray(self._eq(z, qa)[0])).max()
-        if not np.all(np.isfinite(z)) or residual > 1e-9 * weight:
-            raise SwingfreeError(f"static equilibrium not found for qa = {qa}: residual {residual:.3g} N m")
-        t1, t5, s = z
+        if np.max(np.abs(sol.fun)) > 1e-9 * weight:
+            raise SwingfreeError(f"static equilibrium not found for qa = {qa}: {sol.message}")
+        t1, t5, s = sol.x
         t5 = math.remainder(t5, 2 * math.pi)
         return np.array([t1, qa[0], qa[1], qa[2], t5, s])
 
@@ -303,12 +308,3 @@ class Excavator:
         a = np.asarray(q, dtype=float)
         ang = kin.sling_angle(self.params, a.T if a.ndim == 2 else a)
         return np.angle(np.exp(1j * ang)) if np.ndim(ang) else math.remainder(float(ang), 2 * math.pi)
-
-
-@functools.lru_cache(maxsize=32)
-def _equilibrium_root(eq: ca.Function, abstol: float) -> ca.Function:
-    """CasADi's Newton rootfinder (exact Jacobian) of ``eq``'s residual in z for given qa."""
-    z, qa = ca.SX.sym("z", eq.size1_in(0)), ca.SX.sym("qa", eq.size1_in(1))
-    residual = ca.Function("equilibrium_residual", [z, qa], [eq(z, qa)[0]])
-    return ca.rootfinder("equilibrium_root", "newton", residual,
-                         {"abstol": abstol, "abstolStep": 1e-15, "max_iter": 100, "error_on_fail": False})
