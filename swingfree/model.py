@@ -14,7 +14,6 @@ from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
-import scipy.optimize
 
 from . import dynamics as dyn
 from . import kinematics as kin
@@ -293,6 +292,8 @@ class Excavator:
         def fun(z):
             g, jac = self._eq(z, qa)
             return np.asarray(g).ravel(), np.asarray(jac)
+
+        import scipy.optimize  # here, not at import: only a simulation's start needs it
 
         sol = scipy.optimize.root(fun, z0, jac=True, method="hybr", options={"xtol": 1e-13})
         weight = self.params.g * sum(getattr(self.params, f"m{i}") for i in range(1, 6))

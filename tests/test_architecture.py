@@ -15,7 +15,7 @@ PACKAGE = ROOT / "swingfree"
 #: the layers of the README, bottom first: a module imports only from layers below its own
 LAYERS = (
     ("errors",),
-    ("params", "fastcall", "csvio", "data"),
+    ("params", "fastcall", "csvio", "data", "jitcache"),
     ("kinematics",),
     ("dynamics",),
     ("stability", "hydraulics"),
@@ -28,6 +28,7 @@ LAYERS = (
     ("slewing",),
     ("trajectories",),
     ("outputs",),
+    ("machines",),
     ("engines",),
     ("simulate",),
     ("slewing.simulate",),
