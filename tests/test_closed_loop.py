@@ -111,15 +111,18 @@ def test_the_estimates_converge_on_a_known_plant(mismatch):
     problem, out = mismatch
     truth = problem.closed_loop.plant
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["estimates"]["sling_length"] == pytest.approx(truth.sling_length, rel=0.005)
-    assert summary["estimates"]["mass"] == pytest.approx(truth.mass, rel=0.01)
+    # the accuracies of the README's sweep on the real bench (no heave or swing rate measured, a lagging arm)
+    assert summary["estimates"]["sling_length"] == pytest.approx(truth.sling_length, rel=0.01)
+    assert summary["estimates"]["mass"] == pytest.approx(truth.mass, rel=0.03)
+    assert summary["estimates"]["sensor_bias_deg"] == pytest.approx(0.3, abs=0.05)
+    assert summary["estimates"]["actuator_lag_s"] == pytest.approx(0.15, abs=0.005)
     est = {k: np.array([float(r[k]) for r in csv.DictReader((out / "estimates.csv").open())])
            for k in ("t", "sling_length", "mass")}
     told = problem.model.params
     assert est["sling_length"][0] == pytest.approx(told.L6x) and est["mass"][0] == pytest.approx(told.m5)
     after = est["t"] >= 3.0  # within the first few swings
-    assert np.all(np.abs(est["sling_length"][after] / truth.sling_length - 1) < 0.01)
-    assert np.all(np.abs(est["mass"][after] / truth.mass - 1) < 0.02)
+    assert np.all(np.abs(est["sling_length"][after] / truth.sling_length - 1) < 0.03)
+    assert np.all(np.abs(est["mass"][after] / truth.mass - 1) < 0.06)
 
 
 def test_executed_motion_re_simulates_to_the_summary(mismatch):
