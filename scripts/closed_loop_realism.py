@@ -25,7 +25,7 @@ GUST = {"time": 4.0, "force_N": 300.0, "duration_s": 1.5}
 REAL = {"actuators": {"time_constant_s": 0.15}, "plant": {"actuator_time_constant_s": 0.2}}
 SLING = {"sling_stiffness": 2.0e6}
 LIMIT = {"joint_speed_limit": [0.6, 0.8, 1.0]}
-#: (label, [sensors], sections to add: [actuators] and [plant] keys, [disturbance] or None to keep the file's)
+#: (label, [sensors], sections to add: [actuators] and [plant] keys, [disturbance] or None for the rate jump)
 BENCHES = (
     ("sling-angle noise 0.1 deg only, ideal joints", {"rate_hz": 20.0, "delay_s": 0.05, "swing_noise_deg": 0.1},
      {}, None),
@@ -40,14 +40,19 @@ BENCHES = (
 )
 
 
+#: what every bench starts from: the told lift with the sling 10 % longer, a rate-jump gust, nothing else
+BASE_PLANT = {"sling_length": 1.65}
+BASE_GUST = {"time": 4.0, "swing_rate_deg_s": -6.0}
+
+
 def bench_problem(data: dict, sensors: dict, sections: dict, disturbance):
     d = copy.deepcopy(data)
+    d.pop("actuators", None)
     d["sensors"] = dict(sensors)
-    d["plant"] = {**d.get("plant", {}), **sections.get("plant", {})}
+    d["plant"] = {**BASE_PLANT, **sections.get("plant", {})}
     if "actuators" in sections:
         d["actuators"] = dict(sections["actuators"])
-    if disturbance is not None:
-        d["disturbance"] = dict(disturbance)
+    d["disturbance"] = dict(disturbance if disturbance is not None else BASE_GUST)
     return problem_from_dict(d, source=str(ROOT / "problems" / "closed_loop_fig5b.toml"))
 
 
