@@ -75,6 +75,12 @@ def true_plant(problem) -> PlantModel:
     limit = plant.joint_speed_limit if plant is not None else None
     actuators = ActuatorModel(tau, limit) if tau > 0 else None
     forces = (PayloadForce(dist.time, dist.duration, dist.force),) if dist is not None and dist.force else ()
+    if problem.hydraulics is not None:  # the hydraulic plant: the told cylinders with the [plant]'s supply
+        from .hydroplant import HydraulicPlant
+
+        supply = replace(problem.hydraulics.supply, **(plant.supply_overrides() if plant is not None else {}))
+        return HydraulicPlant(plant_model(problem), problem.hydraulics.with_supply(supply),
+                              plant.sling_stiffness if plant is not None else None, forces, problem.simulation)
     return PlantModel(plant_model(problem), actuators, plant.sling_stiffness if plant is not None else None, forces,
                       problem.simulation)
 
@@ -266,6 +272,9 @@ def judge(result: SimulationResult, ctl: Controller) -> tuple:
         return "aborted", "stopped safely by the stability limiter"
     if liftoffs:
         return "unsafe", f"support {liftoffs[0].support} lifted off at t = {liftoffs[0].t:.2f} s"
+    reliefs = [e for e in result.events if e.kind == "relief"]
+    if reliefs:
+        return "unsafe", f"the {reliefs[0].support} cylinder yielded at its port relief at t = {reliefs[0].t:.2f} s"
     i = int(np.argmin(result.us_dyn))
     if result.us_dyn[i] < ctl.reference.u_min - 1e-9:
         return "unsafe", (f"u_s^dyn = {result.us_dyn[i]:.4f} at t = {result.ts[i]:.2f} s is below the floor "

@@ -50,6 +50,13 @@ def _speeds(v) -> bool:
                                for x in v)
 
 
+def _is_relief(v) -> bool:
+    """One pressure in (0, 100] MPa, or a list of three."""
+    values = v if isinstance(v, list) else [v]
+    return (not isinstance(v, list) or len(v) == 3) and all(
+        isinstance(p, _NUM) and not isinstance(p, bool) and math.isfinite(p) and 0 < p <= 100 for p in values)
+
+
 def _noise(limit: float):
     return lambda v: 0 <= v <= limit
 
@@ -70,6 +77,12 @@ SCHEMA: dict[str, dict[str, tuple]] = {
                                      "true time constant of the joints' position servos [s], in [0, 2] (0: ideal)"),
         "joint_speed_limit": (list, _speeds, "speed limits of theta2..4 [rad/s]: three finite numbers > 0"),
         "sling_stiffness": (_NUM, lambda v: 1e4 <= v <= 1e10, "axial stiffness of the sling [N/m], in [1e4, 1e10]"),
+        # the true hydraulics (with [hydraulics] only): where they differ from what planner and controller are told
+        "relief_pressure_MPa": ((int, float, list), _is_relief, "true main relief pressure [MPa]: one number in "
+                                "(0, 100] for every cylinder, or [boom, stick, bucket]"),
+        "pump_flow_l_min": (_NUM, lambda v: 0 < v <= 1e4, "true total pump flow [l/min], in (0, 1e4]"),
+        "valve_time_constant_s": (_NUM, lambda v: 0 < v <= 5, "true first-order lag of the valves [s], in (0, 5]"),
+        "pump_power_kW": (_NUM, lambda v: 0 < v <= 1e4, "true pump power [kW], in (0, 1e4]"),
     },
     "disturbance": {
         "time": (_NUM, lambda v: v >= 0 and math.isfinite(v), "time of the gust [s], >= 0"),
@@ -104,6 +117,15 @@ class PlantSpec:
     actuator_time_constant: float | None = None  #: time constant of the joints' servos [s] (None: as told)
     joint_speed_limit: tuple | None = None  #: |q_d| limits of theta2..4 [rad/s] (None: none)
     sling_stiffness: float | None = None  #: axial sling stiffness [N/m] (None: rigid)
+    relief: tuple | None = None  #: true main relief (boom, stick, bucket) [Pa] (None: as [hydraulics])
+    pump_flow: float | None = None  #: true pump flow [m^3/s] (None: as [hydraulics])
+    valve_time_constant: float | None = None  #: true valves' lag [s] (None: as [hydraulics])
+    pump_power: float | None = None  #: true pump power [W] (None: as [hydraulics])
+
+    def supply_overrides(self) -> dict:
+        """The ``hydraulics.Supply`` fields it changes (SI)."""
+        names = ("relief", "pump_flow", "valve_time_constant", "pump_power")
+        return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
 
     def overrides(self) -> dict:
         """The ``ExcavatorParams`` fields it changes."""
@@ -188,7 +210,33 @@ def _plant(plant: dict) -> PlantSpec:
         values["actuator_time_constant"] = float(plant["actuator_time_constant_s"])
     if "joint_speed_limit" in plant:
         values["joint_speed_limit"] = tuple(float(v) for v in plant["joint_speed_limit"])
+    if "relief_pressure_MPa" in plant:
+        r = plant["relief_pressure_MPa"]
+        values["relief"] = tuple(1e6 * float(p) for p in (r if isinstance(r, list) else [r] * 3))
+    for key, field, scale in (("pump_flow_l_min", "pump_flow", 1e-3 / 60.0), ("pump_power_kW", "pump_power", 1e3),
+                              ("valve_time_constant_s", "valve_time_constant", 1.0)):
+        if key in plant:
+            values[field] = scale * float(plant[key])
     return PlantSpec(**values)
+
+
+_HYDRAULIC_KEYS = ("relief_pressure_MPa", "pump_flow_l_min", "valve_time_constant_s", "pump_power_kW")
+_GENERIC_KEYS = ("actuator_time_constant_s", "joint_speed_limit")
+
+
+def _check_hydraulic_plant(sections: dict, where: str) -> None:
+    """[plant]'s hydraulic keys need [hydraulics]; with it the generic actuator keys are refused."""
+    plant = sections.get("plant", {})
+    if "hydraulics" in sections:
+        for key in _GENERIC_KEYS:
+            if key in plant:
+                raise ProblemError(f"{where}[plant] {key}: with [hydraulics] the plant is the hydraulic one; give "
+                                   f"its valves and pump as [plant] {', '.join(_HYDRAULIC_KEYS)}")
+    else:
+        for key in _HYDRAULIC_KEYS:
+            if key in plant:
+                raise ProblemError(f"{where}[plant] {key} needs a [hydraulics] section (the hydraulics the planner "
+                                   "and controller are told)")
 
 
 def closed_loop_spec(sections: dict, t_f: float, t_end: float, where: str = "") -> ClosedLoopSpec | None:
@@ -211,6 +259,7 @@ def closed_loop_spec(sections: dict, t_f: float, t_end: float, where: str = "") 
         raise ProblemError(f"{where}[sensors] rate_hz = {sensors.rate_hz}: the motion ({t_f} s) must last a whole "
                            f"number (>= 3) of control periods")
     disturbance = _disturbance(dist, t_end, where) if dist else None
+    _check_hydraulic_plant(sections, where)
     spec_plant = _plant(plant) if "plant" in sections else None
     if spec_plant is not None and spec_plant.joint_speed_limit is not None and \
             (spec_plant.actuator_time_constant if spec_plant.actuator_time_constant is not None else told_lag) == 0:

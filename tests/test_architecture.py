@@ -25,6 +25,7 @@ LAYERS = (
     ("engines",),
     ("simulate",),
     ("plantmodel",),
+    ("hydroplant",),
     ("metrics", "identify", "validation", "scene", "plant"),
     ("problem",),
     ("report",),

@@ -1,0 +1,225 @@
+"""The plant's hydraulics: valves, pump flow sharing and relief valves on the cylinders (issue 18, part 4).
+
+``HydraulicPlant`` is a ``plantmodel.PlantModel`` whose actuated joints are driven by their cylinders, through
+``HydraulicExtension`` (the plant's one mechanism: an extension with states of its own after the passive six,
+and the elastic sling's two where there is one). Per cylinder i (boom, stick, bucket) three states:
+
+theta_i
+    the joint; its rate is the cylinder's actual speed over its arm, ``theta_d = L_d / (dL/dtheta)``.
+valve v_i [m/s]
+    the cylinder speed the valve's spool commands, a first-order lag (time constant T_v) on the set-point's
+    demand ``L_d_set + k_p (L_set - L)``: the set-point's cylinder speed ``dL/dtheta(q_set) q_set_d`` and the
+    machine control's position loop on the cylinder length, ``k_p = POSITION_GAIN_RATIO / T_v``
+    (critically damped: the length follows a ramp with a lag of 2 T_v and no steady error).
+relief z_i [m/s]
+    the cylinder speed its port relief lets the load take, a first-order lag (``RELIEF_TIME_CONSTANT``) on
+    ``z* = sign(F_i) (Q / A_i) clip((p_i - p_port) / dP, 0, 1)``.
+
+stall sigma_i
+    the share of the pump's flow to cylinder i that its main relief returns to tank, the same lag on
+    ``clip((p_i - p_main) / dP, 0, 1)`` for a lifting cylinder (F_i v_i > 0), 0 otherwise.
+
+The actual speed is ``L_d = s v (1 - sigma) - z``. ``s`` is the pump's flow sharing (post-compensated
+valves: every cylinder gets the same share), ``s = min(1, Q / D, s_P)`` with the demand ``D = sum A_i |v_i|`` (cap area extending,
+annulus retracting) and, with a pump power P, the power regulator's share s_P, a state lagging (the same lag)
+``P / max(P, W)``, ``W = sum max(0, F_i v_i)``. ``p_i`` is the loaded chamber's
+pressure of the holding force F_i (the cylinder's force with the actuated joints not accelerating, the passive
+ones as they do): a lifting cylinder (F_i v_i > 0) whose pressure reaches the main relief stalls over the relief's
+override dP (``RELIEF_OVERRIDE``); a cylinder whose load exceeds its port relief (``PORT_RELIEF_RATIO`` x the main
+one) yields at the relief's flow, Q at +dP, and the load drops: a ``ContactEvent(t, cylinder, "relief")``, an
+unsafe outcome (at most at the relief's full flow Q, whatever the overload). The speed is a function of the
+extension's own states, so the joints' accelerations are its exact derivatives and supports, u_s^dyn and
+torques follow from the actual motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import kinematics as kin
+from . import outputs as out
+from .errors import ParameterError
+from .hydraulics import CYLINDERS, L_MIN, Hydraulics, Supply
+from .model import Excavator
+from .plantmodel import Extension, PlantModel
+from .simulate import ContactEvent, SimulationResult
+
+POSITION_GAIN_RATIO = 0.25   #: k_p T_v of the machine control's position loop (0.25: critically damped)
+RELIEF_OVERRIDE = 1.0e6      #: dP [Pa]: a relief valve passes its full flow this far above its setting
+PORT_RELIEF_RATIO = 1.1      #: port relief / main relief (port reliefs sit about 10 % above the main one)
+RELIEF_TIME_CONSTANT = 0.05  #: lag [s] of the relief valves (poppet, the load taking up the speed) and regulator
+_N_HYD = 12                  #: the extension's own values: T_v, k_p, Q, P, 3 main, 3 port reliefs, dP, T_r
+
+
+def pump_demand(v, cap_areas, rod_areas, lib=np):
+    """Flow [m^3/s] the valves ask of the pump for cylinder speeds ``v`` (..., 3) [m/s]: sum A_i |v_i|."""
+    if lib is np:
+        v = np.asarray(v, dtype=float)
+        return np.sum(np.where(v > 0, cap_areas * v, -rod_areas * v), axis=-1)
+    return sum(ca.if_else(v[i] > 0, cap_areas[i] * v[i], -rod_areas[i] * v[i]) for i in range(3))
+
+
+def sharing_factor(demand, pump_flow, power=0.0, pump_power=None, lib=np):
+    """The common speed factor s in (0, 1] of flow sharing: min(1, Q / D, P / W) (``lib`` np or ca)."""
+    if lib is np:
+        s = pump_flow / np.maximum(pump_flow, demand)
+        return s if pump_power is None else np.minimum(s, pump_power / np.maximum(pump_power, power))
+    s = pump_flow / ca.fmax(pump_flow, demand)
+    return s if pump_power is None else ca.fmin(s, pump_power / ca.fmax(pump_power, power))
+
+
+@dataclass(frozen=True)
+class HydraulicExtension:
+    """The hydraulic plant's coordinates (the cache key of its compiled integrator; see the module docstring).
+
+    State ``[passive six, (eps, eps_d if stretch), theta2..4, v (3), z (3), stall (3), (pump share if power)]``;
+    values ``[(k_s, c_s) if stretch, (F, t0, duration) per force, T_v, k_p, Q, P, 3 main reliefs, 3 port reliefs, dP, T_r]``.
+    """
+
+    cylinders: Hydraulics  #: the cylinders (their supply is not used: it comes in the values)
+    stretch: bool = False  #: an elastic sling
+    n_forces: int = 0      #: payload forces
+    power: bool = False    #: the pump's power limits the flow
+
+    lag = False  #: the joints are not the servo states of ``plantmodel.Extension``
+
+    @property
+    def base(self) -> Extension:
+        return Extension(False, self.stretch, self.n_forces)
+
+    @property
+    def n_x(self) -> int:
+        return self.base.n_x + 12 + self.power
+
+    @property
+    def n_values(self) -> int:
+        return self.base.n_values + _N_HYD
+
+    @property
+    def extra_names(self) -> tuple:
+        per = [f"{k}_{c}" for k in ("valve", "relief", "stall", "force", "yield") for c in CYLINDERS]
+        return self.base.extra_names + ("theta2_set", "theta3_set", "theta4_set", *per, "pump_flow", "flow_share",
+                                                    *(("pump_share",) if self.power else ()))
+
+    def equations(self, geometry: Excavator, t, x, mode, sp, values, qs, qsd, qsdd) -> tuple:
+        """(x_dot (n_x,), rows) as SX, as ``plantmodel.Extension.equations``."""
+        base, hyd = self.base, self.cylinders
+        nb, nv = base.n_x, base.n_values
+        xb, qa, v, z, stall = x[:nb], x[nb:nb + 3], x[nb + 3:nb + 6], x[nb + 6:nb + 9], x[nb + 9:nb + 12]
+        h = values[nv:]
+        t_v, k_p, flow, power, main, port, d_p, t_r = h[0], h[1], h[2], h[3], h[4:7], h[7:10], h[10], h[11]
+        cap, rod = hyd.cap_areas, hyd.rod_areas
+        length, arm = hyd.function(qa)
+        length_set, arm_set = hyd.function(qs)
+        # the rigid model under actuated speeds w and accelerations a (placeholders)
+        w, a, zero = ca.SX.sym("w", 3), ca.SX.sym("a", 3), ca.SX.zeros(3)
+        xb_dot_wa, rows_wa = base.equations(geometry, t, xb, mode, sp, values[:nv], qa, w, a)
+        tau_wa = ca.vertcat(*[rows_wa[i] for i in out.TAU])
+        demand = pump_demand(v, cap, rod, ca)
+        s = sharing_factor(demand, flow, lib=ca)
+        # the holding force F_i (at the flow-shared speeds, before any stall) and its loaded chamber's pressure
+        f_hold = ca.substitute(tau_wa, ca.vertcat(w, a), ca.vertcat((s * v - z) / arm, zero)) / arm
+        own_dot = []
+        if self.power:  # the pump's power regulator: its share follows P / W (W: the work at the valves' speeds)
+            share = x[nb + 12]
+            work = sum(ca.fmax(0, f_hold[i] * v[i]) for i in range(3))
+            own_dot = [(power / ca.fmax(power, work) - share) / t_r]
+            s = ca.fmin(s, share)
+        f = ca.vertsplit(f_hold)
+        p_hold = ca.vertcat(*[ca.if_else(f[i] > 0, f[i] / cap[i], -f[i] / rod[i]) for i in range(3)])
+        area = ca.vertcat(*[ca.if_else(f[i] > 0, cap[i], rod[i]) for i in range(3)])
+        lifting = ca.vertcat(*[f[i] * v[i] > 0 for i in range(3)])
+        stall_target = lifting * ca.fmin(ca.fmax((p_hold - main) / d_p, 0), 1)  # a lifting cylinder at relief
+        yield_speed = ca.sign(f_hold) * flow / area * ca.fmin(ca.fmax((p_hold - port) / d_p, 0), 1)
+        qad = (s * v * (1 - stall) - z) / arm
+        xb_dot_a, rows_a = (ca.substitute(e, w, qad) for e in (xb_dot_wa, rows_wa))
+        v_dot = (arm_set * qsd + k_p * (length_set - length) - v) / t_v
+        # qad is a function of the extension's own states: qadd = d(qad)/dt exactly
+        own = x[nb:]
+        own_dot = ca.vertcat(qad, v_dot, (yield_speed - z) / t_r, (stall_target - stall) / t_r, *own_dot)
+        qadd = ca.jacobian(qad, own) @ own_dot
+        x_dot = ca.vertcat(ca.substitute(xb_dot_a, a, qadd), own_dot)
+        rows = ca.vertsplit(ca.substitute(rows_a, a, qadd))
+        cmd = kin.task_pose(geometry.params, qs, kin.CA)
+        rows[out.H_CMD[0]], rows[out.H_CMD[1]] = cmd[0], cmd[1]
+        force = ca.vertcat(*[rows[i] for i in out.TAU]) / arm
+        extra = [qs, v, z, stall, force, yield_speed, pump_demand(s * v, cap, rod, ca), s]
+        extra += [x[nb + 12]] if self.power else []
+        return ca.cse(x_dot), ca.cse(ca.vertcat(*rows, *extra))
+
+
+class HydraulicPlant(PlantModel):
+    """The true machine on its cylinders (``HydraulicExtension``); the interface of ``PlantModel``.
+
+    Parameters
+    ----------
+    model : Excavator
+        The true machine's rigid model.
+    hydraulics : Hydraulics
+        The cylinders and the true supply (relief, pump flow, valve lag, pump power).
+    sling_stiffness, forces, settings, sling_damping_ratio
+        As ``PlantModel``.
+    port_relief_ratio : float
+        Port relief / main relief, >= 1.
+    """
+
+    def __init__(self, model: Excavator, hydraulics: Hydraulics, sling_stiffness: float | None = None,
+                 forces: tuple = (), settings=None, port_relief_ratio: float = PORT_RELIEF_RATIO, **kwargs):
+        super().__init__(model, None, sling_stiffness, forces, settings, **kwargs)
+        if not isinstance(hydraulics, Hydraulics):
+            raise ParameterError(f"HydraulicPlant needs a Hydraulics, got {hydraulics!r}")
+        if not (np.isfinite(port_relief_ratio) and port_relief_ratio >= 1):
+            raise ParameterError(f"port_relief_ratio must be >= 1, got {port_relief_ratio!r}")
+        self.hydraulics = hydraulics
+        sup = hydraulics.supply
+        self.extension = HydraulicExtension(hydraulics.with_supply(Supply()), self.sling_stiffness is not None,
+                                            len(self.forces), sup.pump_power is not None)
+        main = np.asarray(sup.relief, dtype=float)
+        own = [sup.valve_time_constant, POSITION_GAIN_RATIO / sup.valve_time_constant, sup.pump_flow,
+               sup.pump_power or 0.0, *main, *(port_relief_ratio * main), RELIEF_OVERRIDE, RELIEF_TIME_CONSTANT]
+        self._values = np.r_[self._values, own]
+        self.n_state = self.extension.n_x
+
+    def initial_state(self, qa0, swing: float = 0.0, swing_rate: float = 0.0) -> np.ndarray:
+        """At rest (valves closed, reliefs shut) with the joints at ``qa0`` (3,) [rad]; see ``PlantModel``."""
+        own = np.r_[np.asarray(qa0, float), np.zeros(9), [1.0] * self.extension.power]
+        return np.r_[super().initial_state(qa0, swing, swing_rate), own]
+
+    def state_at_end(self, result: SimulationResult) -> np.ndarray:
+        """The plant state (n_state,) at a result's last sample."""
+        e = result.extra
+        own = [result.q[-1, 1:4]] + [[e[f"{k}_{c}"][-1] for c in CYLINDERS] for k in ("valve", "relief", "stall")]
+        own += [[e["pump_share"][-1]]] if self.extension.power else []
+        return np.r_[super().state_at_end(result), np.concatenate(own)]
+
+    def advance(self, set_points, t0: float, t1: float, x) -> tuple[SimulationResult, np.ndarray]:
+        """As ``PlantModel.advance``; a cylinder that yields at its port relief is logged as
+        ``ContactEvent(t, cylinder, "relief")``."""
+        result, x_end = super().advance(set_points, t0, t1, x)
+        result.events = sorted(result.events + relief_events(result), key=lambda e: e.t)
+        return result, x_end
+
+    def summary(self, result: SimulationResult) -> dict:
+        """``peak_pressure_MPa`` (per cylinder: value, t, side, relief) and ``peak_pump_flow_l_min`` (value, t,
+        pump) of a result on this plant, from its actual forces and the flow the pump delivered."""
+        rep = self.hydraulics.report(result.ts, result.q[:, 1:4], result.qd[:, 1:4], result.tau)
+        flows = result.extra["pump_flow"]
+        i = int(np.argmax(flows))
+        rep["peak_pump_flow_l_min"] = {"value": float(flows[i] / L_MIN), "t": float(result.ts[i]),
+                                       "pump": self.hydraulics.supply.pump_flow / L_MIN}
+        return rep
+
+
+def relief_events(result: SimulationResult) -> list:
+    """ContactEvent(t, cylinder, "relief") where a cylinder starts to yield (its yield speed leaves 0)."""
+    events = []
+    for name in CYLINDERS:
+        y = np.abs(result.extra[f"yield_{name}"]) > 0
+        for i in np.flatnonzero(y[1:] & ~y[:-1]):
+            events.append(ContactEvent(float(result.ts[i + 1]), name, "relief"))
+        if y[0]:
+            events.append(ContactEvent(float(result.ts[0]), name, "relief"))
+    return events
