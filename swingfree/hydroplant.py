@@ -19,17 +19,17 @@ stall sigma_i
     the share of the pump's flow to cylinder i that its main relief returns to tank, the same lag on
     ``clip((p_i - p_main) / dP, 0, 1)`` for a lifting cylinder (F_i v_i > 0), 0 otherwise.
 
-The actual speed is ``L_d = s v (1 - sigma) - z``. ``s`` is the pump's flow sharing (post-compensated
-valves: every cylinder gets the same share), ``s = min(1, Q / D, s_P)`` with the demand ``D = sum A_i |v_i|`` (cap area extending,
-annulus retracting) and, with a pump power P, the power regulator's share s_P, a state lagging (the same lag)
-``P / max(P, W)``, ``W = sum max(0, F_i v_i)``. ``p_i`` is the loaded chamber's
-pressure of the holding force F_i (the cylinder's force with the actuated joints not accelerating, the passive
-ones as they do): a lifting cylinder (F_i v_i > 0) whose pressure reaches the main relief stalls over the relief's
-override dP (``RELIEF_OVERRIDE``); a cylinder whose load exceeds its port relief (``PORT_RELIEF_RATIO`` x the main
-one) yields at the relief's flow, Q at +dP, and the load drops: a ``ContactEvent(t, cylinder, "relief")``, an
-unsafe outcome (at most at the relief's full flow Q, whatever the overload). The speed is a function of the
-extension's own states, so the joints' accelerations are its exact derivatives and supports, u_s^dyn and
-torques follow from the actual motion.
+The actual speed is ``L_d = s v (1 - sigma) - z``. ``s`` is the pump's flow sharing (post-compensated valves: every
+cylinder gets the same share), ``s = min(1, Q / D, s_P)`` with the demand ``D = sum A_i |v_i|`` (cap area
+extending, annulus retracting) and, with a pump power P, the power regulator's share s_P, a state lagging (the same
+lag) ``P / max(P, W)``, ``W = sum max(0, F_i v_i)``. ``p_i`` is the loaded chamber's pressure of the holding force
+F_i (the cylinder's force with the actuated joints not accelerating, the passive ones as they do): a lifting
+cylinder (F_i v_i > 0) whose pressure reaches the main relief stalls over the relief's override dP
+(``RELIEF_OVERRIDE``); a cylinder whose load exceeds its port relief (``PORT_RELIEF_RATIO`` x the main one) yields
+at the relief's flow, Q at +dP, and the load drops: a ``ContactEvent(t, cylinder, "relief")``, an unsafe outcome
+(at most at the relief's full flow Q, whatever the overload). The speed is a function of the extension's own
+states, so the joints' accelerations are its exact derivatives and supports, u_s^dyn and torques follow from the
+actual motion.
 """
 
 from __future__ import annotations
@@ -76,7 +76,8 @@ class HydraulicExtension:
     """The hydraulic plant's coordinates (the cache key of its compiled integrator; see the module docstring).
 
     State ``[passive six, (eps, eps_d if stretch), theta2..4, v (3), z (3), stall (3), (pump share if power)]``;
-    values ``[(k_s, c_s) if stretch, (F, t0, duration) per force, T_v, k_p, Q, P, 3 main reliefs, 3 port reliefs, dP, T_r]``.
+    values ``[(k_s, c_s) if stretch, (F, t0, duration) per force, T_v, k_p, Q, P, 3 main reliefs,
+    3 port reliefs, dP, T_r]``.
     """
 
     cylinders: Hydraulics  #: the cylinders (their supply is not used: it comes in the values)
