@@ -79,8 +79,9 @@ def true_plant(problem) -> PlantModel:
         from .hydroplant import HydraulicPlant
 
         supply = replace(problem.hydraulics.supply, **(plant.supply_overrides() if plant is not None else {}))
+        oil = {"bulk_modulus": plant.bulk_modulus, "dead_volume": plant.dead_volume} if plant is not None else {}
         return HydraulicPlant(plant_model(problem), problem.hydraulics.with_supply(supply),
-                              plant.sling_stiffness if plant is not None else None, forces, problem.simulation)
+                              plant.sling_stiffness if plant is not None else None, forces, problem.simulation, **oil)
     return PlantModel(plant_model(problem), actuators, plant.sling_stiffness if plant is not None else None, forces,
                       problem.simulation)
 

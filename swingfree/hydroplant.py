@@ -44,12 +44,13 @@ from . import outputs as out
 from .errors import ParameterError
 from .hydraulics import CYLINDERS, L_MIN, Hydraulics, Supply
 from .model import Excavator
-from .plantmodel import Extension, PlantModel
+from .plantmodel import _B, _K, Extension, PlantModel, _core, _force, _sampled_functions
 from .simulate import ContactEvent, SimulationResult
 
 POSITION_GAIN_RATIO = 0.25   #: k_p T_v of the machine control's position loop (0.25: critically damped)
 RELIEF_OVERRIDE = 1.0e6      #: dP [Pa]: a relief valve passes its full flow this far above its setting
 PORT_RELIEF_RATIO = 1.1      #: port relief / main relief (port reliefs sit about 10 % above the main one)
+DEAD_VOLUME = 2.0e-3         #: V_0 [m^3]: oil in hoses and valve on each side of a cylinder (about 2 l)
 RELIEF_TIME_CONSTANT = 0.05  #: lag [s] of the relief valves (poppet, the load taking up the speed) and regulator
 _N_HYD = 12                  #: the extension's own values: T_v, k_p, Q, P, 3 main, 3 port reliefs, dP, T_r
 
@@ -84,6 +85,7 @@ class HydraulicExtension:
     stretch: bool = False  #: an elastic sling
     n_forces: int = 0      #: payload forces
     power: bool = False    #: the pump's power limits the flow
+    compliance: bool = False  #: the cylinders are oil springs (bulk modulus, dead volumes)
 
     lag = False  #: the joints are not the servo states of ``plantmodel.Extension``
 
@@ -93,20 +95,24 @@ class HydraulicExtension:
 
     @property
     def n_x(self) -> int:
-        return self.base.n_x + 12 + self.power
+        return self.base.n_x + 12 + self.power + 9 * self.compliance
 
     @property
     def n_values(self) -> int:
-        return self.base.n_values + _N_HYD
+        return self.base.n_values + _N_HYD + 4 * self.compliance
 
     @property
     def extra_names(self) -> tuple:
         per = [f"{k}_{c}" for k in ("valve", "relief", "stall", "force", "yield") for c in CYLINDERS]
         return self.base.extra_names + ("theta2_set", "theta3_set", "theta4_set", *per, "pump_flow", "flow_share",
-                                                    *(("pump_share",) if self.power else ()))
+                                                    *(("pump_share",) if self.power else ()),
+                                                    *((f"{k}_{c}" for k in ("oil", "oil_zero") for c in CYLINDERS)
+                                                      if self.compliance else ()))
 
     def equations(self, geometry: Excavator, t, x, mode, sp, values, qs, qsd, qsdd) -> tuple:
         """(x_dot (n_x,), rows) as SX, as ``plantmodel.Extension.equations``."""
+        if self.compliance:
+            return self._compliant(geometry, t, x, mode, sp, values, qs, qsd)
         base, hyd = self.base, self.cylinders
         nb, nv = base.n_x, base.n_values
         xb, qa, v, z, stall = x[:nb], x[nb:nb + 3], x[nb + 3:nb + 6], x[nb + 6:nb + 9], x[nb + 9:nb + 12]
@@ -152,6 +158,80 @@ class HydraulicExtension:
         return ca.cse(x_dot), ca.cse(ca.vertcat(*rows, *extra))
 
 
+    def _laws(self, h, force, v, length, length_set, arm_set, qsd, share):
+        """The valves, the pump's sharing and the reliefs for cylinder forces ``force`` (3,) SX: (s, stall target,
+        yield speed, v_dot, power regulator's rate or None)."""
+        hyd = self.cylinders
+        cap, rod = hyd.cap_areas, hyd.rod_areas
+        t_v, k_p, flow, power, main, port, d_p, t_r = h[0], h[1], h[2], h[3], h[4:7], h[7:10], h[10], h[11]
+        s, share_dot = sharing_factor(pump_demand(v, cap, rod, ca), flow, lib=ca), None
+        f = ca.vertsplit(force)
+        if self.power:
+            work = sum(ca.fmax(0, f[i] * v[i]) for i in range(3))
+            share_dot, s = (power / ca.fmax(power, work) - share) / t_r, ca.fmin(s, share)
+        p = ca.vertcat(*[ca.if_else(f[i] > 0, f[i] / cap[i], -f[i] / rod[i]) for i in range(3)])
+        area = ca.vertcat(*[ca.if_else(f[i] > 0, cap[i], rod[i]) for i in range(3)])
+        lifting = ca.vertcat(*[f[i] * v[i] > 0 for i in range(3)])
+        stall_target = lifting * ca.fmin(ca.fmax((p - main) / d_p, 0), 1)
+        yield_speed = ca.sign(force) * flow / area * ca.fmin(ca.fmax((p - port) / d_p, 0), 1)
+        v_dot = (arm_set * qsd + k_p * (length_set - length) - v) / t_v
+        return s, stall_target, yield_speed, v_dot, share_dot
+
+    def _compliant(self, geometry: Excavator, t, x, mode, sp, values, qs, qsd) -> tuple:
+        """The equations with oil springs: the joints are dynamic coordinates, each driven by its cylinder's force
+        k (L_oil - L), k = beta (A_cap^2 / V_cap + A_rod^2 / V_rod) (``oil_stiffness``)."""
+        base, hyd = self.base, self.cylinders
+        nb, nv = base.n_x, base.n_values
+        qa, qad, oil, oil_zero = x[nb:nb + 3], x[nb + 3:nb + 6], x[nb + 6:nb + 9], x[nb + 9:nb + 12]
+        v, z, stall = x[nb + 12:nb + 15], x[nb + 15:nb + 18], x[nb + 18:nb + 21]
+        share = x[nb + 21] if self.power else None
+        h = values[nv:]
+        length, arm = hyd.function(qa)
+        length_set, arm_set = hyd.function(qs)
+        force = oil_stiffness(hyd, length, h[_N_HYD], h[_N_HYD + 1:_N_HYD + 4], ca) * (oil - length)
+        # the position loop closes on the oil's length (the flow metered, less its compression at rest when the run
+        # began, oil_zero): on the actual length it destabilises the machine's rocking (docs/hydraulics.md)
+        s, stall_target, yield_speed, v_dot, share_dot = self._laws(h, force, v, oil - oil_zero, length_set,
+                                                                    arm_set, qsd, share)
+        # the rigid model's accelerations with the cylinders' torques arm F on the actuated joints
+        core = _core(geometry, self.stretch)
+        ext = [x[6]] if self.stretch else []
+        fq = ca.vertcat(x[0], qa, x[1], x[2], *ext)
+        fqd = ca.vertcat(x[3], qad, x[4], x[5], *([x[7]] if self.stretch else []))
+        dy, dyd, js, jr, _ = core.kin(fq, fqd, sp)
+        gen = -(js.T @ (mode * (sp[_K] * dy + sp[_B] * dyd)))
+        if self.n_forces:
+            gen += jr.T * _force(values[2 * self.stretch:nv], t)
+        if self.stretch:
+            gen[6] -= ca.if_else(x[6] > 0, ca.fmax(0, values[0] * x[6] + values[1] * x[7]), 0.0)
+        gen[1:4] += arm * force
+        qadd = ca.solve(core.mass(fq, sp), gen - core.bias(fq, fqd, sp))[1:4]
+        xb_dot, rows = base.equations(geometry, t, x[:nb], mode, sp, values[:nv], qa, qad, qadd)
+        t_r, zero3 = h[11], ca.SX.zeros(3)
+        x_dot = ca.vertcat(xb_dot, qad, qadd, s * v * (1 - stall) - z, zero3, v_dot, (yield_speed - z) / t_r,
+                           (stall_target - stall) / t_r, *([share_dot] if self.power else []))
+        rows = ca.vertsplit(rows)
+        cmd = kin.task_pose(geometry.params, qs, kin.CA)
+        rows[out.H_CMD[0]], rows[out.H_CMD[1]] = cmd[0], cmd[1]
+        extra = [qs, v, z, stall, force, yield_speed, pump_demand(s * v, hyd.cap_areas, hyd.rod_areas, ca), s]
+        extra += [share] if self.power else []
+        return ca.cse(x_dot), ca.cse(ca.vertcat(*rows, *extra, oil, oil_zero))
+
+
+def oil_stiffness(hyd: Hydraulics, length, bulk_modulus, dead_volume, lib=np):
+    """Oil-spring stiffness (3,) [N/m] of the cylinders at lengths ``length`` (3,) [m]: beta (A_cap^2 / V_cap +
+    A_rod^2 / V_rod), V_cap = A_cap (L - L_retracted) + V_0, V_rod = A_rod (L_extended - L) + V_0."""
+    ret = np.array([c.retracted for c in hyd.cylinders])
+    ext = np.array([c.extended for c in hyd.cylinders])
+    cap, rod = hyd.cap_areas, hyd.rod_areas
+    if lib is np:
+        length, dead_volume = np.asarray(length, float), np.asarray(dead_volume, float)
+    else:
+        ret, ext, cap, rod = (ca.DM(a) for a in (ret, ext, cap, rod))
+    v_cap, v_rod = cap * (length - ret) + dead_volume, rod * (ext - length) + dead_volume
+    return bulk_modulus * (cap**2 / v_cap + rod**2 / v_rod)
+
+
 class HydraulicPlant(PlantModel):
     """The true machine on its cylinders (``HydraulicExtension``); the interface of ``PlantModel``.
 
@@ -165,10 +245,15 @@ class HydraulicPlant(PlantModel):
         As ``PlantModel``.
     port_relief_ratio : float
         Port relief / main relief, >= 1.
+    bulk_modulus : float, optional
+        beta [Pa] of the oil: the cylinders become oil springs; None: rigid cylinders.
+    dead_volume : float or (3,), optional
+        V_0 [m^3] of oil between valve and piston on each side of each cylinder (``DEAD_VOLUME`` if None).
     """
 
     def __init__(self, model: Excavator, hydraulics: Hydraulics, sling_stiffness: float | None = None,
-                 forces: tuple = (), settings=None, port_relief_ratio: float = PORT_RELIEF_RATIO, **kwargs):
+                 forces: tuple = (), settings=None, port_relief_ratio: float = PORT_RELIEF_RATIO,
+                 bulk_modulus: float | None = None, dead_volume=None, **kwargs):
         super().__init__(model, None, sling_stiffness, forces, settings, **kwargs)
         if not isinstance(hydraulics, Hydraulics):
             raise ParameterError(f"HydraulicPlant needs a Hydraulics, got {hydraulics!r}")
@@ -176,23 +261,44 @@ class HydraulicPlant(PlantModel):
             raise ParameterError(f"port_relief_ratio must be >= 1, got {port_relief_ratio!r}")
         self.hydraulics = hydraulics
         sup = hydraulics.supply
+        if bulk_modulus is not None and not (np.isfinite(bulk_modulus) and bulk_modulus > 0):
+            raise ParameterError(f"bulk_modulus must be > 0 Pa (or None: rigid cylinders), got {bulk_modulus!r}")
+        if dead_volume is not None and bulk_modulus is None:
+            raise ParameterError("dead_volume needs a bulk_modulus (the cylinders' compliance)")
+        v0 = np.broadcast_to(np.asarray(DEAD_VOLUME if dead_volume is None else dead_volume, float), 3).copy()
+        if not np.all(np.isfinite(v0) & (v0 > 0)):
+            raise ParameterError(f"dead_volume must be one volume > 0 m^3 or three, got {dead_volume!r}")
+        self.bulk_modulus, self.dead_volume = bulk_modulus, v0  #: beta [Pa] (None: rigid), V_0 (3,) [m^3]
         self.extension = HydraulicExtension(hydraulics.with_supply(Supply()), self.sling_stiffness is not None,
-                                            len(self.forces), sup.pump_power is not None)
+                                            len(self.forces), sup.pump_power is not None, bulk_modulus is not None)
         main = np.asarray(sup.relief, dtype=float)
         own = [sup.valve_time_constant, POSITION_GAIN_RATIO / sup.valve_time_constant, sup.pump_flow,
                sup.pump_power or 0.0, *main, *(port_relief_ratio * main), RELIEF_OVERRIDE, RELIEF_TIME_CONSTANT]
+        own += [bulk_modulus, *v0] if bulk_modulus is not None else []
         self._values = np.r_[self._values, own]
         self.n_state = self.extension.n_x
 
     def initial_state(self, qa0, swing: float = 0.0, swing_rate: float = 0.0) -> np.ndarray:
         """At rest (valves closed, reliefs shut) with the joints at ``qa0`` (3,) [rad]; see ``PlantModel``."""
-        own = np.r_[np.asarray(qa0, float), np.zeros(9), [1.0] * self.extension.power]
-        return np.r_[super().initial_state(qa0, swing, swing_rate), own]
+        qa0 = np.asarray(qa0, float)
+        xb = super().initial_state(qa0, swing, swing_rate)
+        if not self.extension.compliance:
+            return np.r_[xb, qa0, np.zeros(9), [1.0] * self.extension.power]
+        # the oil springs compressed by the static holding forces
+        core = _core(Excavator.from_params(self.model.geometry()), self.sling_stiffness is not None)
+        fq = np.r_[xb[0], qa0, xb[1], xb[2], xb[6:7]]
+        tau = np.asarray(core.inv(fq, np.zeros(fq.size), np.zeros(fq.size), self.model.scenario_values)).ravel()
+        length, arm = (np.asarray(v).ravel() for v in self.hydraulics.function(qa0))
+        oil = length + tau[1:4] / arm / oil_stiffness(self.hydraulics, length, self.bulk_modulus, self.dead_volume)
+        return np.r_[xb, qa0, np.zeros(3), oil, oil - length, np.zeros(9), [1.0] * self.extension.power]
 
     def state_at_end(self, result: SimulationResult) -> np.ndarray:
         """The plant state (n_state,) at a result's last sample."""
         e = result.extra
-        own = [result.q[-1, 1:4]] + [[e[f"{k}_{c}"][-1] for c in CYLINDERS] for k in ("valve", "relief", "stall")]
+        own = [result.q[-1, 1:4]]
+        if self.extension.compliance:
+            own += [result.qd[-1, 1:4]] + [[e[f"{k}_{c}"][-1] for c in CYLINDERS] for k in ("oil", "oil_zero")]
+        own += [[e[f"{k}_{c}"][-1] for c in CYLINDERS] for k in ("valve", "relief", "stall")]
         own += [[e["pump_share"][-1]]] if self.extension.power else []
         return np.r_[super().state_at_end(result), np.concatenate(own)]
 
@@ -202,6 +308,31 @@ class HydraulicPlant(PlantModel):
         result, x_end = super().advance(set_points, t0, t1, x)
         result.events = sorted(result.events + relief_events(result), key=lambda e: e.t)
         return result, x_end
+
+    def modes(self, x, qa_set) -> list:
+        """The linearised plant's oscillatory modes at state ``x`` (n_state,) under the constant set-point
+        ``qa_set`` (3,) [rad], both supports in contact: dicts (frequency_hz, damping_ratio, coordinate: the
+        mechanical coordinate theta1..theta5, s that moves most, in rad or m; damped_hz; the eigenvector), slowest
+        first."""
+        rhs, _ = _sampled_functions(self.extension, Excavator.from_params(self.model.geometry()))
+        xs = ca.MX.sym("x", self.n_state)
+        f = ca.Function("j", [xs], [ca.jacobian(rhs(0.0, xs, [1.0, 1.0], self.model.scenario_values, self._values,
+                                                      qa_set, np.zeros(3), np.zeros(3)), xs)])
+        eig, vec = np.linalg.eig(np.asarray(f(np.asarray(x, float))))
+        names = ("theta1", "theta5", "s", "theta2", "theta3", "theta4")
+        nb = self.extension.base.n_x
+        out_modes = []
+        for lam, u in zip(eig, vec.T):
+            if lam.imag <= 1e-9:
+                continue
+            zeta = -lam.real / abs(lam)
+            if zeta > 0.999:  # real, or a critically damped valve loop's (numerical) pair
+                continue
+            mech = np.abs(np.r_[u[0:3], u[nb:nb + 3]])
+            out_modes.append({"frequency_hz": float(abs(lam) / (2 * np.pi)), "damping_ratio": float(zeta),
+                              "damped_hz": float(lam.imag / (2 * np.pi)), "coordinate": names[int(np.argmax(mech))],
+                              "vector": u})
+        return sorted(out_modes, key=lambda m: m["frequency_hz"])
 
     def summary(self, result: SimulationResult) -> dict:
         """``peak_pressure_MPa`` (per cylinder: value, t, side, relief) and ``peak_pump_flow_l_min`` (value, t,

@@ -57,6 +57,13 @@ def _is_relief(v) -> bool:
         isinstance(p, _NUM) and not isinstance(p, bool) and math.isfinite(p) and 0 < p <= 100 for p in values)
 
 
+def _is_volume(v) -> bool:
+    """One volume in (0, 100] l, or a list of three."""
+    values = v if isinstance(v, list) else [v]
+    return (not isinstance(v, list) or len(v) == 3) and all(
+        isinstance(x, _NUM) and not isinstance(x, bool) and math.isfinite(x) and 0 < x <= 100 for x in values)
+
+
 def _noise(limit: float):
     return lambda v: 0 <= v <= limit
 
@@ -83,6 +90,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "pump_flow_l_min": (_NUM, lambda v: 0 < v <= 1e4, "true total pump flow [l/min], in (0, 1e4]"),
         "valve_time_constant_s": (_NUM, lambda v: 0 < v <= 5, "true first-order lag of the valves [s], in (0, 5]"),
         "pump_power_kW": (_NUM, lambda v: 0 < v <= 1e4, "true pump power [kW], in (0, 1e4]"),
+        "bulk_modulus_MPa": (_NUM, lambda v: 10 <= v <= 1e6, "the oil's bulk modulus [MPa], in [10, 1e6]: the "
+                             "cylinders become oil springs (default: rigid)"),
+        "dead_volume_l": ((int, float, list), _is_volume, "oil between valve and piston on each side [l]: one "
+                          "number in (0, 100] for every cylinder, or [boom, stick, bucket] (needs bulk_modulus_MPa)"),
     },
     "disturbance": {
         "time": (_NUM, lambda v: v >= 0 and math.isfinite(v), "time of the gust [s], >= 0"),
@@ -121,6 +132,8 @@ class PlantSpec:
     pump_flow: float | None = None  #: true pump flow [m^3/s] (None: as [hydraulics])
     valve_time_constant: float | None = None  #: true valves' lag [s] (None: as [hydraulics])
     pump_power: float | None = None  #: true pump power [W] (None: as [hydraulics])
+    bulk_modulus: float | None = None  #: the oil's bulk modulus [Pa] (None: rigid cylinders)
+    dead_volume: tuple | None = None  #: dead volume per side of (boom, stick, bucket) [m^3] (None: the default)
 
     def supply_overrides(self) -> dict:
         """The ``hydraulics.Supply`` fields it changes (SI)."""
@@ -217,10 +230,16 @@ def _plant(plant: dict) -> PlantSpec:
                               ("valve_time_constant_s", "valve_time_constant", 1.0)):
         if key in plant:
             values[field] = scale * float(plant[key])
+    if "bulk_modulus_MPa" in plant:
+        values["bulk_modulus"] = 1e6 * float(plant["bulk_modulus_MPa"])
+    if "dead_volume_l" in plant:
+        d = plant["dead_volume_l"]
+        values["dead_volume"] = tuple(1e-3 * float(x) for x in (d if isinstance(d, list) else [d] * 3))
     return PlantSpec(**values)
 
 
-_HYDRAULIC_KEYS = ("relief_pressure_MPa", "pump_flow_l_min", "valve_time_constant_s", "pump_power_kW")
+_HYDRAULIC_KEYS = ("relief_pressure_MPa", "pump_flow_l_min", "valve_time_constant_s", "pump_power_kW",
+                   "bulk_modulus_MPa", "dead_volume_l")
 _GENERIC_KEYS = ("actuator_time_constant_s", "joint_speed_limit")
 
 
@@ -232,6 +251,8 @@ def _check_hydraulic_plant(sections: dict, where: str) -> None:
             if key in plant:
                 raise ProblemError(f"{where}[plant] {key}: with [hydraulics] the plant is the hydraulic one; give "
                                    f"its valves and pump as [plant] {', '.join(_HYDRAULIC_KEYS)}")
+        if "dead_volume_l" in plant and "bulk_modulus_MPa" not in plant:
+            raise ProblemError(f"{where}[plant] dead_volume_l needs bulk_modulus_MPa (the cylinders' compliance)")
     else:
         for key in _HYDRAULIC_KEYS:
             if key in plant:

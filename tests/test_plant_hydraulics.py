@@ -161,3 +161,44 @@ def test_the_plant_keys_make_the_true_supply(tmp_path):
 def test_bad_plant_hydraulics_are_refused(tmp_path, extra, message):
     with pytest.raises(ProblemError, match=message):
         _problem(tmp_path, extra)
+
+
+def test_oil_springs_boom_mode_matches_the_linearised_eigen_analysis(fig5b):
+    """Started in the linearised plant's boom mode (beta = 1.4 GPa), the boom rings at that mode's damped
+    frequency: zero crossings of theta2 over 0.6 s vs the eigenvalue, to 1 %."""
+    plant = HydraulicPlant(fig5b.model, Hydraulics.paper(fig5b.model.params), settings=fig5b.simulation,
+                           bulk_modulus=1.4e9)
+    q0 = _qa0(fig5b)
+    x_eq = plant.initial_state(q0, 0.0)
+    modes = plant.modes(x_eq, q0)
+    boom = [m for m in modes if m["coordinate"] == "theta2"]
+    assert len(boom) == 1 and 5.0 < boom[0]["frequency_hz"] < 20.0  # far above the 0.4 Hz pendulum
+    assert all(m["damping_ratio"] > 0 for m in modes)  # stable
+    u = boom[0]["vector"]
+    x0 = x_eq + 1e-4 * np.real(u / u[6])  # the mode's real part (theta2 1e-4 rad off, the others in phase)
+    r, _ = plant.advance(JointRamp(q0, np.zeros(3), np.zeros(3), 0.6), 0.0, 0.6, x0)
+    d = r.q[:, 1] - q0[0]
+    i = np.flatnonzero(np.sign(d[1:]) != np.sign(d[:-1]))
+    crossings = r.ts[i] - d[i] * (r.ts[i + 1] - r.ts[i]) / (d[i + 1] - d[i])
+    assert crossings.size >= 8
+    measured = 1.0 / (2.0 * np.mean(np.diff(crossings)))
+    assert measured == pytest.approx(boom[0]["damped_hz"], rel=0.01)
+
+
+def test_stiff_oil_reproduces_the_rigid_cylinders(fig5b):
+    """beta -> infinity: Fig. 5b's quintic on oil springs converges to the rigid cylinders as 1 / beta."""
+    tr, q0 = fig5b.trajectory, _qa0(fig5b)
+    hyd = Hydraulics.paper(fig5b.model.params)
+
+    def run(beta):
+        plant = HydraulicPlant(fig5b.model, hyd, settings=fig5b.simulation, bulk_modulus=beta)
+        r, _ = plant.advance(tr, 0.0, 6.0, plant.initial_state(q0, fig5b.initial_swing))
+        return r
+
+    rigid = run(None)
+    errs = []
+    for beta in (1.4e10, 1.4e11):
+        r = run(beta)
+        assert np.array_equal(r.ts, rigid.ts)
+        errs.append(max(np.max(np.abs(r.q[:, 1:4] - rigid.q[:, 1:4])), np.max(np.abs(r.swing - rigid.swing))))
+    assert 7.0 < errs[0] / errs[1] < 13.0 and errs[1] < 1e-3  # 1 / beta (measured: 3.8e-3, 3.9e-4 rad)
