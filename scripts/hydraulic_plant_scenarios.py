@@ -1,8 +1,8 @@
-"""The paper scenarios' plans (paper and line modes, N = 80, with the cylinder rows of the told supply: 32 MPa,
-400 l/min) executed on the hydraulic plant (valve lag 0.08 s, flow sharing, relief): with the told pump and with
-the pump cut to a third on the plant only. Writes results/hydraulics/plant_scenarios.md and .json: per plan the
-ideal re-simulation's and the plant's min u_s^dyn and residual swing, the plant's peak pump flow, its smallest
-flow-sharing factor, how late the joints arrive and any relief event.
+"""The paper scenarios' plans (paper and line modes, N = 80, with the cylinder rows of the told supply: 32 MPa, 400
+l/min) executed on the hydraulic plant (valve lag 0.08 s, flow sharing, relief): with the told pump and with the
+pump cut to a third on the plant only. Writes results/hydraulics/plant_scenarios.md and .json: per plan the plan's
+peak pump demand (ideal joints), the ideal re-simulation's and the plant's min u_s^dyn and residual swing, the
+plant's peak pump flow, its smallest flow-sharing factor, how late the joints arrive and any relief event.
 
 Usage: python scripts/hydraulic_plant_scenarios.py
 """
@@ -15,7 +15,7 @@ import numpy as np
 from swingfree import load_problem
 from swingfree.hydraulics import L_MIN, Hydraulics, default_supply
 from swingfree.hydroplant import HydraulicPlant
-from swingfree.metrics import summarize
+from swingfree.metrics import hydraulic_summary, summarize
 from swingfree.plan import DirectCollocation, PlannerSettings
 from swingfree.plan.registry import plan_problem
 from swingfree.report import markdown_table, write_atomic, write_json
@@ -56,15 +56,18 @@ def main() -> list:
                 rows.append({"scenario": name, "mode": mode, "status": plan.status.value})
                 continue
             ideal = plan.resim_summary
+            planned_flow = hydraulic_summary(plan.resim, hyd)["peak_pump_flow_l_min"]["value"]
             for pump in (told.pump_flow / L_MIN, told.pump_flow / L_MIN / 3):
                 plant = on_plant(problem, hyd.with_supply(replace(told, pump_flow=pump * L_MIN)), plan.trajectory())
                 row = {"scenario": name, "mode": mode, "status": plan.status.value, "plant_pump_l_min": pump,
-                       "ideal_min_us": ideal.min_us_dyn, "ideal_residual_deg": ideal.residual_swing_deg, **plant}
+                       "plan_flow_l_min": planned_flow, "ideal_min_us": ideal.min_us_dyn,
+                       "ideal_residual_deg": ideal.residual_swing_deg, **plant}
                 rows.append(row)
                 print(row, flush=True)
     table = markdown_table(rows, [
         ("scenario", "scenario", ""), ("mode", "mode", ""), ("status", "plan", ""),
-        ("plant_pump_l_min", "plant's pump [l/min]", ".0f"), ("ideal_min_us", "min u_s ideal", ".4f"),
+        ("plant_pump_l_min", "plant's pump [l/min]", ".0f"),
+        ("plan_flow_l_min", "plan's peak demand [l/min]", ".1f"), ("ideal_min_us", "min u_s ideal", ".4f"),
         ("min_us", "min u_s plant", ".4f"), ("ideal_residual_deg", "residual ideal [deg]", ".3f"),
         ("residual_swing_deg", "residual plant [deg]", ".3f"), ("peak_flow_l_min", "peak pump flow [l/min]", ".1f"),
         ("min_share", "min flow share", ".3f"), ("lag_at_tf_deg", "joint lag at t_f [deg]", ".3f"),

@@ -139,12 +139,14 @@ HYD = "\n[hydraulics]\npump_flow_l_min = 400.0\n"
 
 def test_the_plant_keys_make_the_true_supply(tmp_path):
     problem = _problem(tmp_path, HYD + "\n[plant]\npump_flow_l_min = 150.0\nrelief_pressure_MPa = [30.0, 31.0, 29.0]"
-                                       "\nvalve_time_constant_s = 0.1\npump_power_kW = 90.0\n")
+                                       "\nvalve_time_constant_s = 0.1\npump_power_kW = 90.0\n"
+                                       "bulk_modulus_MPa = 1400.0\ndead_volume_l = [1.0, 2.0, 3.0]\n")
     plant = true_plant(problem)
     sup = plant.hydraulics.supply
     assert isinstance(plant, HydraulicPlant)
     assert sup.pump_flow == pytest.approx(150.0 * L_MIN) and sup.relief == pytest.approx((30e6, 31e6, 29e6))
     assert sup.valve_time_constant == 0.1 and sup.pump_power == pytest.approx(9e4)
+    assert plant.bulk_modulus == pytest.approx(1.4e9) and plant.dead_volume == pytest.approx([1e-3, 2e-3, 3e-3])
     assert problem.hydraulics.supply.pump_flow == pytest.approx(400.0 * L_MIN)  # the told one is unchanged
     assert not isinstance(true_plant(load_problem(FIG5B)), HydraulicPlant)
 
@@ -154,6 +156,9 @@ def test_the_plant_keys_make_the_true_supply(tmp_path):
     (HYD + "\n[plant]\nrelief_pressure_MPa = [30.0, 31.0]\n", r"\[plant\] relief_pressure_MPa"),
     (HYD + "\n[plant]\nvalve_time_constant_s = -1.0\n", r"\[plant\] valve_time_constant_s"),
     (HYD + "\n[plant]\npump_power_kW = \"big\"\n", r"\[plant\] pump_power_kW"),
+    (HYD + "\n[plant]\nbulk_modulus_MPa = 0.0\n", r"\[plant\] bulk_modulus_MPa"),
+    (HYD + "\n[plant]\nbulk_modulus_MPa = 1400.0\ndead_volume_l = [1.0, 2.0]\n", r"\[plant\] dead_volume_l"),
+    (HYD + "\n[plant]\ndead_volume_l = 2.0\n", r"\[plant\] dead_volume_l needs bulk_modulus_MPa"),
     ("\n[plant]\npump_flow_l_min = 100.0\n", r"\[plant\] pump_flow_l_min needs a \[hydraulics\]"),
     (HYD + "\n[plant]\nactuator_time_constant_s = 0.2\n", r"\[plant\] actuator_time_constant_s: with \[hydraulics\]"),
     (HYD + "\n[plant]\njoint_speed_limit = [0.5, 0.5, 0.5]\n", r"\[plant\] joint_speed_limit: with \[hydraulics\]"),
