@@ -10,8 +10,9 @@ Layout (all sections optional but [motion], or [task], or a [chart])::
     name = "paper_fig5a"
     description = "..."
     [payload]     mass [kg], sling_length [m]
-    [supports]    stiffness [N/m], damping [Ns/m], unilateral (bool)
-    [motion]      x_H, y_H_start, y_H_end [m], phi_deg, duration [s]
+    [supports]    stiffness [N/m], damping [Ns/m], unilateral (bool), track [m] (slewing machine)
+    [machine]     model = "planar" (default) or "slewing" (the 3-D machine, ``swingfree.slewing``)
+    [motion]      x_H, y_H_start, y_H_end [m], phi_deg, duration [s], slew_deg_start, slew_deg_end (slewing)
     [initial]     swing_deg, swing_rate_deg_s (from the vertical, counter-clockwise +)
     [simulation]  t_end [s], rtol, atol, output_rate [Hz], method
     [parameters]  any other ExcavatorParams field, SI (e.g. m1 = 18000.0)
@@ -36,136 +37,13 @@ from .errors import ParameterError, ProblemError, SwingfreeError
 from .hydraulics import Hydraulics, Supply
 from .model import EMPTY_HOOK_MASS, Excavator
 from .params import ExcavatorParams
-from .plant import SCHEMA as CLOSED_LOOP_SCHEMA
 from .plant import ClosedLoopSpec, closed_loop_spec
 from .scene import FACES, SLOTS, Scene, check_pose
+from .schema import _NUM
+from .schema import SCHEMA as _SCHEMA
+from .schema import TOP as _TOP
 from .simulate import MassChange, SimulationSettings, SlackSling
 from .trajectories import LineTrajectory, Quintic, TaskSpaceTrajectory
-
-_NUM = (int, float)
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, _NUM) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _is_pose(v) -> bool:
-    return len(v) == 3 and all(_is_number(x) for x in v)
-
-
-def _is_relief(v) -> bool:
-    """One pressure in (0, 100] MPa, or a list of three."""
-    values = v if isinstance(v, list) else [v]
-    return (not isinstance(v, list) or len(v) == 3) and all(_is_number(p) and 0 < p <= 100 for p in values)
-
-
-def _is_points(v) -> bool:
-    return len(v) >= 2 and all(isinstance(p, list) and len(p) == 2 and all(_is_number(x) for x in p) for p in v)
-
-# section -> key -> (types, check, description)
-_SCHEMA: dict[str, dict[str, tuple]] = {
-    "payload": {
-        "mass": (_NUM, lambda v: v >= 0, "payload mass m5 [kg], >= 0"),
-        "sling_length": (_NUM, lambda v: v > 0, "sling length L6x [m], > 0"),
-        "radius": (_NUM, lambda v: 0 <= v <= 10, "bounding circle of the payload for clearance [m], in [0, 10]"),
-    },
-    "supports": {
-        "stiffness": (_NUM, lambda v: v > 0, "support stiffness k [N/m], > 0"),
-        "damping": (_NUM, lambda v: v >= 0, "support damping b [Ns/m], >= 0"),
-        "unilateral": (bool, lambda v: True, "true: a support can lift off (default); false: bilateral springs"),
-    },
-    "motion": {
-        "x_H": (_NUM, math.isfinite, "abscissa of the vertical line of H [m]"),
-        "y_H_start": (_NUM, math.isfinite, "start height of H [m]"),
-        "y_H_end": (_NUM, math.isfinite, "end height of H [m]"),
-        "phi_deg": (_NUM, math.isfinite, "absolute bucket angle [deg]"),
-        "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0"),
-    },
-    "task": {
-        "start": (list, _is_pose, "start pose [x_H, y_H, phi_deg] [m, m, deg]"),
-        "end": (list, _is_pose, "end pose [x_H, y_H, phi_deg] [m, m, deg]"),
-        "duration": (_NUM, lambda v: 0 < v < 1e4, "motion time t_f [s], > 0 (the guess when free_time)"),
-    },
-    "terrain": {
-        "profile": (list, _is_points, "ground polyline [[x, y], ...] [m], at least 2 points, x non-decreasing"),
-    },
-    "initial": {
-        "swing_deg": (_NUM, lambda v: -90 < v < 90, "initial sling angle from the vertical [deg], in (-90, 90)"),
-        "swing_rate_deg_s": (_NUM, math.isfinite, "initial sling angular rate [deg/s]"),
-    },
-    "simulation": {
-        "t_end": (_NUM, lambda v: 0 < v < 1e4, "simulated time [s], > 0 (default duration + 3)"),
-        "rtol": (_NUM, lambda v: 0 < v < 1e-2, "relative tolerance, in (0, 1e-2)"),
-        "atol": (_NUM, lambda v: 0 < v < 1e-2, "absolute tolerance, in (0, 1e-2)"),
-        "output_rate": (_NUM, lambda v: 1 <= v <= 1e4, "output samples per second [Hz], in [1, 1e4]"),
-        "method": (str, lambda v: v in ("cvodes", "DOP853", "RK45", "Radau", "BDF", "LSODA"),
-                   "integrator: cvodes (default) or a solve_ivp method DOP853, RK45, Radau, BDF, LSODA"),
-    },
-    "events": {
-        "sling_slack": (_NUM, lambda v: v > 0, "slack of the sling with the payload on the ground [m], > 0"),
-        "sling_slack_time": (_NUM, lambda v: v > 0,
-                             "the sling tightens when H has risen as much as in this time of the motion [s], > 0"),
-        "mass_change_time": (_NUM, lambda v: v >= 0, "time of a sudden payload mass change [s], >= 0"),
-        "mass_fraction": (_NUM, lambda v: 0 <= v <= 1, "payload mass fraction left after the change, in [0, 1]"),
-    },
-    "plan": {
-        "mode": (str, lambda v: v in ("paper", "line", "corridor", "free"), "path mode: paper, line, corridor or free"),
-        "dphi_deg": (_NUM, lambda v: 0 <= v <= 90, "bucket angle freedom +-dphi [deg], in [0, 90]"),
-        "corridor_width": (_NUM, lambda v: 0 <= v <= 5, "half width of the corridor around x_H [m], in [0, 5]"),
-        "u_min": (_NUM, lambda v: v > 0, "floor on the dynamic stability coefficient, > 0"),
-        "free_time": (bool, lambda v: True, "minimise the duration instead of fixing it"),
-        "t_f_min": (_NUM, lambda v: v > 0, "lower bound of a free duration [s]"),
-        "t_f_max": (_NUM, lambda v: v > 0, "upper bound of a free duration [s]"),
-        "residual_swing_deg": (_NUM, lambda v: v >= 0,
-                               "largest re-simulated swing allowed after the motion [deg], >= 0 (default: none)"),
-        "clearance": (_NUM, lambda v: 0 <= v <= 5,
-                      "min distance of payload circle, sling and bucket from terrain and obstacles [m], in [0, 5]"),
-        "robust_sling": (list, lambda v: len(set(v)) == len(v) and all(
-            isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
-            ("relative sling-length errors the plan must also bring to rest, e.g. [-0.2, 0.2]: "
-             "distinct numbers > -0.9, not 0")),
-        "robust_mass": (list, lambda v: len(set(v)) == len(v) and all(
-            isinstance(e, _NUM) and not isinstance(e, bool) and e > -0.9 and e != 0 for e in v),
-            ("relative payload-mass errors the plan must also hold, e.g. [-0.15, 0.15]: "
-             "distinct numbers > -0.9, not 0")),
-    },
-    "chart": {
-        "radii": (list, lambda v: _increasing(v, 0.0),
-                  "lift point radii from C1 [m]: a non-empty list of finite numbers > 0, strictly increasing"),
-        "heights": (list, lambda v: _increasing(v, None),
-                    "lift point heights above the ground [m]: a non-empty list of finite numbers, "
-                    "strictly increasing"),
-        "phi_deg": (_NUM, math.isfinite, "bucket angle at the lift point [deg] (default 180)"),
-        "drop": (_NUM, lambda v: 0 <= v < 1e3, "lowering into the cell [m], >= 0 (default 1.0)"),
-        "duration": (_NUM, lambda v: 0 < v < 1e4, "time of the lowering [s], > 0 (default 4.0)"),
-        "swing_deg": (_NUM, lambda v: -90 < v < 90,
-                      "swing at the start of the lowering [deg], in (-90, 90) (default 5.0)"),
-    },
-    "uncertainty": {
-        "mass": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the payload mass, in [0, 0.9)"),
-        "sling_length": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the sling length, in [0, 0.9)"),
-        "stiffness": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the tyre stiffness, in [0, 0.9)"),
-        "damping": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the tyre damping, in [0, 0.9)"),
-        "swing_deg": (_NUM, lambda v: 0 <= v < 45, "half-width added to the initial swing [deg], in [0, 45)"),
-        "seed": (int, lambda v: 0 <= v < 2**63, "seed of the draws, a whole number >= 0"),
-    },
-    "hydraulics": {
-        "relief_pressure_MPa": ((int, float, list), _is_relief,
-                                "main relief pressure [MPa]: one number in (0, 100] for every cylinder, "
-                                "or [boom, stick, bucket]"),
-        "pump_flow_l_min": (_NUM, lambda v: 0 < v <= 1e4, "total pump flow [l/min], in (0, 1e4]"),
-        "valve_time_constant_s": (_NUM, lambda v: 0 < v <= 5, "first-order lag of the valves [s], in (0, 5]"),
-        "pump_power_kW": (_NUM, lambda v: 0 < v <= 1e4, "pump power [kW], in (0, 1e4] (default: no power limit)"),
-    },
-    **CLOSED_LOOP_SCHEMA,
-}
-_TOP = {"name": (str, lambda v: bool(v), "scenario name"), "description": (str, lambda v: True, "free text")}
-
-
-def _increasing(values: list, above: float | None) -> bool:
-    """A non-empty list of finite numbers (each > ``above`` if given), strictly increasing."""
-    ok = bool(values) and all(isinstance(v, _NUM) and not isinstance(v, bool) and math.isfinite(v) for v in values)
-    return ok and all(b > a for a, b in zip(values, values[1:])) and (above is None or values[0] > above)
 
 
 @dataclass(frozen=True)
@@ -227,6 +105,16 @@ class Problem:
     payload_radius: float = 0.0    #: bounding circle of the payload [m]
     closed_loop: ClosedLoopSpec | None = None  #: [plant], [disturbance], [sensors] (None: none of them)
     hydraulics: Hydraulics | None = None  #: the cylinders and the [hydraulics] supply (None: no [hydraulics])
+    machine: str = "planar"        #: [machine] model: "planar" or "slewing" (``swingfree.slewing``)
+    track: float | None = None     #: [supports] track of the slewing machine [m] (None: its data file's)
+    slew: tuple = (0.0, 0.0)       #: [motion] slew angle at the start and end of the motion [rad] (slewing)
+
+    def require_planar(self, what: str) -> None:
+        """Raise ProblemError (one line) if this problem is not for the planar machine: ``what`` cannot run it yet."""
+        if self.machine != "planar":
+            raise ProblemError(f"{self.source or self.name}: {what} runs the planar machine only; this problem has "
+                               f"[machine] model = {self.machine!r} (simulate it with "
+                               "swingfree.slewing.simulate.simulate_problem)")
 
     @property
     def start_pose(self) -> tuple:
@@ -313,7 +201,7 @@ def _motion(sections: dict, where: str) -> dict:
         missing = [k for k in ("start", "end", "duration") if k not in task]
         if missing:
             raise ProblemError(f"{where}[task] lacks {missing}; required: start, end, duration")
-        poses = tuple((float(x), float(y), math.radians(phi)) for x, y, phi in (task["start"], task["end"]))
+        poses = tuple((float(x), float(y), math.radians(phi)) for x, y, phi, *_ in (task["start"], task["end"]))
         return {"x_h": None, "y_start": None, "y_end": None, "phi": None, "t_f": float(task["duration"]),
                 "task": poses}
     missing = [k for k in ("x_H", "y_H_start", "y_H_end", "phi_deg", "duration") if k not in motion]
@@ -374,6 +262,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
     if motion["task"] and "sling_slack_time" in sections["events"]:
         raise ProblemError(f"{where0}[events] sling_slack_time needs a [motion]; give sling_slack [m] for a [task]")
     events = _events(sections["events"], sections["motion"], where0)
+    slewing = _slewing(sections, where0)
     problem = Problem(
         name=data.get("name", Path(source).stem if source else "problem"),
         description=data.get("description", ""),
@@ -388,6 +277,7 @@ def problem_from_dict(data: dict, source: str | None = None) -> Problem:
         closed_loop=closed_loop_spec({k: v for k, v in sections.items() if k in data}, motion["t_f"], t_end, where0),
         hydraulics=Hydraulics.paper(params, Supply.from_section(sections["hydraulics"]))
         if "hydraulics" in data else None,
+        **slewing,
     )
     if problem.x_h is not None or problem.task:
         _check_reach_and_clearance(problem, where0)
@@ -413,6 +303,33 @@ def _check_reach_and_clearance(problem: Problem, where: str) -> None:
         points = {k: np.array(v) for k, v in m.points(q).items()}
         check_pose(problem.scene, points, problem.payload_radius, problem.plan.clearance,
                    f"{where}{section} {what} pose")
+
+
+def _slewing(sections: dict, where: str) -> dict:
+    """[machine] model, [supports] track and the [motion] slew angles (radians); the last two need model = slewing."""
+    machine = sections["machine"].get("model", "planar")
+    given = [f"[supports] {k}" for k in ("track",) if k in sections["supports"]]
+    given += [f"[motion] {k}" for k in ("slew_deg_start", "slew_deg_end") if k in sections["motion"]]
+    if machine != "slewing" and given:
+        raise ProblemError(f"{where}{', '.join(given)} needs [machine] model = \"slewing\" (the planar machine "
+                           "has no track and no slew joint)")
+    start = float(sections["motion"].get("slew_deg_start", 0.0))
+    end = float(sections["motion"].get("slew_deg_end", start))
+    task = sections["task"]
+    sizes = {len(task[k]) for k in ("start", "end") if k in task}
+    if 4 in sizes:
+        if sizes != {4}:
+            raise ProblemError(f"{where}[task] start and end must both have a slew angle (4 entries) or neither")
+        if machine != "slewing":
+            raise ProblemError(f"{where}[task] poses with a slew angle (4th entry) need [machine] model = "
+                               "\"slewing\" (the planar machine has no slew joint)")
+        start, end = float(task["start"][3]), float(task["end"][3])
+        if max(abs(start), abs(end)) > 720:
+            raise ProblemError(f"{where}[task] slew angle (4th entry) {start if abs(start) > 720 else end} is out of "
+                               "range: expected [-720, 720] deg")
+    track = sections["supports"].get("track")
+    return {"machine": machine, "track": None if track is None else float(track),
+            "slew": (math.radians(start), math.radians(end))}
 
 
 def _uncertainty(section: dict) -> dict:
