@@ -33,6 +33,7 @@ LAYERS = (
     ("simulate",),
     ("slewing.simulate",),
     ("plantmodel",),
+    ("hydroplant",),
     ("metrics", "identify", "validation", "scene", "plant"),
     ("schema",),
     ("problem",),
