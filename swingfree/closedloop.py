@@ -47,7 +47,7 @@ STATUSES = {"ok": 0, "aborted": 3, "unsafe": 4, "overturned": 4, "plant_failed":
 #: the keys of summary.json
 SUMMARY_KEYS = ("status", "message", "min_us_dyn", "t_min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time",
                 "update_ms_median", "update_ms_p99", "update_ms_max", "updates", "overruns", "qp_failures",
-                "guarded", "estimates")
+                "guarded", "estimates", "limiter")
 EXECUTED_RATE = 200.0  #: samples per second of executed.csv and commanded.csv [Hz]
 
 
@@ -270,7 +270,8 @@ def judge(result: SimulationResult, ctl: Controller) -> tuple:
         if liftoffs:
             lift = liftoffs[0]
             return "unsafe", f"aborted by the limiter, but support {lift.support} lifted at {lift.t:.2f} s"
-        return "aborted", "stopped safely by the stability limiter"
+        reason = ctl.limiter_report()["reason"]
+        return "aborted", f"stopped safely by the stability limiter: {reason}"
     if liftoffs:
         return "unsafe", f"support {liftoffs[0].support} lifted off at t = {liftoffs[0].t:.2f} s"
     reliefs = [e for e in result.events if e.kind == "relief"]
@@ -301,7 +302,9 @@ def run_summary(run: ClosedLoopRun) -> dict:
             "qp_failures": int(ctl.mpc.failures), "guarded": int(ctl.guarded),
             "estimates": {"sling_length": float(theta[1]), "mass": float(theta[0]), "stiffness": float(theta[2]),
                           "damping": float(theta[3]), "sensor_bias_deg": math.degrees(ctl.bias),
-                          "actuator_lag_s": float(ctl.lag.tau)}}
+                          "actuator_lag_s": float(ctl.lag.tau)},
+            "limiter": {k: v for k, v in ctl.limiter_report().items() if k != "levels"},
+            **(run.plant.summary(run.result) if hasattr(run.plant, "summary") else {})}
 
 
 def _columns(ts, q, qd, qdd) -> dict:

@@ -104,6 +104,7 @@ def _estimates(run: ClosedLoopRun) -> dict:
             "damping": np.array([hh["theta"][3] for hh in hist]),
             "sensor_bias_deg": np.degrees([hh["bias"] for hh in hist]),
             "actuator_lag_s": np.array([hh["lag"] for hh in hist]),
+            "limiter": np.array([{"ok": 0, "warn": 1, "stop": 2}[hh["limiter"]] for hh in hist]),
             "update_ms": run.update_s[:n] * 1e3 if run.update_s.size >= n else np.r_[run.update_s * 1e3,
                                                                                     np.full(n - run.update_s.size,
                                                                                             np.nan)]}
