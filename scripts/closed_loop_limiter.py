@@ -1,11 +1,12 @@
 """Fig. 7 beyond the physics: the stability limiter on 10, 15, 20 and 25 % more payload than told (#17).
 
-Each plant is problems/closed_loop_heavy.toml (told 4300 kg; sling -10 %, tyres -30 %, a gust of 4 deg/s at 6 s,
-0.1 deg of noise, 50 ms of delay) with its [plant] mass changed, run with the limiter (the default controller) and
-without it (today's loop: no limiter action, no floor in the guard, soft tip rows in the MPC); and the Fig. 5b
-example with the limiter. Status: "aborted" = stopped by the limiter, no lift-off, the payload at rest at the end
-(largest swing over the last second < 0.1 deg); "unsafe" = a lift-off or u_s below 1; "plant failed" = the plant's
-integrator gave up. Writes results/closed_loop/limiter.json and limiter.md.
+Each plant is problems/closed_loop_heavy.toml (told 4300 kg; the sling -10 % and elastic, tyres -30 %, the arm
+a 0.2 s servo, a -300 N gust at 6 s, every sensor noisy, 50 ms of delay: #16's real bench) with its [plant] mass
+changed, run with the limiter (the default controller) and without it (no limiter action, no floor in the guard,
+soft tip rows in the MPC); and the Fig. 5b example with the limiter. Status: "aborted" =
+stopped by the limiter, no lift-off, the payload at rest at the end (largest swing over the last second < 0.1 deg);
+"unsafe" = a lift-off or u_s below 1; "plant failed" = the plant's integrator gave up. Writes
+results/closed_loop/limiter.json and limiter.md.
 Usage: python scripts/closed_loop_limiter.py
 """
 
