@@ -29,6 +29,16 @@ _I = list(kin3.PASSIVE)
 _II = list(kin3.ACTUATED)
 
 
+def full_coordinates(passive, active) -> ca.SX:
+    """q (kinematics.N,) from its passive (kinematics.PASSIVE order) and actuated (ACTUATED) parts."""
+    out = [None] * kin3.N
+    for k, i in enumerate(_I):
+        out[i] = passive[k]
+    for k, i in enumerate(_II):
+        out[i] = active[k]
+    return ca.vertcat(*out)
+
+
 def _cse(outputs: list) -> list:
     """Common subexpressions of several SX outputs eliminated together."""
     flat = ca.cse(ca.vertcat(*[ca.vec(o) for o in outputs]))
@@ -98,21 +108,13 @@ def build_functions(params: SlewingParams) -> dict[str, ca.Function]:
     qa, qad, qadd = (ca.SX.sym(n, len(_II)) for n in ("qa", "qad", "qadd"))
     mode = ca.SX.sym("mode", len(kin3.SUPPORTS))
 
-    def full(passive, active):
-        out = [None] * kin3.N
-        for k, i in enumerate(_I):
-            out[i] = passive[k]
-        for k, i in enumerate(_II):
-            out[i] = active[k]
-        return ca.vertcat(*out)
-
-    fq, fqd = full(xp[:npas], qa), full(xp[npas:], qad)
+    fq, fqd = full_coordinates(xp[:npas], qa), full_coordinates(xp[npas:], qad)
     mass_k = ca.Function("mass_kane", [q, spv], [ca.cse(ca.jacobian(q_id, qdd))])(fq, spv)
     bias_k = inv(fq, fqd, ca.DM.zeros(kin3.N))
     f_sup = mode * ca.Function("f", [q, qd, spv], [f_raw])(fq, fqd, spv)
     gen_sup = -(ca.Function("js", [q, spv], [sym.Js])(fq, spv).T @ f_sup)
     qdd_I = ca.solve(mass_k[_I, _I], gen_sup[_I] - bias_k[_I] - mass_k[_I, _II] @ qadd)
-    fqdd = full(qdd_I, qadd)
+    fqdd = full_coordinates(qdd_I, qadd)
     us_, _, _, _, _ = stab(fq, fqd, fqdd)
     args, names = [xp, qa, qad, qadd, mode], ["xp", "qa", "qad", "qadd", "mode"]
     add("passive_rhs", args, names, [ca.vertcat(xp[npas:], qdd_I)], ["xp_dot"])
@@ -122,7 +124,7 @@ def build_functions(params: SlewingParams) -> dict[str, ca.Function]:
     # Static stability: level undeformed base, payload hanging vertically, all at rest.
     qa_s = ca.SX.sym("qa", len(_II))
     t5 = -math.pi / 2 - sp.planar.delta - (qa_s[0] + qa_s[1] + qa_s[2])
-    q_st = full(ca.vertcat(0.0, t5, 0.0, 0.0, 0.0), qa_s)
+    q_st = full_coordinates(ca.vertcat(0.0, t5, 0.0, 0.0, 0.0), qa_s)
     zero = ca.DM.zeros(kin3.N)
     out = stab(q_st, zero, zero)
     add("static_stability", [qa_s], ["qa"], [out[0], out[1], out[4]], ["us_st", "us_edges", "moments"])

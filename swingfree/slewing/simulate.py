@@ -25,7 +25,7 @@ from ..fastcall import BufferedFunction
 from ..simulate import ContactEvent, SimulationSettings
 from ..trajectories import quintic_values
 from . import kinematics as kin3
-from .model import SlewingExcavator
+from .model import SlewingExcavator, full_coordinates
 from .params import SlewingParams
 
 _I, _II = list(kin3.PASSIVE), list(kin3.ACTUATED)
@@ -144,9 +144,9 @@ class _Machine:
         t, xp, mode = ca.SX.sym("t"), ca.SX.sym("xp", 2 * NP), ca.SX.sym("mode", len(kin3.SUPPORTS))
         qa, qad, qadd = trajectory.symbolic(t)
         f = model.functions
-        fq, fqd = _full(xp[:NP], qa), _full(xp[NP:], qad)
+        fq, fqd = full_coordinates(xp[:NP], qa), full_coordinates(xp[NP:], qad)
         qdd_p = model.passive_outputs(xp, qa, qad, qadd, mode)[0]
-        fqdd = _full(qdd_p, qadd)
+        fqdd = full_coordinates(qdd_p, qadd)
         f_raw, gap, dy, _ = f["support_forces"](fq, fqd)
         dyd, _, frate = f["support_rates"](fq, fqd, fqdd)
         us_dyn, us_e, _, _, _ = f["stability"](fq, fqd, fqdd)
@@ -166,15 +166,6 @@ class _Machine:
         n = len(ts)
         out = self.rows.map(n)(np.asarray(ts, float)[None, :], np.asarray(xs, float).T, np.tile(mode[:, None], n))
         return np.asarray(out).T
-
-
-def _full(passive, active) -> ca.SX:
-    out = [None] * kin3.N
-    for k, i in enumerate(_I):
-        out[i] = passive[k]
-    for k, i in enumerate(_II):
-        out[i] = active[k]
-    return ca.vertcat(*out)
 
 
 def decide_mode(machine: _Machine, t: float, x, hint, tol: float = 1e-10) -> np.ndarray:
