@@ -397,3 +397,28 @@ def test_the_readme_controller_loop_runs_and_identifies_the_machine():
     ctl = scope["ctl"]
     assert ctl.lag.tau == pytest.approx(0.15, abs=0.005)
     assert ctl.theta[1] == pytest.approx(1.65, rel=0.01) and ctl.failure is None
+
+
+def test_a_failing_plant_ends_with_its_status_exit_code_and_what_was_executed(tmp_path, monkeypatch):
+    """The plant's integrator gives up at the 40th period: status plant_failed, exit 5, the files written."""
+    from swingfree.errors import SimulationError
+    from swingfree.plantmodel import PlantModel
+
+    advance, calls = PlantModel.advance, {"n": 0}
+
+    def failing(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 40:
+            raise SimulationError("CVODES failed integrating from t = 1.95 s: too much work")
+        return advance(self, *args, **kwargs)
+
+    monkeypatch.setattr(PlantModel, "advance", failing)
+    path = tmp_path / "fail.toml"
+    path.write_text(LIFT + "\n[plant]\nsling_length = 1.65\n[sensors]\nrate_hz = 20.0\n")
+    out = tmp_path / "out"
+    assert main(["closed-loop", str(path), "--out", str(out), "--no-robust"]) == 5
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "plant_failed" and "too much work" in summary["message"]
+    with (out / "executed.csv").open() as fh:
+        ts = [float(line.split(",")[0]) for line in list(fh)[1:]]
+    assert 1.9 < ts[-1] < 2.0  # executed up to where the plant failed
