@@ -9,8 +9,10 @@ closed-loop example lifts (their [plant], [disturbance] and [sensors] replaced),
   2e6 N/m, a gust of +-300 N on the payload for 1.5 s from 4 s, every sensor noisy (0.2 deg swing
   noise with a 0.3 deg bias, 0.02 deg pitch, 0.1 deg/s pitch rate, 0.05 deg encoders), 50 ms of delay.
 
+- ``load``: the real bench and a load sensor (the boom's torque from its cylinders' pressure, 2 kN m of noise).
+
 Writes results/closed_loop/sweep_<bench>.json and sweep_<bench>.md.
-Usage: python scripts/closed_loop_sweep.py [--bench ideal|real] [--report]
+Usage: python scripts/closed_loop_sweep.py [--bench ideal|real|load] [--report]
 """
 
 import argparse
@@ -51,11 +53,13 @@ def variants(data: dict, bench: str = "ideal"):
         d["plant"] = {"mass": told[0] * (1 + dm), "sling_length": told[1] * (1 + dl),
                       "stiffness": told[2] * (1 + dk), "damping": 0.5 * damping}
         sign = 1.0 if i % 2 else -1.0
-        if bench == "real":
+        if bench in ("real", "load"):
             d["actuators"] = {"time_constant_s": 0.15}  # told; the truth is slower
             d["plant"].update(actuator_time_constant_s=0.2, sling_stiffness=2.0e6)
             d["disturbance"] = {"time": 4.0, "force_N": 300.0 * sign, "duration_s": 1.5}
             d["sensors"] = dict(REAL_SENSORS)
+            if bench == "load":  # ... and a load sensor: the boom's torque from its cylinders' pressure
+                d["sensors"]["boom_torque_noise_kNm"] = 2.0
         else:
             d.pop("actuators", None)  # ideal joints, a rigid sling
             d["disturbance"] = {"time": 4.0, "swing_rate_deg_s": 8.0 * sign}
@@ -156,7 +160,7 @@ def report(rows: list, bench: str) -> None:
 def readme_summary() -> None:
     """The README's summary of both benches (from the sweep_<bench>.json files there are)."""
     rows = []
-    for bench in ("ideal", "real"):
+    for bench in ("ideal", "real", "load"):
         path = ROOT / "results" / "closed_loop" / f"sweep_{bench}.json"
         if not path.exists():
             continue
@@ -183,12 +187,13 @@ def readme_summary() -> None:
 
 
 BENCH_LABELS = {"ideal": "ideal joints, rigid sling, ±8 deg/s rate jumps, 0.1 deg swing noise only",
-                "real": "0.2 s servos (told 0.15), elastic sling, ±300 N gusts, every sensor noisy with a bias"}
+                "real": "0.2 s servos (told 0.15), elastic sling, ±300 N gusts, every sensor noisy with a bias",
+                "load": "the real bench and a load sensor (the boom's torque, 2 kN m of noise)"}
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bench", choices=("ideal", "real"), default="real")
+    parser.add_argument("--bench", choices=("ideal", "real", "load"), default="real")
     parser.add_argument("--report", action="store_true", help="only rewrite the table from the json")
     args = parser.parse_args()
     if args.report:

@@ -145,10 +145,13 @@ class SensorBench:
         q = np.array([np.interp(t, r.ts, r.q[:, i]) for i in range(6)])
         pitch_rate = float(np.interp(t, r.ts, r.qd[:, 0]))
         s, n = self.sensors, self.rng.normal
+        load = None
+        if s.boom_torque_noise is not None:  # the boom cylinders' pressure as a torque
+            load = float(np.interp(t, r.ts, r.tau[:, 0])) + n(0.0, s.boom_torque_noise)
         return Measurement(t, q[0] + n(0.0, s.pitch_noise) if s.pitch_noise else q[0],
                            pitch_rate + n(0.0, s.pitch_rate_noise) if s.pitch_rate_noise else pitch_rate,
                            q[4] + s.swing_bias + (n(0.0, s.swing_noise) if s.swing_noise else 0.0),
-                           q[1:4] + (n(0.0, s.joint_noise, 3) if s.joint_noise else 0.0))
+                           q[1:4] + (n(0.0, s.joint_noise, 3) if s.joint_noise else 0.0), load)
 
 
 def _at_rest(plant, qa0, x) -> SimulationResult:
@@ -157,7 +160,8 @@ def _at_rest(plant, qa0, x) -> SimulationResult:
     q = np.r_[xp[0], qa0, xp[1], xp[2]][None, :]
     qd = np.r_[xp[3], 0.0, 0.0, 0.0, xp[4], xp[5]][None, :]
     z = np.zeros((1, 2))
-    return SimulationResult(np.zeros(1), q, qd, np.zeros_like(qd), np.ones(1), np.ones(1), z, z, np.zeros((1, 3)),
+    tau = np.asarray(plant.model.torques(q[0], qd[0], np.zeros(6)), float).reshape(1, 3)  # holding the arm at rest
+    return SimulationResult(np.zeros(1), q, qd, np.zeros_like(qd), np.ones(1), np.ones(1), z, z, tau,
                             np.zeros(1), z, z, t_motion=0.0, events=[])
 
 
@@ -182,7 +186,8 @@ def make_controller(problem, settings: ControllerSettings | None = None) -> Cont
     sensors = _spec(problem).sensors
     base = settings or ControllerSettings()
     est = replace(base.estimator, swing_noise=max(sensors.swing_noise, 1e-9),  # (the estimator applies its floors)
-                  pitch_noise=max(sensors.pitch_noise, 1e-9), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-9))
+                  pitch_noise=max(sensors.pitch_noise, 1e-9), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-9),
+                  load_noise=sensors.boom_torque_noise)
     spec = _spec(problem)
     lag: LagSettings = replace(base.lag, joint_noise=sensors.joint_noise, prior=spec.actuator_time_constant)
     return Controller(problem.model, PlanRequest.from_problem(problem),

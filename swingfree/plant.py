@@ -29,6 +29,7 @@ the nominal sections (``[payload]``, ``[supports]``, ``[initial]``, ``[actuators
     pitch_noise_deg = 0.02           # base IMU: pitch angle noise (default 0) ...
     pitch_rate_noise_deg_s = 0.1     # ... and pitch rate noise (default 0)
     joint_noise_deg = 0.05           # boom, stick and bucket encoders (default 0)
+    boom_torque_noise_kNm = 2.0      # a load sensor: the boom's torque from its cylinders' pressure (default: none)
     seed = 0                         # noise seed (default 0; the CLI's --seed overrides it)
     latency = "fixed"                # "fixed": a command applies one period after its update; "measured":
                                      # at the first period boundary after its measured compute time
@@ -110,6 +111,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "pitch_noise_deg": (_NUM, _noise(5), "base pitch noise std [deg], in [0, 5]"),
         "pitch_rate_noise_deg_s": (_NUM, _noise(20), "base pitch-rate noise std [deg/s], in [0, 20]"),
         "joint_noise_deg": (_NUM, _noise(5), "boom/stick/bucket encoder noise std [deg], in [0, 5]"),
+        "boom_torque_noise_kNm": (_NUM, lambda v: 0 < v <= 1000, "a load sensor: noise std of the boom's torque from "
+                                  "its cylinders' pressure [kN m], in (0, 1000] (absent: no load sensor)"),
         "seed": (int, lambda v: 0 <= v < 2**32, "noise seed, a whole number in [0, 2^32)"),
         "latency": (str, lambda v: v in LATENCIES, f"one of {list(LATENCIES)}"),
     },
@@ -174,6 +177,7 @@ class Sensors:
     pitch_noise: float = 0.0    #: base IMU pitch noise [rad]
     pitch_rate_noise: float = 0.0  #: base IMU pitch-rate noise [rad/s]
     joint_noise: float = 0.0    #: joint encoder noise [rad]
+    boom_torque_noise: float | None = None  #: load sensor: noise of the boom's torque [N m] (None: none)
     seed: int = 0               #: noise seed
     latency: str = "fixed"      #: "fixed" or "measured" (``LATENCIES``)
 
@@ -198,7 +202,8 @@ def _sensors(sens: dict) -> Sensors:
                                                                   "joint_noise")}
     return Sensors(float(sens.get("rate_hz", 20.0)), rad["swing_noise"], float(sens.get("delay_s", 0.0)),
                    rad["swing_bias"], rad["pitch_noise"], math.radians(sens.get("pitch_rate_noise_deg_s", 0.0)),
-                   rad["joint_noise"], int(sens.get("seed", 0)), str(sens.get("latency", "fixed")))
+                   rad["joint_noise"], seed=int(sens.get("seed", 0)), latency=str(sens.get("latency", "fixed")),
+                   boom_torque_noise=1e3 * sens["boom_torque_noise_kNm"] if "boom_torque_noise_kNm" in sens else None)
 
 
 def _disturbance(dist: dict, t_end: float, where: str) -> Disturbance:

@@ -104,6 +104,7 @@ class Measurement:
     pitch_rate: float   #: its rate [rad/s] (IMU)
     swing: float        #: the sling angle theta5 [rad] as the sensor at the boom tip reads it (bias included)
     joints: np.ndarray  #: theta2..4 [rad] (encoders), (3,)
+    boom_torque: float | None = None  #: the boom's torque [N m] from its cylinders' pressure (None: no load sensor)
 
     @property
     def values(self) -> np.ndarray:
@@ -112,13 +113,14 @@ class Measurement:
 
     def problem(self) -> str | None:
         """None if every channel is a finite number, else what is wrong (one line)."""
+        load = () if self.boom_torque is None else (self.boom_torque,)
         try:
-            values = np.r_[self.t, self.values, np.asarray(self.joints, dtype=float).ravel()]
+            values = np.r_[self.t, self.values, np.asarray(self.joints, dtype=float).ravel(), load]
         except (TypeError, ValueError):
             return f"measurement at t = {self.t}: a channel is not a number"
-        if values.size != 7:
-            return f"measurement at t = {self.t}: expected 3 joints, got {values.size - 4}"
-        names = ("t", "pitch", "pitch_rate", "swing", "theta2", "theta3", "theta4")
+        if values.size != 7 + len(load):
+            return f"measurement at t = {self.t}: expected 3 joints, got {values.size - 4 - len(load)}"
+        names = ("t", "pitch", "pitch_rate", "swing", "theta2", "theta3", "theta4", "boom_torque")
         bad = [n for n, v in zip(names, values) if not math.isfinite(v)]
         return f"measurement at t = {self.t}: not finite: {', '.join(bad)}" if bad else None
 
@@ -409,6 +411,8 @@ class Controller:
                 self.estimator.predict(self._pieces(self._t_filter, m.t))
                 self._t_filter = m.t
             self.estimator.update(m.values, learn)
+            if m.boom_torque is not None:
+                self.estimator.update_load(m.boom_torque, self._arm_at(m.t), learn)
         return self.estimator.forecast(self._pieces(self._t_filter, t_k))
 
     def _next_command(self, j: int) -> Command:

@@ -47,6 +47,8 @@ NS = NXP + NE + 1  #: filter state
 SWING_RATE = 4     #: index of theta5_d in xp
 #: the model's own error in the measured values (``MEASURED`` order) [rad, rad/s, rad]: the noise floor
 MODEL_ERROR = np.array([5e-5, 5e-4, 5e-4])
+#: the model's own error in a measured boom torque [N m] (its floor)
+LOAD_ERROR = 500.0
 #: measured entries of the filter state: theta1, theta1_d and theta5 (+ the bias)
 MEASURED = (0, 3, 1)
 
@@ -76,6 +78,7 @@ class EstimatorSettings:
     pitch_rate_noise: float = 1e-4   #: standard deviation of the measured theta1_d [rad/s] (floor 2e-4)
     state_noise: float = 3e-4        #: process noise of the base's rates per period [rad/s, m/s] (model error)
     swing_state_noise: float = 2e-4  #: process noise of the swing rate per period [rad/s] (unmeasured forces)
+    load_noise: float | None = None  #: standard deviation of a measured boom torque [N m] (None: no load sensor)
     gate: float = 4.0                #: swing-angle innovation [standard deviations] above which it counts as a gust
     gust_floor: float = 0.005        #: ... and at least this large [rad]
     state_only: float = 2.0          #: above this many standard deviations the update corrects the state only
@@ -85,6 +88,8 @@ class EstimatorSettings:
                                               "sigma_bias", "sigma_heave", "sigma_swing_rate", "drift", "bias_drift",
                                               "swing_noise", "pitch_noise", "pitch_rate_noise", "state_noise",
                                               "swing_state_noise", "gate", "gust_floor", "state_only"))
+        if self.load_noise is not None:
+            _positive("EstimatorSettings", self, ("load_noise",))
 
     @property
     def sigmas(self) -> np.ndarray:
@@ -215,6 +220,25 @@ class ParameterEstimator:
         P[:NXP, NXP:] = 0.0
         P[NXP:, :NXP] = 0.0
         P[:NXP, :NXP] += np.diag(self._prior_sd**2)
+
+    def update_load(self, tau2: float, task, learn: bool = True) -> None:
+        """Correct with a measured boom torque ``tau2`` [N m] with the arm's task state ``task`` (9,) at the
+        filter's time (a scalar update after ``update``; its noise is ``load_noise``, floor ``LOAD_ERROR``)."""
+        tau, dz, dth = self.model.load(np.r_[np.asarray(task, float), self.x[:NXP]], self.theta)
+        H = np.zeros((1, NS))
+        H[0, :NXP] = np.asarray(dz).ravel()[9:]
+        H[0, NXP:NXP + NE] = np.asarray(dth).ravel() * self.theta_nominal
+        r = max(self.settings.load_noise or 0.0, LOAD_ERROR) ** 2
+        innov = float(tau2) - float(np.asarray(tau).item())
+        S = (H @ self.P @ H.T).item() + r
+        gain = (self.P @ H.T / S).ravel()
+        if not learn or innov**2 > self.settings.state_only**2 * S:
+            gain[NXP:] = 0.0
+        self.x = self.x + gain * innov
+        IKH = np.eye(NS) - np.outer(gain, H)
+        self.P = IKH @ self.P @ IKH.T + r * np.outer(gain, gain)
+        self.P = 0.5 * (self.P + self.P.T)
+        self.x[NXP:NXP + NE] = np.clip(self.x[NXP:NXP + NE], -0.8, 2.0)
 
     def nees(self, truth) -> float:
         """Normalised estimation error squared of the filter state against ``truth`` (NS,)."""

@@ -61,6 +61,8 @@ class LimiterSettings:
     tyre_floor: float = 0.0           #: stop when a support's predicted normal force reaches this [N]
     grace: float = 0.5                #: the predictions are judged (warn, stop, the guard's floor) from this time
     #: on [s]: before, the estimates are still converging from the told values (a sensor failure stops at once)
+    settled: float = 0.03             #: ... or from ``settled_grace`` on once the payload mass's relative standard
+    settled_grace: float = 0.25       #: deviation is below ``settled`` (a load sensor gives that in 0.25 s) [s]
     persistence: float = 0.25         #: an estimate's stop condition must hold this long [s] (sensor/guard: at once)
     hold_margin: float = 0.02         #: the hold pose's ceiling (lower bound) holds u_min + this
     manoeuvre_duration: float = 4.0   #: duration of the move to the hold pose [s] (lengthened if the jerk needs it)
@@ -73,7 +75,8 @@ class LimiterSettings:
         for name in ("act", "guard"):
             if not isinstance(getattr(self, name), bool):
                 raise SwingfreeError(f"LimiterSettings.{name} = {getattr(self, name)!r}: expected true or false")
-        for name in ("confidence", "warn_margin", "stop_margin", "grace", "persistence", "hold_margin",
+        for name in ("confidence", "warn_margin", "stop_margin", "grace", "settled", "settled_grace", "persistence",
+                     "hold_margin",
                      "manoeuvre_duration", "settle_swing", "settle_duration"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
@@ -179,7 +182,8 @@ class StabilityMonitor:
         theta = np.asarray(theta, float)
         cov = np.asarray(cov, float) if cov is not None else np.zeros((NTH, NTH))
         us_min = us_low = tyre_min = ceil = ceil_low = math.nan
-        judged = t >= s.grace - 1e-9  # within the grace nothing is predicted (the estimates still converge)
+        settled = t >= s.settled_grace - 1e-9 and math.sqrt(max(cov[0, 0], 0.0)) < s.settled  # e.g. a load sensor
+        judged = t >= s.grace - 1e-9 or settled  # within the grace nothing is predicted (the estimates converge)
         if prediction is not None and judged:
             de = _shift(theta, prediction.theta, self.nominal)
             Ye = self.sensitivities(prediction) * self.nominal  # per unit of relative error

@@ -15,6 +15,8 @@ planner's derivatives):
 
 - ``step(z, u, theta, h) -> z+``
 - ``step_jac(z, u, theta, h) -> z+, dz+/dz (15, 15), dz+/du (15, 3), dz+/dtheta (15, 4)``
+- ``load(z, theta) -> tau2, d tau2/dz, d tau2/dtheta``: the boom's torque, what a load-moment sensor
+  (the boom cylinders' pressure) measures;
 - ``outputs(z, theta) -> y`` and ``outputs_jac(z, theta) -> y, dy/dz (NY, 15)``, with ``y`` named by
   ``OUTPUTS``: u_s^dyn, the normal forces N_A, N_B [N], the actuated joint rates
   [rad/s], the sling angle from the vertical psi [rad] and its rate [rad/s].
@@ -66,6 +68,13 @@ def _outputs(model: Excavator, z, th):
     return ca.vertcat(us, normal, qad, psi, psi_d)
 
 
+def _boom_torque(model: Excavator, z, th):
+    """The boom's joint torque tau2 [N m] (what the boom cylinders' pressure measures) in the state z."""
+    p, v, a, xp = z[0:3], z[3:6], z[6:9], z[9:15]
+    qa, qad, qadd = model.ik_rates(p, v, a)
+    return model.parametric["passive_outputs"](xp, qa, qad, qadd, ca.DM([1.0, 1.0]), th)[1][0]
+
+
 @dataclass(frozen=True)
 class StepModel:
     """Compiled functions of one control period for a machine geometry (see the module docstring)."""
@@ -75,6 +84,7 @@ class StepModel:
     outputs: ca.Function      #: (z, theta) -> y
     outputs_jac: ca.Function  #: (z, theta) -> y, C
     substeps: int             #: Runge-Kutta steps per period
+    load: ca.Function | None = None  #: (z, theta) -> boom torque tau2 [N m], d tau2/dz (1, 15), d tau2/dtheta (1, 4)
 
     @classmethod
     def build(cls, model: Excavator, period: float, compiled: bool | None = None) -> "StepModel":
@@ -90,7 +100,9 @@ class StepModel:
                ca.Function("sf_outputs", [z, th], [y]),
                ca.Function("sf_outputs_jac", [z, th], [y, ca.jacobian(y, z)])]
         use_c = compiler_available() if compiled is None else compiled
-        return cls(*compiled_functions(fns, bool(use_c)), substeps)
+        tau2 = _boom_torque(model, z, th)
+        load = ca.Function("sf_load", [z, th], [tau2, ca.jacobian(tau2, z), ca.jacobian(tau2, th)])
+        return cls(*compiled_functions(fns, bool(use_c)), substeps, compiled_functions([load], bool(use_c))[0])
 
     def linearise(self, zs, us, theta, h: float) -> tuple:
         """Per period j of a trajectory: z+ (n, 15), A (n, 15, 15), B (n, 15, 3) at ``zs`` (n, 15), ``us`` (n, 3)."""
