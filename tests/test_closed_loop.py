@@ -159,6 +159,7 @@ def test_executed_motion_re_simulates_to_the_summary(mismatch):
     ("[sensors]\npitch_noise_deg = -1.0\n", r"\[sensors\] pitch_noise_deg = -1.0 is out of range"),
     ("[sensors]\npitch_rate_noise_deg_s = 30.0\n", r"pitch_rate_noise_deg_s = 30.0 is out of range"),
     ("[sensors]\njoint_noise_deg = 9.0\n", r"\[sensors\] joint_noise_deg = 9.0 is out of range"),
+    ("[sensors]\nboom_torque_noise_kNm = 0.0\n", r"\[sensors\] boom_torque_noise_kNm = 0.0 is out of range"),
     ("[plant]\nactuator_time_constant_s = -0.1\n", r"actuator_time_constant_s = -0.1 is out of range"),
     ("[plant]\njoint_speed_limit = [0.6, 0.8]\n", r"joint_speed_limit = \[0.6, 0.8\] is out of range: expected"),
     ("[plant]\njoint_speed_limit = 0.6\n", r"joint_speed_limit = 0.6: wrong type"),

@@ -422,3 +422,33 @@ def test_a_failing_plant_ends_with_its_status_exit_code_and_what_was_executed(tm
     with (out / "executed.csv").open() as fh:
         ts = [float(line.split(",")[0]) for line in list(fh)[1:]]
     assert 1.9 < ts[-1] < 2.0  # executed up to where the plant failed
+
+
+def test_a_load_sensor_makes_the_mass_observable_apart_from_the_tyres(nominal):
+    """On data from the filter's own model with the payload 15 % and the tyres 30 % stiffer than told: without
+    a heave sensor the base's pitch sees m5 / k; the boom's torque (its cylinders' pressure) sees m5 itself."""
+    _, ctl = nominal
+    settings = EstimatorSettings(swing_noise=math.radians(0.2), pitch_noise=math.radians(0.02),
+                                 pitch_rate_noise=math.radians(0.1), state_only=100.0, gate=100.0, bias_drift=1e-9,
+                                 load_noise=2000.0)
+    e_true = np.array([0.15, 0.05, 0.3, -0.2])
+    sigmas, errors = {True: [], False: []}, {True: [], False: []}
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        truth, ys = _synthetic(ctl, e_true, math.radians(0.3), settings, rng)
+        for with_load in (True, False):
+            x0 = ctl.reference.zs[0, 9:].copy()
+            x0[1] = ys[0][2]
+            est = ParameterEstimator(ctl.step_model, ctl.theta_nominal, x0, settings)
+            for k, y in enumerate(ys):
+                task = ctl.reference.zs[k + 1, :9]
+                est.predict([(ctl.reference.zs[k, :9], ctl.reference.us[k], ctl.period)])
+                est.update(y)
+                if with_load:
+                    tau = np.asarray(ctl.step_model.load(np.r_[task, truth[k, :NXP]],
+                                                         ctl.theta_nominal * (1 + truth[k, NXP:NXP + NE]))[0])
+                    est.update_load(tau.item() + rng.normal(0, 2000.0), task)
+            errors[with_load].append(abs(est.x[NXP] - truth[-1, NXP]))
+            sigmas[with_load].append(est.sigma[0])
+    assert max(errors[True]) < 0.01 and max(sigmas[True]) < 0.01  # the mass within 1 %
+    assert min(sigmas[False]) > 2 * max(sigmas[True])  # without it the filter knows less, rightly
