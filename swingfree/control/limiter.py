@@ -180,9 +180,10 @@ class StabilityMonitor:
         of the motion (3,), the estimate ``theta`` (4,) and the covariance of its relative errors ``cov`` (4, 4)."""
         s, u_min, c = self.s, self.u_min, self.s.confidence
         theta = np.asarray(theta, float)
+        known = cov is not None  # (no covariance: nothing estimated, the grace holds)
         cov = np.asarray(cov, float) if cov is not None else np.zeros((NTH, NTH))
         us_min = us_low = tyre_min = ceil = ceil_low = math.nan
-        settled = t >= s.settled_grace - 1e-9 and math.sqrt(max(cov[0, 0], 0.0)) < s.settled  # e.g. a load sensor
+        settled = known and t >= s.settled_grace - 1e-9 and math.sqrt(max(cov[0, 0], 0.0)) < s.settled  # a load sensor
         judged = t >= s.grace - 1e-9 or settled  # within the grace nothing is predicted (the estimates converge)
         if prediction is not None and judged:
             de = _shift(theta, prediction.theta, self.nominal)
