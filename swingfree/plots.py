@@ -313,16 +313,23 @@ def montecarlo(rows: list[dict], path, u_min: float, title: str = "") -> Path:
 
 def closed_loop(runs: dict, estimates: dict, truth: dict, t_f: float, path, title: str = "") -> Path:
     """Swing, u_s^dyn and dy_A against time of every run on the true machine (``runs``: label -> result), and the
-    closed loop's estimates of the sling length and payload mass (``estimates``: t, sling_length, mass) with the
-    true values (``truth``) dashed."""
+    closed loop's estimates of the sling length and payload mass (``estimates``: t, sling_length, mass; optionally
+    the limiter's level per update, 2 = stop, drawn as a red line) with the true values (``truth``) dashed."""
     fig, axes = plt.subplots(2, 2, figsize=(10.5, 6.8), sharex=True)
     a_sw, a_us, a_dy, a_est = axes.ravel()
     for label, r in runs.items():
         line, = a_sw.plot(r.ts, np.degrees(r.swing), lw=1.1, label=label)
         a_us.plot(r.ts, r.us_dyn, lw=1.1, color=line.get_color())
         a_dy.plot(r.ts, r.dy[:, 0] * 1e3, lw=1.1, color=line.get_color())
+    levels = np.asarray(estimates.get("limiter", []))
+    stops = np.flatnonzero(levels == 2)
     for a in (a_sw, a_us, a_dy):
         a.axvline(t_f, color="0.6", lw=0.8, ls=":")
+        if stops.size:  # the stability limiter stopped the lift here
+            a.axvline(estimates["t"][stops[0]], color="tab:red", lw=1.0, ls="--")
+    if stops.size:
+        a_us.text(estimates["t"][stops[0]], a_us.get_ylim()[1], " limiter: stop", color="tab:red", fontsize=8,
+                  va="top")
     a_dy.axhline(0.0, color="k", lw=0.6)
     a_sw.set_ylabel("swing from vertical [deg]")
     a_us.set_ylabel("$u_s^{dyn}$")
