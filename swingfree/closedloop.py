@@ -69,21 +69,21 @@ def true_plant(problem) -> PlantModel:
     [plant] says nothing) and sling and the [disturbance]'s force on the payload (``plantmodel.PlantModel``)."""
     spec = _spec(problem)
     plant, dist = spec.plant, spec.disturbance
-    tau = spec.actuator_time_constant
-    if plant is not None and plant.actuator_time_constant is not None:
-        tau = plant.actuator_time_constant
-    limit = plant.joint_speed_limit if plant is not None else None
-    actuators = ActuatorModel(tau, limit) if tau > 0 else None
+    sling = plant.sling_stiffness if plant is not None else None
     forces = (PayloadForce(dist.time, dist.duration, dist.force),) if dist is not None and dist.force else ()
     if problem.hydraulics is not None:  # the hydraulic plant: the told cylinders with the [plant]'s supply
         from .hydroplant import HydraulicPlant
 
         supply = replace(problem.hydraulics.supply, **(plant.supply_overrides() if plant is not None else {}))
         oil = {"bulk_modulus": plant.bulk_modulus, "dead_volume": plant.dead_volume} if plant is not None else {}
-        return HydraulicPlant(plant_model(problem), problem.hydraulics.with_supply(supply),
-                              plant.sling_stiffness if plant is not None else None, forces, problem.simulation, **oil)
-    return PlantModel(plant_model(problem), actuators, plant.sling_stiffness if plant is not None else None, forces,
-                      problem.simulation)
+        return HydraulicPlant(plant_model(problem), problem.hydraulics.with_supply(supply), sling, forces,
+                              problem.simulation, **oil)
+    tau = spec.actuator_time_constant
+    if plant is not None and plant.actuator_time_constant is not None:
+        tau = plant.actuator_time_constant
+    limit = plant.joint_speed_limit if plant is not None else None
+    actuators = ActuatorModel(tau, limit) if tau > 0 else None
+    return PlantModel(plant_model(problem), actuators, sling, forces, problem.simulation)
 
 
 def true_initial_swing(problem) -> float:
@@ -183,12 +183,12 @@ def make_controller(problem, settings: ControllerSettings | None = None) -> Cont
     """The controller of a problem, from its nominal sections only: the told machine, its request (with the
     told initial swing), the told servo lag ([actuators]) and the [sensors]' rate and noise levels (not their
     bias)."""
-    sensors = _spec(problem).sensors
+    spec = _spec(problem)
+    sensors = spec.sensors
     base = settings or ControllerSettings()
     est = replace(base.estimator, swing_noise=max(sensors.swing_noise, 1e-9),  # (the estimator applies its floors)
                   pitch_noise=max(sensors.pitch_noise, 1e-9), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-9),
                   load_noise=sensors.boom_torque_noise)
-    spec = _spec(problem)
     lag: LagSettings = replace(base.lag, joint_noise=sensors.joint_noise, prior=spec.actuator_time_constant)
     return Controller(problem.model, PlanRequest.from_problem(problem),
                       replace(base, period=sensors.period, estimator=est, lag=lag))

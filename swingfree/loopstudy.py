@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +16,13 @@ from .closedloop import (
     run_summary,
     simulate_on_plant,
     summarize_run,
+    true_plant,
 )
 from .control import Controller
 from .errors import SimulationError
 from .plan.ocp import planner_for
 from .plan.settings import PlannerSettings
+from .plant import PlantSpec
 from .trajectories import SampledTrajectory
 
 #: relative errors a robust plan is made for when the problem's [plan] names none
@@ -38,20 +41,11 @@ def resimulate(problem, path, t_f: float) -> dict:
 
 def ideal_twin(problem):
     """The true machine with ideal joints (its sling and the disturbance's force as they are)."""
-    from .closedloop import true_plant
-    from .plant import PlantSpec
-
     spec = problem.closed_loop
     if spec is None:
         return true_plant(problem)
-    ideal = PlantSpec(**{**vars(spec.plant or PlantSpec()), "actuator_time_constant": 0.0, "joint_speed_limit": None})
-    return true_plant(_with_plant(problem, ideal))
-
-
-def _with_plant(problem, plant):
-    import dataclasses
-
-    return dataclasses.replace(problem, closed_loop=dataclasses.replace(problem.closed_loop, plant=plant))
+    ideal = dataclasses.replace(spec.plant or PlantSpec(), actuator_time_constant=0.0, joint_speed_limit=None)
+    return true_plant(dataclasses.replace(problem, closed_loop=dataclasses.replace(spec, plant=ideal)))
 
 
 def _row(name: str, result, t_f: float, note: str = "", status: str | None = None) -> dict:
@@ -98,6 +92,8 @@ def open_loop_rows(problem, run: ClosedLoopRun, robust_plan: bool = True) -> tup
 def _estimates(run: ClosedLoopRun) -> dict:
     hist = run.controller.history
     n = len(hist)
+    update_ms = np.full(n, np.nan)  # (an update that raised has no wall time)
+    update_ms[:min(n, run.update_s.size)] = run.update_s[:n] * 1e3
     return {"t": np.array([hh["t"] for hh in hist]), "mass": np.array([hh["theta"][0] for hh in hist]),
             "sling_length": np.array([hh["theta"][1] for hh in hist]),
             "stiffness": np.array([hh["theta"][2] for hh in hist]),
@@ -105,9 +101,7 @@ def _estimates(run: ClosedLoopRun) -> dict:
             "sensor_bias_deg": np.degrees([hh["bias"] for hh in hist]),
             "actuator_lag_s": np.array([hh["lag"] for hh in hist]),
             "limiter": np.array([{"ok": 0, "warn": 1, "stop": 2}[hh["limiter"]] for hh in hist]),
-            "update_ms": run.update_s[:n] * 1e3 if run.update_s.size >= n else np.r_[run.update_s * 1e3,
-                                                                                    np.full(n - run.update_s.size,
-                                                                                            np.nan)]}
+            "update_ms": update_ms}
 
 
 def closed_loop_study(problem, out_dir, controller: Controller | None = None, seed: int | None = None,

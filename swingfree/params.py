@@ -18,6 +18,19 @@ from .errors import ParameterError
 _TABLE1 = "paper_table1.toml"
 
 #: Fields that must be strictly positive (masses, inertias, link lengths, g).
+def check_numbers(params, fields, positive) -> None:
+    """Every field of ``fields`` of the parameter dataclass ``params`` a finite number, those named in
+    ``positive`` > 0; else ParameterError naming the parameter and its doc."""
+    for f in fields:
+        value = getattr(params, f.name)
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            raise ParameterError(f"parameter {f.name!r} ({f.metadata['doc']}) must be a finite number, "
+                                 f"got {value!r}")
+    for name in positive:
+        if getattr(params, name) <= 0.0:
+            raise ParameterError(f"parameter {name!r} ({params.doc(name)}) must be > 0, got {getattr(params, name)!r}")
+
+
 _POSITIVE = (
     "m1", "J1", "m2", "J2", "L2x", "m3", "J3", "L3x", "m4", "J4", "L4x",
     "L5x", "m5", "L6x", "k", "g",
@@ -65,16 +78,7 @@ class ExcavatorParams:
     g: float = field(default=9.81, metadata={"doc": "gravitational acceleration [m/s^2]"})
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise ParameterError(f"parameter {f.name!r} ({f.metadata['doc']}) must be a finite number, "
-                                     f"got {value!r}")
-        for name in _POSITIVE:
-            if getattr(self, name) <= 0.0:
-                raise ParameterError(
-                    f"parameter {name!r} ({self.doc(name)}) must be > 0, got {getattr(self, name)!r}"
-                )
+        check_numbers(self, dataclasses.fields(self), _POSITIVE)
         if self.b < 0.0:
             raise ParameterError(f"parameter 'b' ({self.doc('b')}) must be >= 0, got {self.b!r}")
         if not self.xA < self.xB:

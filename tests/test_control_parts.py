@@ -302,12 +302,18 @@ def test_a_sensor_failure_stops_the_controller_and_it_brakes_to_rest():
     assert STATUSES[run.status] == 5
 
 
-def test_an_overturning_plant_ends_with_its_status_exit_code_and_files(tmp_path):
-    path = tmp_path / "tip.toml"
-    path.write_text(LIFT + "\n[plant]\nmass = 9000.0\n[sensors]\nrate_hz = 20.0\n")
+def _closed_loop_cli(tmp_path, plant: str) -> tuple:
+    """``swingfree closed-loop`` on the lift with a [plant] section: (exit status, summary.json, output folder)."""
+    path = tmp_path / "lift.toml"
+    path.write_text(LIFT + f"\n[plant]\n{plant}\n[sensors]\nrate_hz = 20.0\n")
     out = tmp_path / "out"
-    assert main(["closed-loop", str(path), "--out", str(out), "--no-robust"]) == 4
-    summary = json.loads((out / "summary.json").read_text())
+    status = main(["closed-loop", str(path), "--out", str(out), "--no-robust"])
+    return status, json.loads((out / "summary.json").read_text()), out
+
+
+def test_an_overturning_plant_ends_with_its_status_exit_code_and_files(tmp_path):
+    status, summary, out = _closed_loop_cli(tmp_path, "mass = 9000.0")
+    assert status == 4
     assert summary["status"] == "overturned" and "overturned at t =" in summary["message"]
     assert (out / "executed.csv").stat().st_size > 100 and (out / "table.md").exists()
 
@@ -413,11 +419,8 @@ def test_a_failing_plant_ends_with_its_status_exit_code_and_what_was_executed(tm
         return advance(self, *args, **kwargs)
 
     monkeypatch.setattr(PlantModel, "advance", failing)
-    path = tmp_path / "fail.toml"
-    path.write_text(LIFT + "\n[plant]\nsling_length = 1.65\n[sensors]\nrate_hz = 20.0\n")
-    out = tmp_path / "out"
-    assert main(["closed-loop", str(path), "--out", str(out), "--no-robust"]) == 5
-    summary = json.loads((out / "summary.json").read_text())
+    status, summary, out = _closed_loop_cli(tmp_path, "sling_length = 1.65")
+    assert status == 5
     assert summary["status"] == "plant_failed" and "too much work" in summary["message"]
     with (out / "executed.csv").open() as fh:
         ts = [float(line.split(",")[0]) for line in list(fh)[1:]]

@@ -65,7 +65,6 @@ class LagIdentifier:
 
     def __init__(self, settings: LagSettings | None = None):
         self.settings = settings or LagSettings()
-        self.joint_noise = self.settings.joint_noise
         self._last = None         # (t, q) of the last measurement
         self._yy = 0.0            # sum of (q_b - q_a)^2
         self._py = 0.0            # sum of integral (q_set - q) dt * (q_b - q_a)
@@ -93,7 +92,7 @@ class LagIdentifier:
             self._yy += float(y @ y)
             self._py += float(phi @ y)
             self._n += y.size
-            excess = self._yy - self._n * 2 * self.joint_noise**2
+            excess = self._yy - self._n * 2 * self.settings.joint_noise**2
             if excess > self.settings.min_travel**2:
                 self.tau = float(np.clip(self._py / excess, 0.0, self.settings.max_lag))
                 self.identified = True

@@ -109,14 +109,8 @@ class Command:
 
     def symbolic(self, t):
         """The period's set-points as CasADi expressions of ``t`` (the simulator compiles them)."""
-        s = t - self.t0
-        x, u = ca.DM(self.task), ca.DM(self.jerk)
-        p = x[0:3] + x[3:6] * s + x[6:9] * s**2 / 2 + u * s**3 / 6
-        v = x[3:6] + x[6:9] * s + u * s**2 / 2
-        a = x[6:9] + u * s
-        if self.lead == 0.0 and self.lead_rate == 0.0:
-            return tuple(self.ik_rates(p, v, a))
-        return tuple(setpoint_function(self.ik_rates)(p, v, a, u, self.lead + self.lead_rate * s, self.lead_rate))
+        fn, theta = self.parametric()
+        return tuple(fn(t, ca.DM(theta)))
 
     def parametric(self) -> tuple:
         """(``setpoint_segment``, its parameters (15,)): the set-points as a shared CasADi Function."""

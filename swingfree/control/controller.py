@@ -340,18 +340,24 @@ class Controller:
         With no lag the arm is the desired chain (the commands' cubics, exactly). With a lag it is the
         servo's response to the set-points (``actuators.ArmModel``), in sub-pieces of ``ARM_SUBSTEP`` at most.
         """
-        out, t = [], t_a
+        out = []
         arm = self._arm_model()
-        while t < t_b - 1e-12:
-            c = self._command_at(t)
-            t_next = min(c.t1, t_b) if c is not self.commands[-1] else t_b
+        for c, t, t_next in self._spans(t_a, t_b):
             if arm is None:
                 p, v, a = c.task_at([t])
                 out.append((np.r_[p[0], v[0], a[0]], c.jerk, t_next - t))
             else:
                 out += arm.pieces(c, t, t_next)
-            t = t_next
         return out
+
+    def _spans(self, t_a: float, t_b: float):
+        """(command, t, t_next) over [t_a, t_b]: each executed command's share of it (the last runs on)."""
+        t = t_a
+        while t < t_b - 1e-12:
+            c = self._command_at(t)
+            t_next = min(c.t1, t_b) if c is not self.commands[-1] else t_b
+            yield c, t, t_next
+            t = t_next
 
     def _arm_model(self) -> ArmModel | None:
         """The arm's model for the identified lag (None: the arm is the desired chain)."""
@@ -381,13 +387,7 @@ class Controller:
 
     def _setpoint_integral(self, t_a: float, t_b: float) -> np.ndarray:
         """Integral of the set-points sent over [t_a, t_b] (3,) [rad s]."""
-        total, t = np.zeros(3), t_a
-        while t < t_b - 1e-12:
-            c = self._command_at(t)
-            t_next = min(c.t1, t_b) if c is not self.commands[-1] else t_b
-            total += c.setpoint_integral(t, t_next)
-            t = t_next
-        return total
+        return sum((c.setpoint_integral(t, t_next) for c, t, t_next in self._spans(t_a, t_b)), np.zeros(3))
 
     def _start_estimator(self, m: Measurement) -> None:
         """The filter's prior from the first measurement and the told machine and lift."""

@@ -208,9 +208,14 @@ class ParameterEstimator:
         if not learn or innov[2] ** 2 > self.settings.state_only**2 * S[2, 2]:  # the state moves, not the unknowns
             gain[NXP:] = 0.0
             self.state_only_updates += 1
+        self._correct(gain, self.H, self.R, innov)
+
+    def _correct(self, gain, H, R, innov) -> None:
+        """x += gain innov and the covariance by the Joseph form (right for any gain, e.g. a state-only one);
+        gain (NS, m), H (m, NS), R (m, m), innov (m,)."""
         self.x = self.x + gain @ innov
-        IKH = np.eye(NS) - gain @ self.H  # Joseph form: right for any gain
-        self.P = IKH @ self.P @ IKH.T + gain @ self.R @ gain.T
+        IKH = np.eye(NS) - gain @ H
+        self.P = IKH @ self.P @ IKH.T + gain @ R @ gain.T
         self.P = 0.5 * (self.P + self.P.T)
         self.x[NXP:NXP + NE] = np.clip(self.x[NXP:NXP + NE], -0.8, 2.0)
 
@@ -231,14 +236,10 @@ class ParameterEstimator:
         r = max(self.settings.load_noise or 0.0, LOAD_ERROR) ** 2
         innov = float(tau2) - float(np.asarray(tau).item())
         S = (H @ self.P @ H.T).item() + r
-        gain = (self.P @ H.T / S).ravel()
+        gain = self.P @ H.T / S  # (NS, 1)
         if not learn or innov**2 > self.settings.state_only**2 * S:
             gain[NXP:] = 0.0
-        self.x = self.x + gain * innov
-        IKH = np.eye(NS) - np.outer(gain, H)
-        self.P = IKH @ self.P @ IKH.T + r * np.outer(gain, gain)
-        self.P = 0.5 * (self.P + self.P.T)
-        self.x[NXP:NXP + NE] = np.clip(self.x[NXP:NXP + NE], -0.8, 2.0)
+        self._correct(gain, H, np.array([[r]]), np.array([innov]))
 
     def nees(self, truth) -> float:
         """Normalised estimation error squared of the filter state against ``truth`` (NS,)."""

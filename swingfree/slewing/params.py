@@ -12,7 +12,6 @@ boom plane, y up, z = x cross y (to the right). SI units, radians.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -20,7 +19,7 @@ from importlib import resources
 import numpy as np
 
 from ..errors import ParameterError
-from ..params import ExcavatorParams
+from ..params import ExcavatorParams, check_numbers
 
 _DATA = "slewing_machine.toml"
 
@@ -75,14 +74,7 @@ class SlewingParams:
     def __post_init__(self) -> None:
         if not isinstance(self.planar, ExcavatorParams):
             raise ParameterError(f"parameter 'planar' must be an ExcavatorParams, got {type(self.planar).__name__}")
-        for f in dataclasses.fields(self)[1:]:
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise ParameterError(f"parameter {f.name!r} ({f.metadata['doc']}) must be a finite number, "
-                                     f"got {value!r}")
-        for name in _POSITIVE:
-            if getattr(self, name) <= 0.0:
-                raise ParameterError(f"parameter {name!r} ({self.doc(name)}) must be > 0, got {getattr(self, name)!r}")
+        check_numbers(self, dataclasses.fields(self)[1:], _POSITIVE)
         if self.m_up >= self.planar.m1:
             raise ParameterError(f"parameter 'm_up' ({self.doc('m_up')}) must be < m1 = {self.planar.m1} kg, "
                                  f"got {self.m_up}")
