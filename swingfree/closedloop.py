@@ -15,7 +15,8 @@ is continued until then). An update longer than its period is an overrun (counte
 
 The ``[disturbance]``: the sling's rate jumps at its time (the period is split there), and
 a horizontal force acts on the payload over its interval (in the plant). After the motion
-and the controller's three-period landing the end pose is held to the end of the run.
+and the controller's landing (at rest at the end pose, within the jerk limits; a safe manoeuvre's hold pose
+after a stop) that pose is held to the end of the run.
 A run on which the machine overturns, or whose plant integration or controller fails,
 ends there with what was executed up to then.
 
@@ -49,6 +50,7 @@ SUMMARY_KEYS = ("status", "message", "min_us_dyn", "t_min_us_dyn", "residual_swi
                 "update_ms_median", "update_ms_p99", "update_ms_max", "updates", "overruns", "qp_failures",
                 "guarded", "estimates", "limiter")
 EXECUTED_RATE = 200.0  #: samples per second of executed.csv and commanded.csv [Hz]
+LANDING_LIMIT = 10.0  #: the loop runs at most this long after the plan's end to land its motion [s]
 
 
 def plant_model(problem) -> Excavator:
@@ -225,7 +227,7 @@ def run_closed_loop(problem, controller: Controller | None = None, seed: int | N
     first = _at_rest(plant, qa0, x)
     results, walls, commands, ready = [], [], [ctl.first_command], [0]
     status, message, executed = "ok", "", 0
-    for k in range(K + 3):
+    for k in range(K + 3 + int(round(LANDING_LIMIT / h))):
         t_m = max(k * h - sensors.delay, 0.0)
         t = clock()
         try:
@@ -247,7 +249,9 @@ def run_closed_loop(problem, controller: Controller | None = None, seed: int | N
             status, message = "overturned", f"the machine overturned at t = {results[-1].ts[-1]:.2f} s"
             break
         commands.append(_executed(sensors.latency, ctl, commands, ready, k))
-    else:
+        if k >= K + 2 and ctl.landed:  # the motion (or the safe manoeuvre) has landed at rest: hold there
+            break
+    if status == "ok":
         last = commands[-1]
         t_end = max(problem.t_end, last.t0 + 1e-3)
         hold = Command(last.t0, t_end, last.task, np.zeros(3), last.ik_rates, lead=last.lead)  # lead held

@@ -49,6 +49,7 @@ LAYERS = (
     ("plan",),
     ("ocp",),
     ("control.stepmodel", "control.actuators", "control.command"),
+    ("control.linear",),
     ("control.estimate", "control.mpc"),
     ("control.limiter",),
     ("control.controller",),

@@ -10,6 +10,7 @@ import pytest
 from swingfree import load_problem
 from swingfree.cli import main
 from swingfree.closedloop import SUMMARY_KEYS, run_closed_loop, simulate_on_plant, summarize_run
+from swingfree.control.controller import LANDING
 from swingfree.errors import ProblemError
 from swingfree.loopstudy import resimulate
 
@@ -101,7 +102,8 @@ def test_with_mismatch_the_closed_loop_beats_the_open_loop(mismatch):
     assert summary["residual_swing_deg"] < 0.3 and summary["residual_swing_deg"] < open_loop / 10  # #16 target
     assert summary["min_us_dyn"] >= problem.plan.u_min and summary["liftoff_time"] == 0.0
     assert summary["max_dy_A"] < 0.0
-    assert summary["updates"] == int(round(problem.t_f * 20)) + 3
+    K = int(round(problem.t_f * 20))  # the plan's periods, three to land, and the landing's own if it needs them
+    assert K + 3 <= summary["updates"] <= K + LANDING + 3
     for name in ("executed.csv", "estimates.csv", "table.md"):
         assert (out / name).stat().st_size > 100
     assert (out / "closed_loop.png").stat().st_size > 10_000

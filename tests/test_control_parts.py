@@ -29,7 +29,7 @@ from swingfree.control import (
     Measurement,
     ParameterEstimator,
 )
-from swingfree.control.command import land_jerk
+from swingfree.control.command import land_jerk, landed
 from swingfree.control.controller import _guard
 from swingfree.control.estimate import BIAS, NE, NS, NXP
 from swingfree.problem import problem_from_dict
@@ -256,15 +256,30 @@ def test_the_guard_clips_the_jerk_exactly_at_its_limits(nominal):
     assert not guarded and np.array_equal(u, np.clip(ref.us[k], ref.ulo, ref.uhi))
 
 
-def test_the_landing_puts_the_task_state_at_rest_at_the_end_in_three_periods():
+def _step_task(x, u, h):
+    return np.r_[x[0:3] + x[3:6] * h + x[6:9] * h * h / 2 + u * h**3 / 6, x[3:6] + x[6:9] * h + u * h * h / 2,
+                 x[6:9] + u * h]
+
+
+def test_the_landing_puts_the_task_state_at_rest_at_the_end_within_the_jerk_limits():
     h = 0.05
     end = np.r_[4.0, -3.0, 3.1, np.zeros(6)]
     x = end + np.r_[0.01, -0.02, 0.005, 0.03, 0.01, -0.02, 0.1, -0.05, 0.02]
-    for left in (3, 2, 1):
-        u = land_jerk(x, end, left, h)
-        x = np.r_[x[0:3] + x[3:6] * h + x[6:9] * h * h / 2 + u * h**3 / 6, x[3:6] + x[6:9] * h + u * h * h / 2,
-                  x[6:9] + u * h]
-    assert np.max(np.abs(x - end)) < 1e-12
+    for left in (3, 2, 1):  # no limits: dead-beat in three periods
+        x = _step_task(x, land_jerk(x, end, h, -np.inf * np.ones(3), np.inf * np.ones(3), left), h)
+    assert landed(x, end, 1e-12)
+    # a deviation that three periods cannot take out within the jerk limits: more periods, never past a limit
+    lim = np.array([1.0, 5.0, 1.0])
+    x = end + np.r_[0.0, 0.012, 0.004, 0.0, -0.05, 0.0, 0.0, -0.9, 0.1]  # (a guard's late change, Fig. 7)
+    assert np.max(np.abs(land_jerk(x, end, h, -np.inf * np.ones(3), np.inf * np.ones(3), 3))) > 5.0
+    jerks = []
+    for j in range(200):
+        if landed(x, end):
+            break
+        jerks.append(land_jerk(x, end, h, -lim, lim, 10 - j))
+        x = _step_task(x, jerks[-1], h)
+    assert landed(x, end) and 10 <= len(jerks) < 200
+    assert np.all(np.abs(jerks) <= lim + 1e-12)
 
 
 # ---------------------------------------------------------------- failures

@@ -9,8 +9,8 @@ derivative comes from CasADi's forward mode). The lead ``L(t) = lead + lead_rate
 changes linearly within a period, so the set-points stay continuous when the identified lag
 changes. With no lead the set-points are the desired motion.
 
-``land_jerk`` and ``brake_jerk`` are the task jerks of a dead-beat landing at the plan's end and of a
-stop (rate and acceleration to zero within the jerk limits).
+``land_jerk`` and ``brake_jerk`` are the task jerks of a dead-beat landing at the plan's end (at rest there,
+within the jerk limits) and of a stop (rate and acceleration to zero within the jerk limits).
 """
 
 from __future__ import annotations
@@ -151,15 +151,27 @@ def brake_jerk(x0, h: float, periods: int, ulo, uhi) -> np.ndarray:
         n = int(math.ceil(n * 1.25))
 
 
-def land_jerk(x0, end, steps_left: int, h: float) -> np.ndarray:
-    """Jerk of the next period of a dead-beat landing: constant-jerk periods that put the task state exactly
-    at ``end`` (9,) at rest after three periods (exact for the triple integrator); zero once it is there."""
+def land_jerk(x0, end, h: float, ulo, uhi, periods: int = 3) -> np.ndarray:
+    """Jerk of the next period of a dead-beat landing: ``periods`` (at least 3; more if the jerks need them)
+    constant-jerk periods whose least-squares jerks stay within the limits ``ulo``, ``uhi`` (3,) and put the task
+    state exactly at ``end`` (9,) at rest (exact for the triple integrator); zero once it is there. Re-planned
+    every period towards one end time, the landing ends at rest at ``end`` (``landed``)."""
     dev = np.asarray(x0, float) - end
-    if steps_left < 1 or np.max(np.abs(dev)) < 1e-12:
+    if np.max(np.abs(dev)) < 1e-12:
         return np.zeros(3)
-    n = min(3, steps_left)
     phi = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
     gamma = np.array([h**3 / 6, h * h / 2, h])
-    M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
-    free = np.linalg.matrix_power(phi, n) @ np.vstack([dev[0:3], dev[3:6], dev[6:9]])  # (3 derivatives, 3 coords)
-    return np.linalg.lstsq(M, -free, rcond=None)[0][0]
+    lo, hi = np.where(np.isfinite(ulo), ulo, -np.inf), np.where(np.isfinite(uhi), uhi, np.inf)
+    state = np.vstack([dev[0:3], dev[3:6], dev[6:9]])  # (3 derivatives, 3 coords)
+    n = max(3, int(periods))
+    while True:
+        M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
+        jerks = np.linalg.lstsq(M, -np.linalg.matrix_power(phi, n) @ state, rcond=None)[0]  # (n, 3)
+        if np.all((jerks >= lo - 1e-12) & (jerks <= hi + 1e-12)) or n >= 400:
+            return np.clip(jerks[0], ulo, uhi)
+        n = int(math.ceil(n * 1.25))
+
+
+def landed(x, end, tol: float = 1e-6) -> bool:
+    """Whether the task state ``x`` (9,) is at ``end`` (9,) at rest (within ``tol`` in SI units)."""
+    return bool(np.max(np.abs(np.asarray(x, float) - end)) <= tol)

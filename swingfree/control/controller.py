@@ -64,7 +64,7 @@ from ..plan.request import PlanRequest
 from ..plan.settings import PlannerSettings
 from ..plan.transcription import state_bounds
 from .actuators import ArmModel, LagIdentifier, LagSettings
-from .command import Command, brake_jerk, land_jerk
+from .command import Command, brake_jerk, land_jerk, landed
 from .estimate import EstimatorSettings, ParameterEstimator
 from .limiter import LimiterSettings, SafeManoeuvre, StabilityMonitor, period_margin
 from .mpc import MPCSettings, Reference, TrackingMPC
@@ -72,6 +72,7 @@ from .stepmodel import StepModel, rest_state
 
 #: periods over which a failed controller brakes the arm to rest
 BRAKE_PERIODS = 6
+LANDING = 20  #: periods after the plan's end in which a landing puts the commands at rest at its end pose
 
 
 @dataclass(frozen=True)
@@ -245,7 +246,7 @@ class Controller:
         if self.manoeuvre is not None:
             info = self.manoeuvre.solve(k, z_k, self.theta, self.commands[k].jerk, self._covariance)
         elif k < ref.K and finite:
-            self.du, info = self.mpc.solve(k, z_k, self.du, self.theta)
+            self.du, info = self.mpc.solve(k, z_k, self.du, self.theta, self._covariance)
         self._limiter_s = 0.0  # the limiter's wall time of this update (monitor, manoeuvre, the guard's floor)
         level = self._limit(k, info, finite, math.inf)
         command = self._next_command(k + 1)
@@ -262,6 +263,13 @@ class Controller:
                              "ceiling": self.mpc.ceiling, "limiter": level,
                              "limiter_ms": self._limiter_s * 1e3, "wall": time.perf_counter() - t_start})
         return command
+
+    @property
+    def landed(self) -> bool:
+        """The last command starts at rest at the end pose (the plan's, or the safe manoeuvre's hold pose): the
+        motion has landed and the pose is held from there."""
+        ref = self.manoeuvre.ref if self.manoeuvre is not None else self.reference
+        return landed(self.commands[-1].task, ref.zs[-1, :9])
 
     @property
     def aborted(self) -> bool:
@@ -429,7 +437,7 @@ class Controller:
                                                     self._floor_margin(j))
             du[jl] = u - ref.us[jl]
         else:
-            u, guarded = land_jerk(x0, ref.zs[-1, :9], ref.K + 3 - jl, h), False
+            u, guarded = land_jerk(x0, ref.zs[-1, :9], h, ref.ulo, ref.uhi, ref.K + LANDING - jl), False
         self.guarded += int(guarded)
         lead = self.commands[j - 1].end_lead
         most = self.settings.lag.lead_rate * h  # the lead follows the identified lag at a bounded rate

@@ -28,26 +28,35 @@ is gone after the parameter estimates converge (0.25 s, measured in ``history``)
 On a stop the controller abandons the plan for a ``SafeManoeuvre`` planned from the
 current state on the estimated machine: the nearest pose behind it on the planned
 path (back towards the start, where the lift was safe) whose ceiling's lower bound
-holds u_min + ``hold_margin``, reached at rest in ``manoeuvre_duration`` seconds by
-the minimum-jerk move of the task's triple integrator, tracked by a tracking MPC of
-its own (the same QP: residual swing after the move minimised, the tip constraints
-hard), then held. It is one small QP build and one root solve per candidate pose,
-well within one period's budget (measured in ``history``: ``manoeuvre_ms``).
+holds u_min + ``hold_margin``, reached at rest in ``manoeuvre_duration`` seconds: a
+dead-beat brake, then the minimum-jerk move of the task's triple integrator. Braking a
+lowering payload loads the machine, so the brake is chosen from a family
+(``BRAKE_SCALES``: its jerk from 90 % down to 15 % of the limit): the hardest whose
+predicted margin to tipping (u_s - 1, a tyre's load) over the move and the hold after it
+(``rollout_margin``, on the period model of the estimated machine) is ``BRAKE_MARGIN``,
+else the one of the largest margin (a gentler brake travels further on). It
+is tracked by a tracking MPC of its own (the same QP: residual swing after the move
+minimised, the tip constraints hard, on their lower bounds at ``confidence`` where it can
+be and else on the estimate), then held. Planning it costs one small QP build, one root
+solve per candidate pose and five rollouts, within one period's budget (measured: the manoeuvre's ``plan_ms``).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import SwingfreeError
+from .linear import safety_sensitivities, sigma
 from .mpc import MPCSettings, Prediction, Reference, TrackingMPC
-from .stepmodel import NTH, NZ, StepModel, rest_state
+from .stepmodel import NTH, StepModel, rest_state
 
 LEVELS = ("ok", "warn", "stop")
+BRAKE_SCALES = (0.9, 0.6, 0.4, 0.25, 0.15)  #: the safe manoeuvre's brakes: jerk as a fraction of its limit
+BRAKE_MARGIN = 0.02  #: the hardest brake whose predicted tipping margin (u_s - 1; N / payload weight) is this
 
 
 @dataclass(frozen=True)
@@ -165,13 +174,11 @@ class StabilityMonitor:
             return prediction.Ye
         if prediction.lin is None:
             return np.zeros((prediction.y.shape[0], 3, NTH))
+        if prediction.lin.sens is not None:  # the MPC's robust rows computed them
+            return prediction.lin.sens[prediction.rows]
         if self._sensitivities[0] is not prediction.lin:
             self._sensitivities = (prediction.lin, safety_sensitivities(self.sm, prediction.lin))
         return self._sensitivities[1][prediction.rows]
-
-    def _sigma(self, grad, cov) -> np.ndarray:
-        """Standard deviation of g . e for gradients ``grad`` (..., 4) and the covariance of e (4, 4)."""
-        return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", grad, cov, grad), 0.0))
 
     # ------------------------------------------------------------------ one update
     def assess(self, t: float, prediction: Prediction | None, end_pose, theta, cov, *, qp_status: str = "solved",
@@ -189,12 +196,12 @@ class StabilityMonitor:
             de = _shift(theta, prediction.theta, self.nominal)
             Ye = self.sensitivities(prediction) * self.nominal  # per unit of relative error
             y = prediction.y + Ye @ de
-            sig = self._sigma(Ye[:, 0, :], cov)
+            sig = sigma(Ye[:, 0, :], cov)
             us_min, us_low = float(np.min(y[:, 0])), float(np.min(y[:, 0] - c * sig))
             tyre_min = float(np.min(y[:, 1:3]))
         if judged:
             ceil, grad = self.ceiling(end_pose, theta)
-            ceil_low = ceil - c * float(self._sigma(grad, cov))
+            ceil_low = ceil - c * float(sigma(grad, cov))
         mass = theta[0]
         mass_pm = c * math.sqrt(max(cov[0, 0], 0.0)) * self.nominal[0]
         told = f"with payload {mass:.0f} kg ± {mass_pm:.0f}"
@@ -210,7 +217,7 @@ class StabilityMonitor:
             lasting.append(f"predicted min u_s {us_min:.3f} < u_min {u_min:g} + {s.stop_margin:g} {told}")
         if tyre_min <= s.tyre_floor:
             lasting.append(f"a support's predicted load {tyre_min:.0f} N reaches {s.tyre_floor:g} N {told}")
-        if qp_status == "soft":
+        if qp_status.startswith("soft"):
             lasting.append(f"the MPC cannot keep u_s >= u_min {u_min:g} and the supports loaded {told}")
         if ceil_low < u_min + s.warn_margin:
             warn.append(f"ceiling {ceil:.3f}, lower bound {ceil_low:.3f} < u_min {u_min:g} + {s.warn_margin:g}")
@@ -250,27 +257,6 @@ class StabilityMonitor:
                 "levels": levels}
 
 
-def safety_sensitivities(sm: StepModel, lin, rel: float = 1e-6) -> np.ndarray:
-    """d(u_s, N_A, N_B)/dtheta (n + 1, 3, 4) [1/SI unit of theta] along the rollout of a linearisation ``lin``
-    (``mpc.Linearisation``) with fixed jerks: through the state (dz/dtheta propagated by its period Jacobians A
-    and dz+/dtheta P) and directly (forward differences of the outputs)."""
-    zs, A, P, C, theta = lin.zs, lin.A, lin.P, lin.C, np.asarray(lin.theta, float)
-    n1 = zs.shape[0]
-    Z = np.zeros((n1, NZ, NTH))
-    for i in range(n1 - 1):
-        Z[i + 1] = A[i] @ Z[i] + P[i]
-    out = sm.outputs.map(n1)
-    y0 = np.asarray(out(zs.T, theta))[0:3]
-    direct = np.empty((n1, 3, NTH))
-    for j in range(NTH):
-        step = rel * max(abs(theta[j]), 1e-9)
-        th = theta.copy()
-        th[j] += step
-        with np.errstate(invalid="ignore", over="ignore"):  # a diverged rollout: nan, as its outputs
-            direct[:, :, j] = ((np.asarray(out(zs.T, th))[0:3] - y0) / step).T
-    return np.einsum("nij,njp->nip", C[:, 0:3, :], Z) + direct
-
-
 def rest_ceiling(model, step_model: StepModel, pose, theta) -> float:
     """u_s at rest in static equilibrium at the task pose ``pose`` (x_H, y_H, phi) for parameters ``theta``."""
     pose = np.asarray(pose, float)
@@ -292,6 +278,20 @@ def period_margin(step_model: StepModel, z0, u, theta, u_min: float, tyre_floor:
     return m if math.isfinite(m) else -math.inf
 
 
+def rollout_margin(step_model: StepModel, z0, us, theta, u_min: float, tyre_floor: float, weight: float,
+                   h: float, hold: float) -> float:
+    """The smallest predicted margin (u_s - u_min, (N - tyre_floor) / weight) of the task jerks ``us`` (n, 3)
+    from the estimated state ``z0`` (15,), and ``hold`` seconds at rest after them, on the period model."""
+    us = np.vstack([us, np.zeros((int(round(hold / h)), 3))])
+    n = us.shape[0]
+    roll = step_model.step.mapaccum(n)
+    with np.errstate(invalid="ignore", over="ignore"):
+        zs = np.asarray(roll(np.asarray(z0, float), us.T, np.tile(theta, (n, 1)).T, np.full((1, n), h)))
+        y = np.asarray(step_model.outputs.map(n)(zs, np.asarray(theta, float)))
+    m = float(np.min(np.r_[y[0] - u_min, (y[1] - tyre_floor) / weight, (y[2] - tyre_floor) / weight]))
+    return m if math.isfinite(m) else -math.inf
+
+
 def min_jerk_move(x1, target, n: int, h: float) -> np.ndarray:
     """Task jerks (n, 3) of the n periods that take the task state ``x1`` (9,) to ``target`` (3,) at rest with the
     least sum of squared jerks (exact for the triple integrator of each coordinate)."""
@@ -306,13 +306,15 @@ def min_jerk_move(x1, target, n: int, h: float) -> np.ndarray:
     return np.linalg.lstsq(M, rhs, rcond=None)[0]
 
 
-def brake_and_move(x1, target, n_min: int, ref: Reference) -> np.ndarray:
+def brake_and_move(x1, target, n_min: int, ref: Reference, scale: float = 0.9, strict: bool = True):
     """Task jerks (n, 3) from the task state ``x1`` (9,): first the shortest dead-beat stop (task rate and
-    acceleration to zero, the least squared jerk) whose jerk and acceleration stay within 90 % of their
-    limits, then the minimum-jerk move to ``target`` (3,) at rest within them, n >= n_min periods in all."""
+    acceleration to zero, the least squared jerk) whose jerk stays within ``scale`` times its limits and whose
+    acceleration within its limits, then the minimum-jerk move to ``target`` (3,) at rest within them,
+    n >= n_min periods in all. No such brake within 10 s: None if ``strict``, else the 10 s one."""
     h = ref.h
-    jerk = 0.9 * np.where(np.isfinite(ref.uhi), np.abs(ref.uhi), np.inf)
+    jerk = scale * np.where(np.isfinite(ref.uhi), np.abs(ref.uhi), np.inf)
     acc = np.where(np.isfinite(ref.hi[6:9]), np.maximum(np.abs(ref.hi[6:9]), np.abs(ref.lo[6:9])), np.inf)
+    acc = np.maximum(acc, np.abs(x1[6:9]))  # (an acceleration beyond its limit at the stop may only shrink)
     phi = np.array([[1.0, h], [0.0, 1.0]])
     gamma = np.array([h * h / 2, h])
     x = np.vstack([x1[3:6], x1[6:9]])  # (rate, acceleration) x coordinate
@@ -325,6 +327,9 @@ def brake_and_move(x1, target, n_min: int, ref: Reference) -> np.ndarray:
         states = _task_states(x1, brake, h)
         if np.all(np.abs(states[:, 6:9]) <= acc + 1e-9):
             break
+    else:  # no brake within these limits in 10 s
+        if strict:
+            return None
     xb = states[-1]
     nm0 = max(n_min - brake.shape[0], int(round(1.0 / h)))
     for nm in (nm0, int(1.5 * nm0), 2 * nm0, 3 * nm0):
@@ -375,13 +380,21 @@ class SafeManoeuvre:
         target_pose = plan_ref.zs[j, 0:3]
         x1 = _task_states(z0[0:9], [jerk0], h)[-1]
         n0 = max(4, int(round((duration or settings.manoeuvre_duration) / h)))
-        us = np.vstack([jerk0, brake_and_move(x1, target_pose, n0 - 1, plan_ref)])
+        weight = max(float(theta[0]) * model.params.g, 1.0)
+        moves = [brake_and_move(x1, target_pose, n0 - 1, plan_ref, scale) for scale in BRAKE_SCALES]
+        family = [np.vstack([jerk0, move]) for move in moves if move is not None] or \
+            [np.vstack([jerk0, brake_and_move(x1, target_pose, n0 - 1, plan_ref, BRAKE_SCALES[0], strict=False)])]
+        margins = [rollout_margin(monitor.sm, z0, u, theta, 1.0, settings.tyre_floor, weight, h,
+                                  settings.settle_duration) for u in family]
+        # the hardest brake predicted to keep both tyres down with BRAKE_MARGIN (a gentler one travels further on),
+        # else the one of the largest margin
+        us = family[next((i for i, m in enumerate(margins) if m >= BRAKE_MARGIN), int(np.argmax(margins)))]
         n = us.shape[0]
         task = _task_states(z0[0:9], us, h)
         zs = np.hstack([task, np.tile(np.asarray(z0, float)[9:], (n + 1, 1))])  # passive columns: unused
         ref = Reference(h, zs, us, plan_ref.lo, plan_ref.hi, plan_ref.ulo, plan_ref.uhi, plan_ref.free,
                         plan_ref.u_min, plan_ref.joint_speed)
-        mpc = TrackingMPC(monitor.sm, ref, model, mpc_settings)
+        mpc = TrackingMPC(monitor.sm, ref, model, replace(mpc_settings, confidence=settings.confidence))
         return cls(k0, ref, mpc, j, ceiling, (time.perf_counter() - t0) * 1e3,
                    (plan_ref, monitor, mpc_settings, model, settings))
 
@@ -412,7 +425,7 @@ class SafeManoeuvre:
         if kl >= self.ref.K:
             self.mpc.prediction = None
             return {"status": "hold", "slack": 0.0}
-        self.du, info = self.mpc.solve(kl, z_k, self.du, theta)
+        self.du, info = self.mpc.solve(kl, z_k, self.du, theta, cov)
         return info
 
 
@@ -446,8 +459,8 @@ def _hold_pose(k0: int, theta, cov, plan_ref: Reference, monitor: StabilityMonit
             best = (j, est)
         if est >= u_min + settings.hold_margin:
             est, grad = monitor.ceiling(pose, theta, exact=True)
-            if est - c * float(monitor._sigma(grad, cov)) >= u_min + settings.hold_margin:
+            if est - c * float(sigma(grad, cov)) >= u_min + settings.hold_margin:
                 best = (j, est)
                 break
     est, grad = monitor.ceiling(plan_ref.zs[best[0], 0:3], theta)
-    return best[0], (est, est - c * float(monitor._sigma(grad, cov)))
+    return best[0], (est, est - c * float(sigma(grad, cov)))

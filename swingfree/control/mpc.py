@@ -13,7 +13,7 @@ trajectory of the machine with the current parameter estimates:
     s.t. the task state ends exactly at the plan's end at rest       (equality)
          jerk within its limits                                      (box)
          u_s >= u_min + us_margin, N_A, N_B >= force_floor           (one slack <= us_margin - hard_margin,
-                                                                     unbounded only if infeasible: "soft")
+           over the motion and ``tail_rows`` seconds after it        unbounded only if infeasible: "soft")
          |theta_j_d| <= joint_speed, task pose/rate/acceleration in their bounds (soft, a second slack)
 
 The swing after t_f is evaluated exactly for the linear model: the free motion
@@ -50,11 +50,13 @@ import casadi as ca
 import numpy as np
 
 from ..errors import SwingfreeError
-from .stepmodel import NTH, NZ, StepModel, rest_state
+from .linear import Linearisation, safety_sensitivities, sigma, step_jacobians, tail_weight, two_sided
+from .stepmodel import NZ, StepModel, rest_state
 
 #: what one unit of the task deviation cost is: (x_H, y_H, phi) [m, m, rad], their rates, accelerations
 TASK_REF = np.array([0.1, 0.1, 0.05, 0.1, 0.1, 0.05, 0.2, 0.2, 0.1])
 PSI_REF = 1e-3  #: the swing of one unit of the swing cost [rad]
+END_WEIGHT = 1e4  #: weight of the end's deviation from rest (in TASK_REF units) when its equality is out of reach
 QP_SOLVERS = ("qpoases", "osqp")
 
 
@@ -83,6 +85,12 @@ class MPCSettings:
     hard_tip: bool = True             #: u_s >= u_min + hard_margin and the supports loaded are hard (the slack
     #: <= us_margin - hard_margin), the soft QP only if that one fails; "soft": the solution breaks the hard rows
     hard_margin: float = 0.005        #: the hard rows' margin above u_min (room for the model's nonlinearity)
+    relax_end: float = 1.0            #: in the motion's last seconds a QP whose end at rest is out of reach drops
+    #: the end's equality rows (the landing reaches it after t_f) [s]
+    confidence: float = 0.0           #: the stability and support rows hold at this many standard deviations of
+    #: the parameter errors (first order, the estimator's covariance; 0: on the estimate)
+    tail_rows: float = 1.5            #: the stability and support rows also hold this long after t_f, on the free
+    #: motion from the end state (a base still rocking when the arm stops can lift a tyre) [s]
 
     def __post_init__(self):
         ints = ("block", "coarse_block", "row_every", "max_rows")
@@ -99,7 +107,7 @@ class MPCSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number > 0")
-        for name in ("us_margin", "force_floor"):
+        for name in ("us_margin", "force_floor", "tail_rows", "confidence", "relax_end"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number >= 0")
@@ -144,20 +152,6 @@ def blocks(k: int, K: int, settings: MPCSettings, h: float) -> list:
     return [np.arange(a, b) for a, b in zip(edges[:-1], edges[1:])]
 
 
-def tail_weight(step_model: StepModel, z_rest, theta, h: float, tail: float) -> np.ndarray:
-    """W (6, 6): the mean square swing of the free motion over ``tail`` seconds from a passive deviation e at rest
-    is e^T W e (linear model about the rest state ``z_rest``)."""
-    _, A, _, _ = step_model.step_jac(z_rest, np.zeros(3), theta, h)
-    _, C = step_model.outputs_jac(z_rest, theta)
-    Ap, row = np.asarray(A)[9:, 9:], np.asarray(C)[6, 9:]
-    W = np.zeros((6, 6))
-    m = max(1, int(round(tail / h)))
-    for _ in range(m):
-        row = row @ Ap
-        W += np.outer(row, row)
-    return W / m
-
-
 @dataclass(frozen=True)
 class Prediction:
     """What one update's QP predicts for the safety outputs over the rest of the motion."""
@@ -168,23 +162,6 @@ class Prediction:
     lin: "Linearisation | None" = None  #: the linearisation it was made on ...
     rows: np.ndarray | None = None      #: ... and the points' indices in it (m,)
     Ye: np.ndarray | None = None        #: sensitivities to theta (m, 3, 4) if given (else from lin, by the limiter)
-
-
-@dataclass
-class Linearisation:
-    """The time-varying linear model of the periods k0 .. K - 1."""
-
-    k0: int
-    theta: np.ndarray
-    zs: np.ndarray      #: linearisation states (n + 1, 15)
-    us: np.ndarray      #: linearisation jerks (n, 3)
-    A: np.ndarray       #: (n, 15, 15)
-    B: np.ndarray       #: (n, 15, 3)
-    y: np.ndarray       #: outputs at zs (n + 1, NY)
-    C: np.ndarray       #: their Jacobians (n + 1, NY, 15)
-    xp_rest: np.ndarray  #: passive rest state at the end pose for theta (6,)
-    W: np.ndarray       #: tail weight (6, 6)
-    P: np.ndarray       #: dz+/dtheta (n, 15, 4)
 
 
 class TrackingMPC:
@@ -206,6 +183,7 @@ class TrackingMPC:
         self.ceiling = float("nan")  #: u_s at rest in the end pose with the last linearisation's parameters
         self.soft = 0                #: QPs that could keep the tip constraints only softly (hard QP infeasible)
         self.prediction: Prediction | None = None  #: the last update's predicted u_s and support forces
+        self._cov = None  # the covariance of the robust rows in this update (None: rows on the estimate)
 
     # ------------------------------------------------------------------ linearisation
     def _rest(self, theta):
@@ -215,8 +193,9 @@ class TrackingMPC:
             z_end = ref.zs[-1, :9]
             qa = np.asarray(self.model.ik_rates(z_end[0:3], np.zeros(3), np.zeros(3))[0]).ravel()
             xp = rest_state(self.model, qa, theta)
-            W = tail_weight(self.sm, np.r_[z_end, xp], theta, ref.h, self.s.tail)
-            self._rest_cache = {key: (xp, W)}
+            W, y_rest, T = tail_weight(self.sm, np.r_[z_end, xp], theta, ref.h, self.s.tail, self.s.tail_rows,
+                                       self.s.row_every)
+            self._rest_cache = {key: (xp, W, y_rest, T)}
             y = np.asarray(self.sm.outputs(np.r_[z_end, xp], theta)).ravel()
             self.ceiling = float(y[0])  # u_s at rest in the end pose for these parameters
         return self._rest_cache[key]
@@ -229,10 +208,10 @@ class TrackingMPC:
         roll = self.sm.step.mapaccum(n)
         zs = np.asarray(roll(np.asarray(z_k, float), us.T, np.tile(theta, (n, 1)).T, np.full((1, n), ref.h))).T
         zs = np.vstack([z_k, zs])
-        A, B, P = _step_jacobians(self.sm, zs[:-1], us, theta, ref.h)
+        A, B, P = step_jacobians(self.sm, zs[:-1], us, theta, ref.h)
         y, C = self.sm.output_rows(zs, theta)
-        xp_rest, W = self._rest(theta)
-        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, P)
+        xp_rest, W, tail_y, tail_T = self._rest(theta)
+        self.lin = Linearisation(k, np.array(theta, float), zs, us, A, B, y, C, xp_rest, W, tail_y, tail_T, P)
         self.relinearisations += 1
 
     def needs_linearisation(self, k: int, theta) -> bool:
@@ -241,11 +220,12 @@ class TrackingMPC:
                 or (k - lin.k0) * h >= s.relinearise_every - 1e-9 or (self.ref.K - k) * h <= s.relinearise_end)
 
     # ------------------------------------------------------------------ the QP
-    def solve(self, k: int, z_k, du_plan, theta) -> tuple:
+    def solve(self, k: int, z_k, du_plan, theta, cov=None) -> tuple:
         """One update at period k from the estimated state ``z_k`` (15,).
 
         ``du_plan`` (K, 3) are the jerk corrections planned so far; period k's is
-        committed. Returns the new corrections (K, 3) (periods after k changed) and
+        committed; ``cov`` (4, 4) is the covariance of the relative parameter errors (the robust rows'
+        ``confidence``; None: none). Returns the new corrections (K, 3) (periods after k changed) and
         a dict: status, slack, predicted residual swing [rad] (RMS of the tail), the wall times of the
         linearisation, condensing and QP [s] and the QP's iterations.
         """
@@ -257,6 +237,9 @@ class TrackingMPC:
         renewed = self.needs_linearisation(k, theta)
         if renewed:
             self.linearise(k, z_k, du_plan, theta)
+        if self.s.confidence > 0 and cov is not None and self.lin.sens is None:
+            self.lin.sens = safety_sensitivities(self.sm, self.lin)
+        self._cov = None if cov is None or self.s.confidence == 0 else np.asarray(cov, float)
         t1 = time.perf_counter()
         qp, info = self._condense(k, np.asarray(z_k, float), du_plan, bl)
         if not _finite(qp):  # the corrections lead out of the model's validity: start again from the plan's jerk
@@ -269,23 +252,26 @@ class TrackingMPC:
         if not _finite(qp):  # e.g. a state far outside the model's validity
             self.failures += 1
             return du_plan, {"status": "failed: the linearised QP is not finite", "slack": float("nan")}
-        sol, st, hard = self._solve_qp(qp)
+        near_end = (self.ref.K - k) * self.ref.h <= self.s.relax_end + 1e-9
+        sol, st, hard, relaxed = self._solve_qp(qp, (info["end_rows"], *info["end_penalty"]) if near_end else None,
+                                                info["robust_shift"])
         info["times"] = (t1 - t0, t2 - t1, time.perf_counter() - t2)  # linearise, condense, QP [s]
         info["iterations"] = int(st.get("iter_count", -1))
         info["relinearised"] = renewed
         v = np.asarray(sol["x"]).ravel()
         if not st.get("success", False) or not np.all(np.isfinite(v)):
             self.failures += 1
-            self.prediction = self._prediction(k, info, None)
+            self.prediction = _prediction(self.lin, k, self.ref.K, self.s.row_every, info, None)
             return du_plan, {**info, "status": f"failed: {st.get('return_status', '')}", "slack": float("nan")}
-        self.prediction = self._prediction(k, info, v)
+        self.prediction = _prediction(self.lin, k, self.ref.K, self.s.row_every, info, v)
         out = du_plan.copy()
         lin, nf = self.lin, len(self.free)
         for b, js in enumerate(bl):
             out[js[:, None], self.free] = lin.us[js - lin.k0][:, self.free] - self.ref.us[js][:, self.free] \
                 + self.usc[self.free] * v[b * nf:(b + 1) * nf]
         tail = info["tail_const"] + info["tail_lin"] @ v + v @ info["tail_quad"] @ v
-        return out, {"status": "solved" if hard else "soft", "slack": float(v[-2] + v[-1]), "times": info["times"],
+        status = ("solved" if hard else "soft") + ("_end_relaxed" if relaxed else "")
+        return out, {"status": status, "slack": float(v[-2] + v[-1]), "times": info["times"],
                      "iterations": info["iterations"], "relinearised": renewed,
                      "predicted_swing": math.sqrt(max(tail, 0.0))}
 
@@ -298,35 +284,43 @@ class TrackingMPC:
             return ca.conic("tracking_mpc", self.s.solver, {"h": ca.Sparsity.dense(self.nv, self.nv),
                                                            "a": ca.Sparsity.dense(self.nc, self.nv)}, opts)
 
-    def _solve_qp(self, qp: dict) -> tuple:
-        """The QP with the tip constraints hard (the safety slack <= us_margin - hard_margin), else soft:
-        (solution, stats, whether the hard rows hold). qpOASES reports an infeasible QP on stdout: silenced."""
+    def _solve_qp(self, qp: dict, end_rows, shift) -> tuple:
+        """The QP with the tip constraints hard (the safety slack <= us_margin - hard_margin) on the rows' lower
+        bounds (robust rows: ``confidence``), else hard on their estimates (the rows' bounds lowered by
+        ``shift``), else soft, else (the end at rest out of the jerk limits' reach, e.g. after the guard changed a
+        late command) soft with the end's equality rows dropped for a penalty (``end_rows``: the rows, the
+        penalty's H and g; None: never; the landing then reaches the end within the limits): (solution, stats,
+        whether the hard rows hold, whether the end was dropped).
+        qpOASES reports an infeasible QP on stdout: silenced."""
+        cap = self.s.us_margin - self.s.hard_margin
+        hard_ubx = qp["ubx"].copy()
+        hard_ubx[-2] = cap
+        on_estimate = {**qp, "lba": qp["lba"] - shift}
+        tries = [{**qp, "ubx": hard_ubx}, {**on_estimate, "ubx": hard_ubx}] if self.s.hard_tip else []
+        if self.s.hard_tip and not np.any(shift > 0):
+            tries.pop()
+        tries.append(on_estimate)
+        if end_rows is not None:
+            rows, end_H, end_g = end_rows
+            lba, uba = on_estimate["lba"].copy(), qp["uba"].copy()
+            lba[rows], uba[rows] = -np.inf, np.inf
+            tries.append({**on_estimate, "lba": lba, "uba": uba, "h": qp["h"] + end_H, "g": qp["g"] + end_g})
+        i = 0
         with _quiet_stdout():
-            if self.s.hard_tip:
-                ubx = qp["ubx"].copy()
-                ubx[-2] = self.s.us_margin - self.s.hard_margin
-                sol = self.qp(**{**qp, "ubx": ubx})
+            while True:
+                sol = self.qp(**tries[i])
                 st = self.qp.stats()
-                if st.get("success", False):
-                    return sol, st, True
-                self.soft += 1
-                self.qp = self._new_qp()
-            sol = self.qp(**qp)
-            st = self.qp.stats()
-            if not st.get("success", False):
-                self.qp = self._new_qp()
-        cap = self.s.us_margin - self.s.hard_margin  # a hard QP that failed numerically: its soft one holds the cap
-        return sol, st, bool(float(np.asarray(sol["x"]).ravel()[-2]) <= cap + 1e-7)
-
-    def _prediction(self, k: int, info: dict, v) -> "Prediction":
-        """u_s, N_A, N_B now and at the row points after the QP (v None: without its correction)."""
-        lin = self.lin
-        o = k - lin.k0
-        sel = np.r_[0, info["sel"]]
-        y = np.vstack([(lin.y[o] + lin.C[o] @ info["r0"])[None, 0:3], info["safety_y"]])
-        if v is not None:
-            y[1:] += np.einsum("mic,c->mi", info["safety_G"], v)
-        return Prediction(k + sel, y, lin.theta.copy(), lin, o + sel)
+                if not st.get("success", False):
+                    self.qp = self._new_qp()  # (qpOASES cannot hot-start after a failed QP)
+                if st.get("success", False) or i == len(tries) - 1:
+                    break
+                i += 1
+        hard = i < len(tries) - (2 if end_rows is not None else 1)
+        if not hard:
+            self.soft += 1
+        relaxed = end_rows is not None and i == len(tries) - 1
+        # a hard QP that failed numerically: its soft one holds the cap
+        return sol, st, hard or bool(float(np.asarray(sol["x"]).ravel()[-2]) <= cap + 1e-7), relaxed
 
     def _predict(self, k: int, z_k, du_plan, bl) -> tuple:
         """Affine prediction of the state deviation from the linearisation: r (n + 1, 15) + S (n + 1, 15, nv) v."""
@@ -382,15 +376,20 @@ class TrackingMPC:
         H[-2, -2] += 1.0
         H[-1, -1] += 1.0
         g[-2:] += s.slack_weight
-        rows, lba, uba, y_safe, G_safe = self._rows(o, k, sel, r, S)
+        rows, lba, uba, raised, y_safe, G_safe = self._rows(o, k, sel, r, S)
         # the task state ends at the plan's end at rest
         end = [c + off for c in self.free for off in (0, 3, 6)]
         eq = S[n][end]
         rhs = ref.zs[-1, end] - lin.zs[o + n, end] - r[n, end]
+        # the same as a penalty, for a QP whose end at rest is out of reach (``_solve_qp``)
+        scaled, target = eq / TASK_REF[end][:, None], rhs / TASK_REF[end]
+        end_H, end_g = 2 * END_WEIGHT * scaled.T @ scaled, -2 * END_WEIGHT * scaled.T @ target
         A = np.zeros((self.nc, self.nv))
         lo, hi = np.full(self.nc, -np.inf), np.full(self.nc, np.inf)
         m = rows.shape[0]
         A[:m], lo[:m], hi[:m] = rows, lba, uba
+        shift = np.zeros(self.nc)
+        shift[:m] = raised
         A[m:m + len(end)], lo[m:m + len(end)], hi[m:m + len(end)] = eq, rhs, rhs
         lbx, ubx = np.zeros(self.nv), np.zeros(self.nv)
         for b, js in enumerate(bl):
@@ -399,50 +398,76 @@ class TrackingMPC:
             ubx[b * nf:(b + 1) * nf] = np.min((ref.uhi[self.free] - u_lin) / self.usc[self.free], axis=0)
         norm = np.linalg.norm(A, axis=1)  # rows of unit norm: the active-set solver's tolerances are absolute
         norm[norm == 0] = 1.0
-        A, lo, hi = A / norm[:, None], lo / norm, hi / norm
+        A, lo, hi, shift = A / norm[:, None], lo / norm, hi / norm, shift / norm
         lbx = np.minimum(lbx, 0.0)  # the linearisation's jerk is within the limits; guard rounding
         ubx = np.maximum(ubx, 0.0)
         lbx[-2:], ubx[-2:] = 0.0, np.inf
         qp = {"h": H, "g": g, "a": A, "lba": lo, "uba": hi, "lbx": lbx, "ubx": ubx}
-        return qp, {"tail_quad": tail_quad, "tail_lin": tail_lin, "tail_const": tail_const, "sel": sel, "r0": r[0],
+        return qp, {"end_rows": slice(m, m + len(end)), "end_penalty": (end_H, end_g), "robust_shift": shift,
+                    "tail_quad": tail_quad, "tail_lin": tail_lin, "tail_const": tail_const, "sel": sel, "r0": r[0],
                     "safety_y": y_safe, "safety_G": G_safe}
 
     def _rows(self, o: int, k: int, sel, r, S) -> tuple:
-        """The inequality rows (A, lba, uba) at the row points, smallest margins first (``max_rows``), and the
-        predicted (u_s, N_A, N_B) there (m, 3) with their gradients in the QP's variables (m, 3, nv)."""
+        """The inequality rows (A, lba, uba) at the row points and after t_f (``tail_rows``), smallest margins first
+        (``max_rows``), and the predicted (u_s, N_A, N_B) there (m, 3) with their gradients in the QP's variables
+        (m, 3, nv)."""
         lin, ref, s = self.lin, self.ref, self.s
         y = lin.y[o + sel] + np.einsum("mij,mj->mi", lin.C[o + sel], r[sel])
         G = np.einsum("mij,mjc->mic", lin.C[o + sel], S[sel])
+        # the safety outputs also after t_f: the free motion from the end state (``tail_weight``)
+        n = ref.K - k
+        ep = r[n, 9:] + lin.zs[o + n, 9:] - lin.xp_rest
+        ys = np.vstack([y[:, 0:3], lin.tail_y + lin.tail_T @ ep])
+        Gs = np.concatenate([G[:, 0:3, :], np.einsum("mij,jc->mic", lin.tail_T, S[n, 9:])])
+        low = ys.copy()  # the rows' values: the estimate, or its lower bound (robust rows)
+        if self._cov is not None and lin.sens is not None:
+            points = np.r_[o + sel, np.full(lin.tail_T.shape[0], o + n)]  # after t_f: the sensitivity at t_f
+            low -= s.confidence * sigma(lin.sens[points] * self.model.scenario_values, self._cov)
+        robust = ys - low
         weight = max(self.model.params.m5 * self.model.params.g, 1.0)
-        blocks_ = []   # (rows, lo, hi, margin): rows use slack column -2 (safety) or -1 (limits)
-        a = G[:, 0, :].copy()
+        blocks_ = []   # (rows, lo, hi, margin, raised): rows use slack column -2 (safety) or -1 (limits)
+        a = Gs[:, 0, :].copy()
         a[:, -2] = 1.0
-        blocks_.append((a, ref.u_min + s.us_margin - y[:, 0], np.full(len(sel), np.inf), y[:, 0] - ref.u_min))
+        blocks_.append((a, ref.u_min + s.us_margin - low[:, 0], np.full(len(ys), np.inf), low[:, 0] - ref.u_min,
+                        robust[:, 0]))
         for i in (1, 2):
-            a = G[:, i, :] / weight
+            a = Gs[:, i, :] / weight
             a[:, -2] = 1.0
-            blocks_.append((a, (s.force_floor - y[:, i]) / weight, np.full(len(sel), np.inf),
-                            (y[:, i] - s.force_floor) / weight))
+            blocks_.append((a, (s.force_floor - low[:, i]) / weight, np.full(len(ys), np.inf),
+                            (low[:, i] - s.force_floor) / weight, robust[:, i] / weight))
         lim = ref.joint_speed
         for i in (3, 4, 5):
-            blocks_ += _two_sided(G[:, i, :], y[:, i], -lim, lim, lim)
+            blocks_ += two_sided(G[:, i, :], y[:, i], -lim, lim, lim)
         zt = lin.zs[o + sel] + r[sel]
         for c in self.free:
             for off in (0, 3, 6):
                 j = c + off
                 span = max(ref.hi[j] - ref.lo[j], 1e-9) if np.isfinite(ref.hi[j] - ref.lo[j]) else 1.0
-                blocks_ += _two_sided(S[sel][:, j, :], zt[:, j], ref.lo[j], ref.hi[j], span)
+                blocks_ += two_sided(S[sel][:, j, :], zt[:, j], ref.lo[j], ref.hi[j], span)
         A = np.vstack([b[0] for b in blocks_])
         lo = np.concatenate([b[1] for b in blocks_])
         hi = np.concatenate([b[2] for b in blocks_])
         margin = np.concatenate([b[3] for b in blocks_])
+        raised = np.concatenate([b[4] if len(b) > 4 else np.zeros(len(b[1])) for b in blocks_])
         # near rows first: the stability and support rows, then the limit rows, then the far ones
-        safety = np.arange(margin.size) < 3 * len(sel)
+        safety = np.arange(margin.size) < 3 * len(ys)
         near = margin < s.near_margin
         priority = np.where(near, np.where(safety, 0, 1), 2)
         keep = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
         order = keep[np.lexsort((margin[keep], priority[keep]))][:s.max_rows]
-        return A[order], lo[order], hi[order], y[:, 0:3], G[:, 0:3, :]
+        return A[order], lo[order], hi[order], raised[order], ys, Gs
+
+
+def _prediction(lin: Linearisation, k: int, K: int, row_every: int, info: dict, v) -> Prediction:
+    """u_s, N_A, N_B now and at the row points after the QP of update k (v None: without its correction)."""
+    o, n = k - lin.k0, K - k
+    tail = n + row_every * np.arange(1, lin.tail_T.shape[0] + 1)  # the points after t_f
+    sel = np.r_[0, info["sel"], tail]
+    y = np.vstack([(lin.y[o] + lin.C[o] @ info["r0"])[None, 0:3], info["safety_y"]])
+    if v is not None:
+        y[1:] += np.einsum("mic,c->mi", info["safety_G"], v)
+    # (the sensitivities after t_f are taken as those at t_f: the free motion's own are not propagated)
+    return Prediction(k + sel, y, lin.theta.copy(), lin, o + np.minimum(sel, n))
 
 
 def _finite(qp: dict) -> bool:
@@ -465,24 +490,3 @@ def _quiet_stdout():
     finally:
         os.dup2(saved, 1)
         os.close(saved)
-
-
-def _step_jacobians(sm: StepModel, zs, us, theta, h: float) -> tuple:
-    """Per period of a trajectory: A (n, 15, 15), B (n, 15, 3) and dz+/dtheta (n, 15, 4)."""
-    n = zs.shape[0]
-    _, A, B, P = sm.step_jac.map(n)(zs.T, us.T, np.asarray(theta, float), h)
-    return tuple(np.asarray(M).reshape(NZ, n, c).transpose(1, 0, 2) for M, c in ((A, NZ), (B, 3), (P, NTH)))
-
-
-def _two_sided(G, y, lo: float, hi: float, scale: float) -> list:
-    """Soft rows lo <= y + G v <= hi on the limit slack (column -1), each side with its own margin."""
-    out = []
-    if np.isfinite(lo):
-        a = G.copy()
-        a[:, -1] = 1.0
-        out.append((a, lo - y, np.full(y.size, np.inf), (y - lo) / scale))
-    if np.isfinite(hi):
-        a = G.copy()
-        a[:, -1] = -1.0
-        out.append((a, np.full(y.size, -np.inf), hi - y, (hi - y) / scale))
-    return out
