@@ -23,7 +23,12 @@ def _cmd_simulate(args) -> int:
     from .trajectories import SampledTrajectory
 
     problem = load_problem(args.problem)
-    if args.trajectory:
+    if problem.hydraulics is not None:  # the hydraulic plant (issue 18): cylinders, valves, pump, reliefs
+        from .hydroplant import simulate_problem
+
+        traj = SampledTrajectory.from_csv(args.trajectory) if args.trajectory else None
+        result = simulate_problem(problem, traj)
+    elif args.trajectory:
         traj = SampledTrajectory.from_csv(args.trajectory)
         t_end = max(problem.t_end, traj.t_motion)
         result = simulate(problem.model, traj, t_end, initial_swing=problem.initial_swing,
@@ -75,6 +80,9 @@ def _print_summary(summary: dict) -> None:
     if "peak_pump_flow_l_min" in summary:
         flow = summary["peak_pump_flow_l_min"]
         print(f"peak pump flow  {flow['value']:.0f} l/min (pump {flow['pump']:g}) at t = {flow['t']:.2f} s")
+    if "peak_pump_demand_l_min" in summary:
+        flow = summary["peak_pump_demand_l_min"]
+        print(f"peak valve dem. {flow['value']:.0f} l/min (pump {flow['pump']:g}) at t = {flow['t']:.2f} s")
     if "min_clearance_m" in summary:
         print(f"min clearance   {summary['min_clearance_m']:.3f} m ({summary['clearance_at']}, "
               f"t = {summary['t_min_clearance']:.2f} s)")
@@ -108,7 +116,12 @@ def _cmd_plan(args) -> int:
           f"solve {s.solve_time:.2f} s")
     if not plan.success:
         raise PlanFailed(f"plan failed ({plan.status.value}): {plan.message}; suggestion: {plan.suggestion}")
-    summary = write_plan(args.out, problem, plan, figures=args.plots)
+    quintic = None
+    if problem.hydraulics is not None:  # the paper's quintic on the hydraulic plant too
+        from .hydroplant import simulate_problem
+
+        quintic = simulate_problem(problem)
+    summary = write_plan(args.out, problem, plan, quintic, figures=args.plots)
     print(f"t_f             {plan.t_f:.3f} s; z = {plan.z:.4f}, ceiling {plan.ceiling:.4f}")
     _print_summary(summary)
     q = summary["quintic"]

@@ -238,6 +238,13 @@ class Hydraulics:
         return ca.Function("cylinders", [qa], [length, arm], ["qa"], ["L", "arm"])
 
     @functools.cached_property
+    def curvature_function(self) -> ca.Function:
+        """CasADi Function qa (3) -> d2L_j/dtheta_j^2 (3) [m/rad^2]: the arms' rates of change (exact)."""
+        qa = ca.SX.sym("qa", 3)
+        return ca.Function("cylinder_curvatures", [qa], [ca.diag(ca.jacobian(self.function(qa)[1], qa))],
+                           ["qa"], ["d2L"])
+
+    @functools.cached_property
     def rate_function(self) -> ca.Function:
         """CasADi Function (qa, qad) -> L_d (3) [m/s]: the cylinders' rates dL/dt = arm * theta_d."""
         qa, qad = ca.SX.sym("qa", 3), ca.SX.sym("qad", 3)

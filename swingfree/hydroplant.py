@@ -34,14 +34,14 @@ actual motion.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
 from . import kinematics as kin
 from . import outputs as out
-from .errors import ParameterError
+from .errors import ParameterError, SimulationError
 from .hydraulics import CYLINDERS, L_MIN, Hydraulics, Supply
 from .model import Excavator
 from .plantmodel import _B, _K, Extension, PlantModel, _core, _force, _sampled_functions
@@ -52,7 +52,7 @@ RELIEF_OVERRIDE = 1.0e6      #: dP [Pa]: a relief valve passes its full flow thi
 PORT_RELIEF_RATIO = 1.1      #: port relief / main relief (port reliefs sit about 10 % above the main one)
 DEAD_VOLUME = 2.0e-3         #: V_0 [m^3]: oil in hoses and valve on each side of a cylinder (about 2 l)
 RELIEF_TIME_CONSTANT = 0.05  #: lag [s] of the relief valves (poppet, the load taking up the speed) and regulator
-_N_HYD = 12                  #: the extension's own values: T_v, k_p, Q, P, 3 main, 3 port reliefs, dP, T_r
+_N_HYD = 13                  #: the extension's own values: T_v, k_p, Q, P, 3 main, 3 port reliefs, dP, T_r, lead
 
 
 def pump_demand(v, cap_areas, rod_areas, lib=np):
@@ -78,7 +78,7 @@ class HydraulicExtension:
 
     State ``[passive six, (eps, eps_d if stretch), theta2..4, v (3), z (3), stall (3), (pump share if power)]``;
     values ``[(k_s, c_s) if stretch, (F, t0, duration) per force, T_v, k_p, Q, P, 3 main reliefs,
-    3 port reliefs, dP, T_r]``.
+    3 port reliefs, dP, T_r, valve lead]``.
     """
 
     cylinders: Hydraulics  #: the cylinders (their supply is not used: it comes in the values)
@@ -112,7 +112,7 @@ class HydraulicExtension:
     def equations(self, geometry: Excavator, t, x, mode, sp, values, qs, qsd, qsdd) -> tuple:
         """(x_dot (n_x,), rows) as SX, as ``plantmodel.Extension.equations``."""
         if self.compliance:
-            return self._compliant(geometry, t, x, mode, sp, values, qs, qsd)
+            return self._compliant(geometry, t, x, mode, sp, values, qs, qsd, qsdd)
         base, hyd = self.base, self.cylinders
         nb, nv = base.n_x, base.n_values
         xb, qa, v, z, stall = x[:nb], x[nb:nb + 3], x[nb + 3:nb + 6], x[nb + 6:nb + 9], x[nb + 9:nb + 12]
@@ -120,7 +120,7 @@ class HydraulicExtension:
         t_v, k_p, flow, power, main, port, d_p, t_r = h[0], h[1], h[2], h[3], h[4:7], h[7:10], h[10], h[11]
         cap, rod = hyd.cap_areas, hyd.rod_areas
         length, arm = hyd.function(qa)
-        length_set, arm_set = hyd.function(qs)
+        length_set = hyd.function(qs)[0]
         # the rigid model under actuated speeds w and accelerations a (placeholders)
         w, a, zero = ca.SX.sym("w", 3), ca.SX.sym("a", 3), ca.SX.zeros(3)
         xb_dot_wa, rows_wa = base.equations(geometry, t, xb, mode, sp, values[:nv], qa, w, a)
@@ -143,7 +143,7 @@ class HydraulicExtension:
         yield_speed = ca.sign(f_hold) * flow / area * ca.fmin(ca.fmax((p_hold - port) / d_p, 0), 1)
         qad = (s * v * (1 - stall) - z) / arm
         xb_dot_a, rows_a = (ca.substitute(e, w, qad) for e in (xb_dot_wa, rows_wa))
-        v_dot = (arm_set * qsd + k_p * (length_set - length) - v) / t_v
+        v_dot = (self._command(qs, qsd, qsdd, h[12]) + k_p * (length_set - length) - v) / t_v
         # qad is a function of the extension's own states: qadd = d(qad)/dt exactly
         own = x[nb:]
         own_dot = ca.vertcat(qad, v_dot, (yield_speed - z) / t_r, (stall_target - stall) / t_r, *own_dot)
@@ -158,7 +158,15 @@ class HydraulicExtension:
         return ca.cse(x_dot), ca.cse(ca.vertcat(*rows, *extra))
 
 
-    def _laws(self, h, force, v, length, length_set, arm_set, qsd, share):
+    def _command(self, qs, qsd, qsdd, lead):
+        """The valves' speed command (3,) SX [m/s] before the position loop: the set-point's cylinder speed
+        L_d_set = dL/dtheta(q_set) q_set_d led by ``lead`` [s] times its rate, L_d_set + lead L_dd_set with
+        L_dd_set = dL/dtheta q_set_dd + d2L/dtheta2 q_set_d^2 (exact feed-forward of a first-order valve lag
+        T_v = lead: the valve then delivers L_d_set without delay)."""
+        arm, curvature = self.cylinders.function(qs)[1], self.cylinders.curvature_function(qs)
+        return arm * qsd + lead * (arm * qsdd + curvature * qsd**2)
+
+    def _laws(self, h, force, v, length, length_set, qs, qsd, qsdd, share):
         """The valves, the pump's sharing and the reliefs for cylinder forces ``force`` (3,) SX: (s, stall target,
         yield speed, v_dot, power regulator's rate or None)."""
         hyd = self.cylinders
@@ -174,10 +182,10 @@ class HydraulicExtension:
         lifting = ca.vertcat(*[f[i] * v[i] > 0 for i in range(3)])
         stall_target = lifting * ca.fmin(ca.fmax((p - main) / d_p, 0), 1)
         yield_speed = ca.sign(force) * flow / area * ca.fmin(ca.fmax((p - port) / d_p, 0), 1)
-        v_dot = (arm_set * qsd + k_p * (length_set - length) - v) / t_v
+        v_dot = (self._command(qs, qsd, qsdd, h[12]) + k_p * (length_set - length) - v) / t_v
         return s, stall_target, yield_speed, v_dot, share_dot
 
-    def _compliant(self, geometry: Excavator, t, x, mode, sp, values, qs, qsd) -> tuple:
+    def _compliant(self, geometry: Excavator, t, x, mode, sp, values, qs, qsd, qsdd) -> tuple:
         """The equations with oil springs: the joints are dynamic coordinates, each driven by its cylinder's force
         k (L_oil - L), k = beta (A_cap^2 / V_cap + A_rod^2 / V_rod) (``oil_stiffness``)."""
         base, hyd = self.base, self.cylinders
@@ -187,12 +195,12 @@ class HydraulicExtension:
         share = x[nb + 21] if self.power else None
         h = values[nv:]
         length, arm = hyd.function(qa)
-        length_set, arm_set = hyd.function(qs)
+        length_set = hyd.function(qs)[0]
         force = oil_stiffness(hyd, length, h[_N_HYD], h[_N_HYD + 1:_N_HYD + 4], ca) * (oil - length)
         # the position loop closes on the oil's length (the flow metered, less its compression at rest when the run
         # began, oil_zero): on the actual length it destabilises the machine's rocking (docs/hydraulics.md)
         s, stall_target, yield_speed, v_dot, share_dot = self._laws(h, force, v, oil - oil_zero, length_set,
-                                                                    arm_set, qsd, share)
+                                                                    qs, qsd, qsdd, share)
         # the rigid model's accelerations with the cylinders' torques arm F on the actuated joints
         core = _core(geometry, self.stretch)
         ext = [x[6]] if self.stretch else []
@@ -249,11 +257,15 @@ class HydraulicPlant(PlantModel):
         beta [Pa] of the oil: the cylinders become oil springs; None: rigid cylinders.
     dead_volume : float or (3,), optional
         V_0 [m^3] of oil between valve and piston on each side of each cylinder (``DEAD_VOLUME`` if None).
+    valve_lead : float
+        The lag [s] the machine control's valve command leads the set-points' cylinder speed by, L_d_set +
+        lead L_dd_set (``HydraulicExtension._command``): the told ``valve_time_constant_s`` for a planned
+        motion (``valve_lead_for``), 0 for set-points that lead on their own (the closed loop's ``Command``).
     """
 
     def __init__(self, model: Excavator, hydraulics: Hydraulics, sling_stiffness: float | None = None,
                  forces: tuple = (), settings=None, port_relief_ratio: float = PORT_RELIEF_RATIO,
-                 bulk_modulus: float | None = None, dead_volume=None, **kwargs):
+                 bulk_modulus: float | None = None, dead_volume=None, valve_lead: float = 0.0, **kwargs):
         super().__init__(model, None, sling_stiffness, forces, settings, **kwargs)
         if not isinstance(hydraulics, Hydraulics):
             raise ParameterError(f"HydraulicPlant needs a Hydraulics, got {hydraulics!r}")
@@ -263,6 +275,9 @@ class HydraulicPlant(PlantModel):
         sup = hydraulics.supply
         if bulk_modulus is not None and not (np.isfinite(bulk_modulus) and bulk_modulus > 0):
             raise ParameterError(f"bulk_modulus must be > 0 Pa (or None: rigid cylinders), got {bulk_modulus!r}")
+        if not (np.isfinite(valve_lead) and valve_lead >= 0):
+            raise ParameterError(f"valve_lead must be >= 0 s, got {valve_lead!r}")
+        self.valve_lead = float(valve_lead)  #: the lag [s] the valves' speed command leads the set-points by
         if dead_volume is not None and bulk_modulus is None:
             raise ParameterError("dead_volume needs a bulk_modulus (the cylinders' compliance)")
         v0 = np.broadcast_to(np.asarray(DEAD_VOLUME if dead_volume is None else dead_volume, float), 3).copy()
@@ -273,7 +288,8 @@ class HydraulicPlant(PlantModel):
                                             len(self.forces), sup.pump_power is not None, bulk_modulus is not None)
         main = np.asarray(sup.relief, dtype=float)
         own = [sup.valve_time_constant, POSITION_GAIN_RATIO / sup.valve_time_constant, sup.pump_flow,
-               sup.pump_power or 0.0, *main, *(port_relief_ratio * main), RELIEF_OVERRIDE, RELIEF_TIME_CONSTANT]
+               sup.pump_power or 0.0, *main, *(port_relief_ratio * main), RELIEF_OVERRIDE, RELIEF_TIME_CONSTANT,
+               self.valve_lead]
         own += [bulk_modulus, *v0] if bulk_modulus is not None else []
         self._values = np.r_[self._values, own]
         self.n_state = self.extension.n_x
@@ -335,14 +351,66 @@ class HydraulicPlant(PlantModel):
         return sorted(out_modes, key=lambda m: m["frequency_hz"])
 
     def summary(self, result: SimulationResult) -> dict:
-        """``peak_pressure_MPa`` (per cylinder: value, t, side, relief) and ``peak_pump_flow_l_min`` (value, t,
-        pump) of a result on this plant, from its actual forces and the flow the pump delivered."""
-        rep = self.hydraulics.report(result.ts, result.q[:, 1:4], result.qd[:, 1:4], result.tau)
-        flows = result.extra["pump_flow"]
+        """``plant_summary`` of a result on this plant."""
+        return plant_summary(result, self.hydraulics)
+
+
+def plant_summary(result: SimulationResult, hydraulics: Hydraulics) -> dict:
+    """The hydraulic keys of a result on a ``HydraulicPlant``: ``peak_pressure_MPa`` (per cylinder: value, t, side,
+    relief; from the actual forces), ``peak_pump_flow_l_min`` (value, t, pump: the flow the pump delivered) and
+    ``peak_pump_demand_l_min`` (value, t, pump: what the valves asked, sum A_i |v_i|; above the pump the flow
+    sharing slowed every cylinder)."""
+    rep = hydraulics.report(result.ts, result.q[:, 1:4], result.qd[:, 1:4], result.tau)
+    pump = hydraulics.supply.pump_flow / L_MIN
+    for key, flows in (("peak_pump_flow_l_min", result.extra["pump_flow"]),
+                       ("peak_pump_demand_l_min", valve_demand(result, hydraulics))):
         i = int(np.argmax(flows))
-        rep["peak_pump_flow_l_min"] = {"value": float(flows[i] / L_MIN), "t": float(result.ts[i]),
-                                       "pump": self.hydraulics.supply.pump_flow / L_MIN}
-        return rep
+        rep[key] = {"value": float(flows[i] / L_MIN), "t": float(result.ts[i]), "pump": pump}
+    return rep
+
+
+def valve_demand(result: SimulationResult, hydraulics: Hydraulics) -> np.ndarray:
+    """What the valves of a ``HydraulicPlant`` result ask of the pump (N,) [m^3/s]: sum A_i |v_i|."""
+    v = np.column_stack([result.extra[f"valve_{c}"] for c in CYLINDERS])
+    return pump_demand(v, hydraulics.cap_areas, hydraulics.rod_areas)
+
+
+def run_on_cylinders(model: Excavator, hydraulics: Hydraulics, trajectory, t_end: float, *, t0: float = 0.0,
+                     x0=None, initial_swing: float = 0.0, initial_swing_rate: float = 0.0, settings=None,
+                     **plant) -> SimulationResult:
+    """A motion's set-points executed open loop on the hydraulic plant, the valves led by the told lag.
+
+    The machine control's valve command is the set-point's cylinder speed led by ``hydraulics``'
+    ``valve_time_constant`` (``HydraulicPlant`` ``valve_lead``): exact for the plant's first-order valves when
+    the true lag is the told one, so that a motion within the pump and the reliefs is executed as planned.
+
+    Parameters
+    ----------
+    model : Excavator
+    hydraulics : Hydraulics
+        The cylinders and the supply the motion was planned for (the lead is its valve time constant).
+    trajectory : object with ``evaluate`` (and ``symbolic`` or ``parametric``), ``t_motion``, ``breakpoints``
+    t_end, t0 : float
+        Start and end [s].
+    x0 : (6,) array, optional
+        The passive state at ``t0``; default: at rest with ``initial_swing`` [rad] and ``initial_swing_rate``
+        [rad/s]. The valves start at the set-point's cylinder speeds.
+    settings : SimulationSettings, optional
+    **plant
+        ``HydraulicPlant`` keywords of the true machine: ``true_supply`` (a ``Supply``: relief, pump, valve lag,
+        power where they differ from the told), ``bulk_modulus``, ``dead_volume``.
+    """
+    true_supply = plant.pop("true_supply", None)
+    hyd = hydraulics if true_supply is None else hydraulics.with_supply(true_supply)
+    machine = HydraulicPlant(model, hyd, settings=settings, valve_lead=hydraulics.supply.valve_time_constant,
+                             **plant)
+    q, qd, _ = (np.asarray(a, float)[0] for a in trajectory.evaluate([t0]))
+    x = machine.initial_state(q, initial_swing, initial_swing_rate)
+    if x0 is not None:
+        x = machine.with_passive(x, x0)
+    nb = machine.extension.base.n_x + 3 + 9 * machine.extension.compliance  # the valves' states
+    x[nb:nb + 3] = hyd.arms(q) * qd
+    return machine.advance(trajectory, t0, t_end, x)[0]
 
 
 def relief_events(result: SimulationResult) -> list:
@@ -355,3 +423,25 @@ def relief_events(result: SimulationResult) -> list:
         if y[0]:
             events.append(ContactEvent(float(result.ts[0]), name, "relief"))
     return events
+
+
+def simulate_problem(problem, trajectory=None) -> SimulationResult:
+    """``simulate`` of a problem with ``[hydraulics]``: its motion (or ``trajectory``, to at least its end) on the
+    hydraulic plant (``run_on_cylinders``), the true machine's supply and oil from its hydraulic ``[plant]`` keys
+    (relief, pump flow, valve lag, pump power, bulk modulus, dead volume), the rest as told."""
+    if problem.hydraulics is None:
+        raise SimulationError(f"problem {problem.name!r} has no [hydraulics]: simulate it with simulate.simulate")
+    if problem.events:
+        raise SimulationError(f"problem {problem.name!r}: [events] (a payload on the ground, mass changes) are not "
+                              "simulated on the hydraulic plant; remove [events] or [hydraulics]")
+    traj = problem.trajectory if trajectory is None else trajectory
+    t_end = problem.t_end if trajectory is None else max(problem.t_end, traj.t_motion)
+    spec = problem.closed_loop
+    plant = spec.plant if spec is not None else None
+    keys = {}
+    if plant is not None:
+        keys["true_supply"] = replace(problem.hydraulics.supply, **plant.supply_overrides())
+        if plant.bulk_modulus is not None:
+            keys.update(bulk_modulus=plant.bulk_modulus, dead_volume=plant.dead_volume)
+    return run_on_cylinders(problem.model, problem.hydraulics, traj, t_end, initial_swing=problem.initial_swing,
+                            initial_swing_rate=problem.initial_swing_rate, settings=problem.simulation, **keys)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .hydraulics import CYLINDERS
+from .hydroplant import plant_summary
 
 
 def min_with_time(ts, values) -> tuple[float, float]:
@@ -151,9 +152,12 @@ def summarize(result) -> RunSummary:
 
 def hydraulic_summary(result, hydraulics) -> dict:
     """The run's ``peak_pressure_MPa`` per cylinder (value, t, side, relief) and ``peak_pump_flow_l_min``
-    (value, t, pump) from its torques and joint rates; empty without ``hydraulics`` (a ``Hydraulics``)."""
+    (value, t, pump) from its torques and joint rates; empty without ``hydraulics`` (a ``Hydraulics``). A run on
+    the hydraulic plant also gives ``peak_pump_demand_l_min``, what its valves asked (``hydroplant.plant_summary``)."""
     if hydraulics is None:
         return {}
+    if "valve_boom" in result.extra:
+        return plant_summary(result, hydraulics)
     return hydraulics.report(result.ts, result.q[:, 1:4], result.qd[:, 1:4], result.tau)
 
 

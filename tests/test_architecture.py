@@ -44,6 +44,7 @@ LAYERS = (
     ("plan.transcription", "plan.guess"),
     ("plan.result",),
     ("plan.verify", "plan.topp", "plan.shaping"),
+    ("plan.hydroverify",),
     ("plan.ocp",),
     ("plan.registry",),
     ("plan",),

@@ -24,6 +24,15 @@ def _columns(path) -> dict:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+def _numbers(tree) -> list:
+    """The numbers of a JSON tree, depth first (strings and lists of them left out)."""
+    if isinstance(tree, dict):
+        return [x for k in sorted(tree) for x in _numbers(tree[k])]
+    if isinstance(tree, list):
+        return [x for v in tree for x in _numbers(v)]
+    return [float(tree)] if isinstance(tree, (int, float)) else []
+
+
 def test_simulate_reports_peak_pressures_and_pump_flow_only_with_hydraulics(tmp_path):
     path = tmp_path / "fig5a.toml"
     path.write_text(FIG5A)
@@ -33,8 +42,12 @@ def test_simulate_reports_peak_pressures_and_pump_flow_only_with_hydraulics(tmp_
     path.write_text(FIG5A + HYD_TABLE)
     assert main(["simulate", str(path), "--out", str(tmp_path / "hyd")]) == 0
     summary = json.loads((tmp_path / "hyd/summary.json").read_text())
-    assert {k: v for k, v in summary.items() if not k.startswith("peak_p")} == \
-        plain  # nothing else changes
+    # the hydraulic plant, its valves led by their lag, executes the quintic as the ideal joints do
+    rest = {k: v for k, v in summary.items() if not k.startswith("peak_p")}
+    assert rest.keys() == plain.keys()
+    assert _numbers(rest) == pytest.approx(_numbers(plain), rel=1e-6, abs=1e-9)
+    assert summary["peak_pump_demand_l_min"]["value"] == pytest.approx(summary["peak_pump_flow_l_min"]["value"],
+                                                                       rel=1e-9)  # no flow sharing
     # recomputed from the time series by hand: F = tau / arm, p = F / A on the loaded side
     cols = _columns(tmp_path / "hyd/timeseries.csv")
     hyd = Hydraulics.paper()

@@ -52,6 +52,7 @@ from ..params import ExcavatorParams
 from ..scene import FACES, face_table
 from ..simulate import initial_state
 from .guess import clear_waypoints, initial_guess
+from .hydroverify import verify_on_cylinders
 from .request import PlanRequest
 from .result import PlanResult, PlanStatus, PlanTrajectory, Prediction, SolverStats
 from .rows import constant_values, is_hydraulic, worst_hydraulic_row
@@ -215,6 +216,8 @@ class Planner:
         if ret in SOLVED:
             verdict = verify(traj, model, req, predicted.min_us_dyn, tr.errors[1:], self.settings.verification,
                              tr.mass_errors)
+            verdict = verify_on_cylinders(verdict, traj, model, req, self.settings.limits.hydraulics,
+                                          self.settings.verification, predicted.min_us_dyn)
             predicted = Prediction(**{**vars(predicted), "resim_min_us_gap": verdict.gap})
         else:
             bind = self._hydraulic_binding(b, w0, pvec, t0) or \
