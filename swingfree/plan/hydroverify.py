@@ -3,9 +3,10 @@
 A plan for a machine with ``Limits.hydraulics`` is, after ``verify`` accepted it on the ideal joints,
 executed once more on the hydraulic plant it was planned for (``hydroplant.run_on_cylinders``: valve lag,
 flow sharing, main and port reliefs), its valves led by the told valve lag. Its verdict, summary and
-re-simulation are that run's: the plan succeeds only if there, too, no support lifts, the floor holds,
-the swing at the end is within the allowed, no cylinder stalls at its main relief or yields at its port
-relief, and the valves never ask the pump for more than it gives (``PUMP_TOL``).
+re-simulation are that run's: the plan succeeds only if there no cylinder yields at its port relief or stalls at its main relief, the
+valves never ask the pump for more than it gives (``PUMP_TOL``), and, as on the ideal joints, no support
+lifts, the floor and the clearance hold and the swing at the end is within the allowed. The first of
+these the run misses is named (the cause before its effects: a starved pump before the support it lifts).
 """
 
 from __future__ import annotations
@@ -58,9 +59,6 @@ def _problem(sim, s, request, hydraulics, verification, clear) -> tuple | None:
     floor, allowed = request.u_min, request.residual_swing
     demand = valve_demand(sim, hydraulics)
     pump = hydraulics.supply.pump_flow
-    if s.liftoff_intervals:
-        return (f"the re-simulation lifts support {s.liftoff_intervals[0]['support']} off the ground",
-                "raise u_min or lengthen t_f")
     relief = [e for e in sim.events if e.kind == "relief"]
     if relief:
         return (f"the {relief[0].support} cylinder yields at its port relief at t = {relief[0].t:.2f} s",
@@ -75,6 +73,9 @@ def _problem(sim, s, request, hydraulics, verification, clear) -> tuple | None:
         i = int(np.argmax(demand))
         return (f"the valves ask the pump for {demand[i] / L_MIN:.1f} l/min at t = {sim.ts[i]:.2f} s, more than "
                 f"its {pump / L_MIN:.1f} l/min", "lengthen t_f or raise [hydraulics] pump_flow_l_min")
+    if s.liftoff_intervals:
+        return (f"the re-simulation lifts support {s.liftoff_intervals[0]['support']} off the ground",
+                "raise u_min or lengthen t_f")
     if floor is not None and s.min_us_dyn < floor - verification.us_tol:
         return f"re-simulated min u_s {s.min_us_dyn:.4f} is below the floor {floor}", "refine the grid (larger N)"
     if clear is not None and clear["min_clearance_m"] < request.clearance:
