@@ -48,8 +48,7 @@ def test_without_hydraulics_the_rows_and_bounds_are_todays_and_with_them_the_cyl
     kept = [r for r in PATH_ROWS if not r.name.startswith("torque")]
     assert len(kept) == len(PATH_ROWS) - 3 and rows[:len(kept)] == tuple(kept)  # the torque rows leave
     assert [r.name for r in rows[len(kept):]] == [
-        "boom-force", "stick-force", "bucket-force", "boom-speed", "stick-speed", "bucket-speed", "pump-flow",
-        "pump-power"]
+        "boom-force", "stick-force", "bucket-force", "pump-flow", "pump-power"]
     ctx = BoundsContext(Limits(), (1.5, 7.5), np.zeros(15), np.ones(15))
     lo, hi = path_bounds(ctx)
     torque = [i for i, r in enumerate(PATH_ROWS) if r.name.startswith("torque")]

@@ -3,10 +3,11 @@
 A plan for a machine with ``Limits.hydraulics`` is, after ``verify`` accepted it on the ideal joints,
 executed once more on the hydraulic plant it was planned for (``hydroplant.run_on_cylinders``: valve lag,
 flow sharing, main and port reliefs), its valves led by the told valve lag. Its verdict, summary and
-re-simulation are that run's: the plan succeeds only if there no cylinder yields at its port relief or stalls at its main relief, the
-valves never ask the pump for more than it gives (``PUMP_TOL``), and, as on the ideal joints, no support
-lifts, the floor and the clearance hold and the swing at the end is within the allowed. The first of
-these the run misses is named (the cause before its effects: a starved pump before the support it lifts).
+re-simulation are that run's: the plan succeeds only if there no cylinder yields at its port relief or
+stalls at its main relief, the valves never ask the pump for more than it gives (``PUMP_TOL``), and, as
+on the ideal joints, no support lifts, the floor and the clearance hold and the swing at the end is
+within the allowed. The first of these the run misses is named (the cause before its effects: a starved
+pump before the support it lifts).
 """
 
 from __future__ import annotations

@@ -196,11 +196,13 @@ def path_rows(slots: int = 0, faces: int = 4, hydraulics=None) -> tuple:
 #: so that between the points and on the unilateral re-simulation they hold too (without it Fig. 5b's paper-mode
 #: plan re-simulated 0.12 % above the pump, Fig. 6's 0.3 % above the boom's relief)
 HYDRAULIC_MARGIN = 0.99
-#: scales of the cylinder rows: pressure [Pa], cylinder speed [m/s], flow [m^3/s], power [W]
-P_SCALE, V_SCALE, Q_SCALE, W_SCALE = 1e7, 0.1, 400.0 * L_MIN, 1e5
+#: scales of the cylinder rows: pressure [Pa], flow [m^3/s], power [W]
+P_SCALE, Q_SCALE, W_SCALE = 1e7, 400.0 * L_MIN, 1e5
 #: smoothing of |x_d| in the pump-flow row [m/s] and of max(0, F x_d) in the pump-power row [W]: both
-#: smooth forms are above the exact ones (by at most (A_cap + A_rod) / 2 * FLOW_EPS per cylinder, W_EPS / 2)
-FLOW_EPS, W_EPS = 2e-3, 100.0
+#: smooth forms are above the exact ones (by at most (A_cap + A_rod) / 2 * FLOW_EPS per cylinder, W_EPS / 2:
+#: 10.7 l/min for the three cylinders at rest, less than 0.3 l/min at 0.05 m/s); at 2 mm/s IPOPT needed the
+#: per-cylinder speed rows to converge (75 iterations on Fig. 5b without them), at 5 mm/s it does not (46)
+FLOW_EPS, W_EPS = 5e-3, 100.0
 
 
 def _cylinder_values(v: PointValues, hyd):
@@ -230,8 +232,6 @@ def _hyd_bounds(kind: str, j: int = 0):
         if kind == "force":
             lo, hi = hyd.force_limits()
             return (m * lo[j] / (hyd.cap_areas[j] * P_SCALE), m * hi[j] / (hyd.cap_areas[j] * P_SCALE))
-        if kind == "speed":
-            return (-m * sup.pump_flow / hyd.rod_areas[j] / V_SCALE, m * sup.pump_flow / hyd.cap_areas[j] / V_SCALE)
         if kind == "flow":
             return (-INF, m * sup.pump_flow / Q_SCALE)
         return (-INF, INF) if sup.pump_power is None else (-INF, m * sup.pump_power / W_SCALE)
@@ -239,18 +239,16 @@ def _hyd_bounds(kind: str, j: int = 0):
 
 
 def hydraulic_rows(hyd) -> tuple:
-    """The cylinder rows: per cylinder its force within relief (rod side pulling, cap side pushing) and its
-    speed within what the pump alone gives it (Q / A_cap extending, Q / A_rod retracting); the shared pump
-    flow sum A_i |x_i_d| <= Q; the pump power sum max(0, F_i x_i_d) <= P (dropped without a power)."""
+    """The cylinder rows: per cylinder its force within relief (rod side pulling, cap side pushing); the shared
+    pump flow sum A_i |x_i_d| <= Q, which keeps every cylinder's speed within what the pump alone gives it
+    (Q / A_cap extending, Q / A_rod retracting: rows of their own for these cost 540 NLP rows on Fig. 5b and,
+    with FLOW_EPS = 5 mm/s, no iteration); the pump power sum max(0, F_i x_i_d) <= P (dropped without a power)."""
     rows = []
     for j, name in enumerate(CYLINDERS):
         rows.append(PathRow(f"{name}-force", lambda v, j=j: _cylinder_values(v, hyd)[0][j]
                             / (hyd.cap_areas[j] * P_SCALE), _hyd_bounds("force", j), True,
                             f"lengthen t_f, lower the payload or raise the {name} cylinder's "
                             "[hydraulics] relief_pressure_MPa"))
-    for j, name in enumerate(CYLINDERS):
-        rows.append(PathRow(f"{name}-speed", lambda v, j=j: _cylinder_values(v, hyd)[1][j] / V_SCALE,
-                            _hyd_bounds("speed", j), False, "lengthen t_f or raise [hydraulics] pump_flow_l_min"))
     rows.append(PathRow("pump-flow", lambda v: supplied_flow(_cylinder_values(v, hyd)[1], hyd) / Q_SCALE,
                         _hyd_bounds("flow"), False, "lengthen t_f or raise [hydraulics] pump_flow_l_min"))
     rows.append(PathRow("pump-power", lambda v: supplied_power(*_cylinder_values(v, hyd)) / W_SCALE,
@@ -258,7 +256,7 @@ def hydraulic_rows(hyd) -> tuple:
     return tuple(rows)
 
 
-HYDRAULIC_SUFFIXES = ("-force", "-speed", "pump-flow", "pump-power")
+HYDRAULIC_SUFFIXES = ("-force", "pump-flow", "pump-power")
 
 
 def is_hydraulic(row: PathRow) -> bool:
