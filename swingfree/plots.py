@@ -188,11 +188,17 @@ def _draw_scene(ax, scene) -> None:
         ax.fill(poly.vertices[:, 0], poly.vertices[:, 1], color="#b0b0b0", ec="0.3", lw=0.8, zorder=1)
 
 
-def animate(runs: dict, path, scene=None, payload_radius: float = 0.0, fps: float = 10.0, title: str = "") -> Path:
+_CYLINDER_STYLES = {"boom": ("tab:red", 4), "stick": ("tab:orange", 3.5), "bucket": ("tab:purple", 3),
+                    "rocker": ("0.3", 1.5), "link": ("0.3", 1.5)}
+
+
+def animate(runs: dict, path, scene=None, payload_radius: float = 0.0, fps: float = 10.0, title: str = "",
+            hydraulics=None) -> Path:
     """A GIF of each run side by side: the machine on its tyres, boom, stick, bucket, sling and payload over
     the terrain and obstacles, and a trace of u_s^dyn below.
 
     ``runs`` maps a label to (params, result): the machine's ``ExcavatorParams`` and its ``SimulationResult``.
+    With ``hydraulics`` (a ``Hydraulics``) every frame draws the cylinders and the bucket's rocker and link.
     """
     from matplotlib.animation import FuncAnimation, PillowWriter
 
@@ -227,14 +233,20 @@ def animate(runs: dict, path, scene=None, payload_radius: float = 0.0, fps: floa
         low.set_ylabel("$u_s^{dyn}$")
         low.grid(alpha=0.3)
         marker, = low.plot([], [], "o", color="C3", ms=5)
-        artists.append((r, pts, base, arm, sling, tyres, load, marker))
+        cylinders = {n: top.plot([], [], "-", color=c, lw=w, solid_capstyle="butt", zorder=3.5)[0]
+                     for n, (c, w) in _CYLINDER_STYLES.items()} if hydraulics is not None else {}
+        artists.append((params, r, pts, base, arm, sling, tyres, load, marker, cylinders))
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
 
     def draw(t):
         out = []
-        for r, pts, base, arm, sling, tyres, load, marker in artists:
+        for params, r, pts, base, arm, sling, tyres, load, marker, cylinders in artists:
             k = min(int(np.searchsorted(r.ts, t)), r.ts.size - 1)
+            if cylinders:
+                for name, (a, b) in hydraulics.segments(params, r.q[k]).items():
+                    cylinders[name].set_data([a[0], b[0]], [a[1], b[1]])
+                out += list(cylinders.values())
             at = {n: (pts[n][0][k], pts[n][1][k]) for n in pts}
             a, b = np.array(at["A"]), np.array(at["B"])
             u = (b - a) / np.linalg.norm(b - a)

@@ -197,6 +197,7 @@ def animate(result_dir, out, fps: float = 10.0) -> Path:
     side; a ``compare`` folder the quintic and the optimal-control plan side by side.
     """
     from .errors import SwingfreeError
+    from .hydroplant import simulate_problem
     from .trajectories import SampledTrajectory
 
     folder = Path(result_dir)
@@ -212,26 +213,30 @@ def animate(result_dir, out, fps: float = 10.0) -> Path:
 
     def run_of(csv):
         traj = SampledTrajectory.from_csv(csv)
+        if problem.hydraulics is not None:  # on the hydraulic plant, as swingfree simulate runs it
+            return simulate_problem(problem, traj)
         return simulate(problem.model, traj, max(problem.t_end, traj.t_motion + 3.0),
                         initial_swing=problem.initial_swing, initial_swing_rate=problem.initial_swing_rate,
                         settings=problem.simulation, events=problem.events)
 
     runs = {}
+    quintic = (lambda: simulate_problem(problem)) if problem.hydraulics is not None else (lambda: simulate(problem))
     if (folder / "plan.csv").is_file() and "status" in info:  # a plan
-        runs = {"quintic (paper)": simulate(problem), f"plan ({info.get('mode', '')})": run_of(folder / "plan.csv")}
+        runs = {"quintic (paper)": quintic(), f"plan ({info.get('mode', '')})": run_of(folder / "plan.csv")}
     elif meta.name == "run.json":  # a comparison
         ocp = sorted(p for p in folder.glob("ocp_*/plan.csv") if "robust" not in p.parent.name)
         runs = {"quintic": run_of(folder / "quintic" / "plan.csv")}
         if ocp:
             runs[ocp[0].parent.name] = run_of(ocp[0])
     elif info.get("trajectory", "quintic") == "quintic":
-        runs = {problem.name: simulate(problem)}
+        runs = {problem.name: quintic()}
     else:
         runs = {problem.name: run_of(info["trajectory"])}
     from . import plots
 
     return plots.animate({k: (problem.model.params, r) for k, r in runs.items()}, out, problem.scene,
-                         problem.payload_radius, fps, f"{problem.name}: {problem.description}"[:110])
+                         problem.payload_radius, fps, f"{problem.name}: {problem.description}"[:110],
+                         problem.hydraulics)
 
 
 TASK_SCENARIOS = ("task_trench_to_bank", "task_into_trench", "task_past_obstacle")

@@ -108,3 +108,22 @@ def test_simulate_of_a_problem_with_hydraulics_runs_the_true_pump(fig5b):
         simulate_problem(parse_problem(text + "[events]\nsling_slack = 0.2\n"))
     with pytest.raises(SimulationError, match="no \\[hydraulics\\]"):
         simulate_problem(fig5b)
+
+
+def _purple_pixels(gif) -> int:
+    """Pixels of the first frame near tab:purple, the bucket cylinder's colour (no other artist uses it)."""
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        rgb = np.asarray(im.convert("RGB"), dtype=float)
+    return int(np.sum(np.linalg.norm(rgb - [148.0, 103.0, 189.0], axis=2) < 25.0))
+
+
+def test_animation_frames_draw_the_cylinders(fig5b, tmp_path):
+    from swingfree import plots
+
+    run = simulate(fig5b.model, fig5b.trajectory, 1.0)
+    runs = {"fig5b": (fig5b.model.params, run)}
+    with_cylinders = plots.animate(runs, tmp_path / "h.gif", fps=2.0, hydraulics=Hydraulics.paper())
+    without = plots.animate(runs, tmp_path / "p.gif", fps=2.0)
+    assert _purple_pixels(with_cylinders) > 20 and _purple_pixels(without) == 0
