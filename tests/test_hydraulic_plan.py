@@ -125,6 +125,14 @@ def test_cli_plan_with_hydraulics_writes_the_cylinder_forces_and_the_peaks(tmp_p
         rows = list(csv.DictReader(fh))
     assert {"F_boom", "F_stick", "F_bucket"} <= set(rows[0]) and float(rows[0]["F_boom"]) > 0
     assert SampledTrajectory.from_csv(out / "plan.csv").t_motion == pytest.approx(float(rows[-1]["t"]))  # still a plan
+    # the plan verified on the hydraulic plant, and plan.csv, simulated there, executes as the plan says
+    assert "hydraulic plant" in summary["message"] and summary["peak_pump_demand_l_min"]["value"] <= 400.0 * 1.001
+    assert main(["simulate", str(path), "--trajectory", str(out / "plan.csv"), "--out", str(tmp_path / "sim")]) == 0
+    again = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    for key in ("min_us_dyn", "residual_swing_deg", "max_swing_deg"):
+        assert again[key] == pytest.approx(summary[key], rel=1e-5, abs=1e-5)
+    assert again["peak_pump_demand_l_min"]["value"] == pytest.approx(summary["peak_pump_demand_l_min"]["value"],
+                                                                     rel=1e-4)
 
 
 def test_a_pump_power_limit_holds_where_the_plan_without_it_needs_more(fig5b):
