@@ -44,8 +44,8 @@ def test_the_arms_rates_are_the_derivatives_of_the_arms():
     lo, hi = hyd.joint_ranges().min(axis=1), hyd.joint_ranges().max(axis=1)
     h = 1e-6
     for q in np.linspace(lo + 0.05, hi - 0.05, 7):
-        fd = (np.ravel(hyd.function(q + h)[1]) - np.ravel(hyd.function(q - h)[1])) / (2 * h)
-        assert np.ravel(hyd.curvature_function(q)) == pytest.approx(fd, abs=1e-7)
+        arm = [np.asarray(hyd.function(q + d)[1]).ravel() for d in (h, -h)]
+        assert np.asarray(hyd.curvature_function(q)).ravel() == pytest.approx((arm[0] - arm[1]) / (2 * h), abs=1e-7)
 
 
 def test_led_valves_execute_the_set_points_as_ideal_joints_and_unled_ones_lag(fig5b):
