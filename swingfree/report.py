@@ -72,13 +72,18 @@ def write_json(path: str | Path, obj) -> Path:
 
 
 def csv_text(columns: dict) -> str:
-    """CSV text of equally long columns, name -> (N,) array."""
+    """CSV text of equally long columns, name -> (N,) array.
+
+    Each value is written as the shortest text that reads back as the same double (``repr``, at most 17
+    significant digits): a plan re-read from its plan.csv is the plan's own samples, bit for bit (rounded to
+    10 digits, the rounding was noise in the samples' jerk that an integrator paid for in steps).
+    """
     names = list(columns)
     data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(names)
-    writer.writerows([[f"{v:.10g}" for v in row] for row in data])
+    writer.writerows([[repr(v) for v in row] for row in data.tolist()])
     return buf.getvalue()
 
 

@@ -41,7 +41,7 @@ LAYERS = (
     ("plots",),
     ("plan.settings", "plan.request", "plan.stagenlp"),
     ("plan.rows",),
-    ("plan.transcription", "plan.guess"),
+    ("plan.transcription", "plan.guess", "plan.library"),
     ("plan.result",),
     ("plan.verify", "plan.topp", "plan.shaping"),
     ("plan.ocp",),

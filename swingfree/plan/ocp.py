@@ -52,6 +52,7 @@ from ..params import ExcavatorParams
 from ..scene import FACES, face_table
 from ..simulate import initial_state
 from .guess import clear_waypoints, initial_guess
+from .library import WARM_OPTIONS, fingerprint, shipped_library
 from .request import PlanRequest
 from .result import PlanResult, PlanStatus, PlanTrajectory, Prediction, SolverStats
 from .rows import constant_values, is_hydraulic, worst_hydraulic_row
@@ -83,6 +84,10 @@ class Planner:
         compiled = self.settings.solver.compiled
         self.compiled = bool(compiler_available() if compiled is None else compiled)
         self._solvers = {}
+        lay = self.transcription.layout
+        #: the first guesses of cold requests (``library``); None: always the quintic
+        self.plan_library = shipped_library()
+        self.library_key = fingerprint(self.settings, _geometry(model.params), lay.nw, lay.row_kind.size)
         # compile (or load) the derivatives now, so that the first plan does not pay for it
         self._solver_for(np.ones(self.transcription.layout.row_kind.size, dtype=bool))
         self.build_time = time.perf_counter() - t
@@ -180,24 +185,43 @@ class Planner:
         return np.concatenate([np.array(p, float), j @ qad, j @ qadd + jdq.ravel(), np.asarray(xp, float)])
 
     # ------------------------------------------------------------------ internals
-    def _solve(self, req, model, x0, ceiling, previous, t0) -> PlanResult:
+    def nlp_inputs(self, req, model, x0, ceiling, previous=None, t0: float = 0.0) -> dict:
+        """The NLP's bounds ``b`` (``Transcription.bounds``), parameters ``p``, the quintic's (or ``previous``'s)
+        guess ``guess`` (nw,), the first guess ``w0`` (nw,) within the bounds and, when the plan library covers
+        a cold request, the multipliers ``lam_x0``, ``lam_g0`` (all rows) to start from."""
         tr, lay = self.transcription, self.transcription.layout
         b = tr.bounds(req, self.settings.limits, x0, ceiling)
         waypoints = clear_waypoints(model, req) if req.scene is not None and previous is None else None
         guess = initial_guess(model, tr.collocation.tau, lay.n, req.t_f, x0, b["end"], previous, t0, waypoints)
-        w0 = np.clip(lay.pack(**guess), b["lbx"], b["ubx"])
+        w_guess = lay.pack(**guess)
         pvec = tr.params.values(**dict(zip(SCENARIO_PARAMS, model.scenario_values)),
                                 free_time=1.0 if req.free_time else 0.0, inv_n=1.0 / lay.n,
                                 **constant_values(self.settings.weights, self.settings.limits),
                                 sling_errors=tr.errors[1:], mass_errors=tr.mass_errors,
                                 scene=self._scene_values(req))
+        out = {"b": b, "p": pvec, "guess": w_guess, "w0": np.clip(w_guess, b["lbx"], b["ubx"])}
+        if previous is None and waypoints is None and self.plan_library is not None:
+            start = self.plan_library.start(req, model, self.library_key, w_guess, b["lbx"], b["ubx"])
+            if start is not None:
+                out.update(zip(("w0", "lam_x0", "lam_g0"), start))
+        return out
+
+    def _solve(self, req, model, x0, ceiling, previous, t0) -> PlanResult:
+        tr, lay = self.transcription, self.transcription.layout
+        inputs = self.nlp_inputs(req, model, x0, ceiling, previous, t0)
+        b, pvec, w0 = inputs["b"], inputs["p"], inputs["w0"]
         keep = b["keep"]
         _check_bounds(b, keep)
-        solver = self._solver_for(keep)
+        warm = {"lam_x0": inputs["lam_x0"], "lam_g0": inputs["lam_g0"][keep]} if "lam_x0" in inputs else {}
+        solver = self._solver_for(keep, warm=bool(warm))
         t = time.perf_counter()
-        sol = solver(x0=w0, lbx=b["lbx"], ubx=b["ubx"], lbg=b["lbg"][keep], ubg=b["ubg"][keep], p=pvec)
-        solve_time = time.perf_counter() - t
+        sol = solver(x0=w0, lbx=b["lbx"], ubx=b["ubx"], lbg=b["lbg"][keep], ubg=b["ubg"][keep], p=pvec, **warm)
         stats = solver.stats()
+        if warm and stats.get("return_status", "") not in SOLVED:  # the library's start failed: from the quintic
+            solver, w0 = self._solver_for(keep), np.clip(inputs["guess"], b["lbx"], b["ubx"])
+            sol = solver(x0=w0, lbx=b["lbx"], ubx=b["ubx"], lbg=b["lbg"][keep], ubg=b["ubg"][keep], p=pvec)
+            stats = {**solver.stats(), "iter_count": stats.get("iter_count", 0) + solver.stats().get("iter_count", 0)}
+        solve_time = time.perf_counter() - t
         ret = stats.get("return_status", "")
         check_return_status(ret, self.settings.solver.linear_solver)
         w = np.asarray(sol["x"]).ravel()
@@ -286,9 +310,10 @@ class Planner:
             raise SwingfreeError(f"the planner was built for another machine geometry (differs in {diff}); "
                                  "build a Planner for this model")
 
-    def _solver_for(self, keep: np.ndarray):
-        """The IPOPT solver of the NLP whose constraint rows are ``keep``; built once per row set."""
-        key = keep.tobytes()
+    def _solver_for(self, keep: np.ndarray, warm: bool = False):
+        """The IPOPT solver of the NLP whose constraint rows are ``keep``; built once per row set. ``warm``: one
+        that starts from given multipliers too (``library.WARM_OPTIONS``; the settings' ``extra`` still win)."""
+        key = (keep.tobytes(), warm)
         if key not in self._solvers:
             tr = self.transcription
             nlp, derivs, self.library = build_nlp(list(tr.blocks), tr.layout.nw, tr.params.size, keep,
@@ -297,6 +322,9 @@ class Planner:
                        # the bounds are checked in _check_bounds; CasADi's own check counts the fixed variables
                        # as equality constraints and warns "NLP is overconstrained" on every solve
                        "inputs_check": False, **self.settings.solver.ipopt_options(), **derivs}
+            if warm:
+                warm_options = {**WARM_OPTIONS, **dict(self.settings.solver.extra)}
+                options.update({f"ipopt.{k}": v for k, v in warm_options.items()})
             self._solvers[key] = ca.nlpsol("swingfree_ocp", self.settings.solver.solver, nlp, options)
         return self._solvers[key]
 
@@ -315,11 +343,15 @@ def _planner_for(geometry: ExcavatorParams, settings: PlannerSettings) -> Planne
     return Planner(Excavator.from_params(geometry), settings)
 
 
+def _geometry(params: ExcavatorParams) -> ExcavatorParams:
+    """``params`` with the paper's scenario parameters (payload, sling, supports): the machine's geometry."""
+    return params.replace(**{k: getattr(ExcavatorParams.paper(), k) for k in SCENARIO_PARAMS})
+
+
 def planner_for(model: Excavator, settings: PlannerSettings | None = None) -> Planner:
     """A planner for ``model``'s geometry, built once per geometry and settings in this process.
 
     Planners keep no state between plans, so sharing one is safe (within one thread:
     CasADi solvers are not thread-safe).
     """
-    geometry = model.params.replace(**{k: getattr(ExcavatorParams.paper(), k) for k in SCENARIO_PARAMS})
-    return _planner_for(geometry, settings or PlannerSettings())
+    return _planner_for(_geometry(model.params), settings or PlannerSettings())
