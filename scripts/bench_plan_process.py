@@ -3,9 +3,9 @@
 Side by side in one run: the code of a base commit (``git archive`` into a temporary folder) and of this
 work tree, each as a fresh ``python3 -m swingfree plan ...`` process with the caches warm (one untimed
 run of each first), alternately, ``--repeat`` times; wall time and the child's CPU time (user + sys).
-The base draws its three figures (it always did); this tree is timed without and with ``--plots``.
+The base is the session's start (f6f1dc0: no library of solved plans); this tree is timed without and with ``--plots``.
 Writes results/bench/plan_process.json.
-Usage: python scripts/bench_plan_process.py [--base e983a72] [--repeat 5]
+Usage: python scripts/bench_plan_process.py [--base f6f1dc0] [--repeat 5]
 """
 
 import argparse
@@ -37,7 +37,7 @@ def one(tree: Path, out: Path, extra=()) -> tuple:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--base", default="e983a72")
+    ap.add_argument("--base", default="f6f1dc0")
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,9 +1,12 @@
 """Benchmark: sampled trajectories on CVODES against the closed form and DOP853, in one process.
 
 Runs (15 s each, Fig. 5b): the closed-form quintic on CVODES; its own 200 Hz samples on CVODES (the same
-motion: isolates the cost of samples); the Fig. 5b line plan's 200 Hz samples at full precision and as
-plan.csv stores them (10 significant digits: the rounding is noise in the samples' jerk, which CVODES
-pays in steps), on CVODES and on DOP853 (the cross-check: the issue's 8.1 s). Each CVODES run is timed
+motion: isolates the cost of samples); the Fig. 5b line plan's own closed form (``PlanTrajectory``: what
+its motion costs without samples); the Fig. 5b line plan's 200 Hz samples at full precision and as
+plan.csv stores them (``report.write_csv``: shortest round-trip text, so the same doubles; with the 10
+significant digits written before, the rounding was noise in the samples' jerk that CVODES paid in
+steps: 14.7x), on CVODES and on DOP853 (the cross-check: the issue's 8.1 s). Wall and CPU ratios (the
+machine is shared). Each CVODES run is timed
 warm (the median of 3, after a first run that builds the integrators); DOP853 once.
 Agreement: max |q - q_ref| [rad] and |u_s^dyn - ref| over the samples.
 Writes results/bench/sampled.json.
@@ -60,6 +63,7 @@ def main() -> None:
 
     closed, t_closed, c_closed = timed(lambda: run(problem.trajectory), 3)
     qs, t_qs, c_qs = timed(lambda: run(quintic_samples), 3)
+    own, t_own, c_own = timed(lambda: run(plan.trajectory()), 3)
     exact, t_exact, c_exact = timed(lambda: run(plan_exact), 3)
     sampled, t_sampled, c_sampled = timed(lambda: run(plan_csv), 3)
     dop_settings = dataclasses.replace(problem.simulation, method="DOP853")
@@ -75,12 +79,16 @@ def main() -> None:
                     "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024},
         "closed_form_quintic_cvodes": {"wall_s": t_closed, "cpu_s": c_closed, **closed.stats},
         "quintic_200hz_samples_cvodes": {"wall_s": t_qs, "cpu_s": c_qs, **qs.stats,
-                                         "ratio_to_closed_form": t_qs / t_closed,
+                                         "ratio_to_closed_form": t_qs / t_closed, "cpu_ratio": c_qs / c_closed,
                                          "vs_closed_form": diff(qs, closed)},
+        "plan_closed_form_cvodes": {"wall_s": t_own, "cpu_s": c_own, **own.stats,
+                                    "ratio_to_closed_form": t_own / t_closed, "cpu_ratio": c_own / c_closed},
         "plan_full_precision_cvodes": {"wall_s": t_exact, "cpu_s": c_exact, **exact.stats,
-                                       "ratio_to_closed_form": t_exact / t_closed, "vs_plan_csv": diff(exact, sampled)},
+                                       "ratio_to_closed_form": t_exact / t_closed, "cpu_ratio": c_exact / c_closed,
+                                       "vs_plan_csv": diff(exact, sampled)},
         "plan_csv_cvodes": {"wall_s": t_sampled, "cpu_s": c_sampled, **sampled.stats,
-                            "ratio_to_closed_form": t_sampled / t_closed},
+                            "ratio_to_closed_form": t_sampled / t_closed, "cpu_ratio": c_sampled / c_closed,
+                            "target_ratio": 3.0},
         "plan_csv_dop853": {"wall_s": t_dop, "cpu_s": c_dop, **dop.stats,
                             "cvodes_speedup": t_dop / t_sampled, "cvodes_vs_dop853": diff(sampled, dop)},
     }

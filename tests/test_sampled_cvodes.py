@@ -78,3 +78,23 @@ def test_extended_plant_on_samples_runs_on_cvodes_and_agrees_with_dop853(fig5b, 
     assert kinds[0] is CvodesEngine and issubclass(kinds[-1], ScipyEngine)
     np.testing.assert_allclose(r1.q, r2.q, rtol=0, atol=1e-7)
     np.testing.assert_allclose(x1, x2, rtol=0, atol=1e-6)
+
+
+def test_a_plan_csv_runs_as_its_samples(fig5b, tmp_path):
+    """plan.csv holds the samples' doubles (``report.write_csv``), so a re-read plan runs on CVODES with the
+    same steps as the samples themselves (with the 10 digits written before, the Fig. 5b plan's plan.csv took
+    8x the evaluations of its samples)."""
+    from swingfree.report import write_csv
+    from swingfree.trajectories import PLAN_COLUMNS
+
+    ts = np.arange(0.0, fig5b.trajectory.t_motion + 1e-9, 1 / 200.0)
+    values = np.hstack([ts[:, None], *fig5b.trajectory.evaluate(ts)])
+    tr = SampledTrajectory(ts, values[:, 1:4], values[:, 4:7], values[:, 7:10])
+    write_csv(tmp_path / "plan.csv", dict(zip(PLAN_COLUMNS, values.T)))
+    back = SampledTrajectory.from_csv(tmp_path / "plan.csv")
+    tt = np.linspace(0.0, ts[-1], 3001)
+    np.testing.assert_array_equal(np.hstack(back.evaluate(tt)), np.hstack(tr.evaluate(tt)))
+    runs = [simulate(fig5b.model, t, fig5b.t_end, initial_swing=fig5b.initial_swing, settings=fig5b.simulation)
+            for t in (tr, back)]
+    assert runs[1].stats["rhs_evaluations"] == runs[0].stats["rhs_evaluations"]
+    np.testing.assert_array_equal(runs[1].q, runs[0].q)

@@ -21,12 +21,12 @@ library instead of misusing it.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import io
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,9 +44,11 @@ WARM_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bou
 
 
 def fingerprint(settings, params, nw: int, n_rows: int) -> str:
-    """What a library entry depends on besides its request: the planner settings, the machine geometry (its
-    parameters without the scenario's) and the NLP's sizes; a hex digest."""
-    text = repr((settings, params, nw, n_rows))
+    """What a library entry depends on besides its request: the planner settings (but their solver options:
+    the print level or the iteration limit do not change a solution), the machine geometry (its parameters
+    without the scenario's) and the NLP's sizes; a hex digest."""
+    kept = tuple((f.name, getattr(settings, f.name)) for f in dataclasses.fields(settings) if f.name != "solver")
+    text = repr((kept, params, nw, n_rows))
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -75,7 +77,7 @@ def _same(a, b) -> bool:
     return a == b
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class PlanLibrary:
     """Solved plans on a regular grid of requests (see the module's docstring).
 
