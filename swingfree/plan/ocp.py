@@ -57,7 +57,7 @@ from .request import PlanRequest
 from .result import PlanResult, PlanStatus, PlanTrajectory, Prediction, SolverStats
 from .rows import constant_values, is_hydraulic, worst_hydraulic_row
 from .settings import PlannerSettings
-from .stagenlp import build_nlp, compiler_available
+from .stagenlp import block_functions, build_nlp, compiler_available
 from .transcription import NU, NX, Transcription
 from .verify import SOLVED, Verdict, binding, check_return_status, classify_failure, verify
 
@@ -88,8 +88,9 @@ class Planner:
         #: the first guesses of cold requests (``library``); None: always the quintic
         self.plan_library = shipped_library()
         self.library_key = fingerprint(self.settings, _geometry(model.params), lay.nw, lay.row_kind.size)
-        # compile (or load) the derivatives now, so that the first plan does not pay for it
-        self._solver_for(np.ones(self.transcription.layout.row_kind.size, dtype=bool))
+        # compile (or load) the derivatives now, so that the first plan does not pay for it; a solver is built
+        # per row set when a plan first needs it (a solver of all rows, built here before, served no request)
+        self.library = block_functions(list(self.transcription.blocks), self.compiled)[1]
         self.build_time = time.perf_counter() - t
         qa, qad = ca.SX.sym("qa", 3), ca.SX.sym("qad", 3)
         jac = ca.jacobian(ca.vertcat(*kin.task_pose(model.params, qa, kin.CA)), qa)
