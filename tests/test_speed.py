@@ -108,6 +108,17 @@ def test_an_empty_node_is_left_out_and_the_weights_renormalised():
     assert lib.weights([4.0, 1.0, -5.0, 1e3]) is None  # the empty node alone
 
 
+def test_a_library_of_the_wrong_shape_is_refused():
+    from swingfree.errors import SwingfreeError
+    from swingfree.plan.library import PlanLibrary
+
+    lib = _library(lambda c: c[0])
+    with pytest.raises(SwingfreeError, match="PlanLibrary.lam_g has shape"):
+        PlanLibrary(lib.axes, lib.dw, lib.lam_x, lib.lam_g[:1], lib.context, lib.key, lib.valid)
+    with pytest.raises(SwingfreeError, match="PlanLibrary.axes"):
+        PlanLibrary(lib.axes[:3], lib.dw, lib.lam_x, lib.lam_g, lib.context, lib.key, lib.valid)
+
+
 @pytest.fixture(scope="module")
 def fig5b_planner():
     from swingfree.plan import PlannerSettings, planner_for

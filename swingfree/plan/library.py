@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import SwingfreeError
 from ..report import write_atomic
 
 #: the shipped library
@@ -94,6 +95,17 @@ class PlanLibrary:
     context: dict       #: the base request's fields that every entry shares
     key: str            #: the planner's fingerprint
     valid: np.ndarray   #: (n1, n2, n3, n4) bool: the node holds a plan (False: unreachable, not solved)
+
+    def __post_init__(self):
+        shape = tuple(np.asarray(a).size for a in self.axes)
+        if len(self.axes) != len(AXES) or any(n < 2 or not np.all(np.diff(a) > 0) for n, a in zip(shape, self.axes)):
+            raise SwingfreeError(f"PlanLibrary.axes: expected {len(AXES)} increasing axes ({', '.join(AXES)}) of "
+                                 f">= 2 values each, got sizes {shape}")
+        for name in ("dw", "lam_x", "lam_g", "valid"):
+            got = np.shape(getattr(self, name))
+            if got[:len(shape)] != shape or len(got) != len(shape) + (name != "valid"):
+                raise SwingfreeError(f"PlanLibrary.{name} has shape {got}: expected the grid {shape}"
+                                     + ("" if name == "valid" else " then one axis of values"))
 
     def save(self, path: str | Path) -> Path:
         """Write the library as a compressed .npz (float32 values)."""

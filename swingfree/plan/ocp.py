@@ -122,7 +122,9 @@ class Planner:
 
         The payload mass, sling length, k and b are taken from ``model``; it must
         share the planner model's geometry. ``previous`` warm-starts the solve
-        from a plan, from its time ``t0`` [s] on.
+        from a plan, from its time ``t0`` [s] on; without it, a request that the
+        plan library covers (``plan_library``, see ``library``) starts from its
+        solved neighbours, any other from the quintic.
         """
         if not isinstance(request, PlanRequest):
             model = model or request.model
