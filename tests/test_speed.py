@@ -174,6 +174,14 @@ def test_a_plan_from_the_library_is_the_quintics_optimum_in_fewer_iterations(fig
     assert from_library.solver.iterations < from_quintic.solver.iterations
 
 
+def test_a_library_node_holds_its_request_solution(fig5b_planner):
+    """At a node the start is the node's own solution (float32): IPOPT only confirms it (measured 3)."""
+    problem, planner = fig5b_planner
+    req, model = _request(problem, 0.0, 0.0, 0.0, 2250.0)  # the node (4.0, 4.0, -4.5) m, 2250 kg
+    plan = planner.plan(req, model=model)
+    assert plan.success and plan.solver.iterations <= 4
+
+
 def test_a_failing_library_start_falls_back_to_the_quintic(fig5b_planner):
     import dataclasses
 
