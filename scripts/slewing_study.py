@@ -2,9 +2,13 @@
 simulator, the over-side static u_s of the paper's machine, and 90 deg slewing lifts (2.5 t and 4.3 t).
 
 Usage: python scripts/slewing_study.py  (about 15 s; prints, writes nothing)
+       python scripts/slewing_study.py --plan  (the planning study: the cells at rest, the plan of
+       problems/slewing_plan.toml against each joint's quintic and the arm + slew quintic; ~1 min with the
+       planner's derivatives cached, ~15 min to compile them once)
 """
 
 import math
+import sys
 import time
 import tomllib
 from pathlib import Path
@@ -106,7 +110,47 @@ def slew_lifts() -> None:
         print("  events: " + ", ".join(f"{e.t:.3f} {e.support} {e.kind}" for e in r.events))
 
 
+def cells_at_rest() -> None:
+    """Why problems/slewing_plan.toml: u_s at rest (equilibrium on the tyres) and the tyre forces, slewed 90 deg."""
+    print("at rest slewed 90 deg (phi = 180 deg): u_s^st level, u_s at equilibrium, tyre forces BL BR AR AL [kN]:")
+    for mass in (2500.0, 2000.0):
+        m = SlewingExcavator.paper(planar=Excavator.paper(m5=mass).params)
+        for x_h, y_h in ((5.0, 0.0), (5.0, 2.0), (4.0, 0.0), (4.0, 2.0)):
+            qa = np.r_[inverse_kinematics(m.params.planar, x_h, y_h, math.pi), math.pi / 2]
+            q = m.equilibrium(qa)
+            f = m.support_forces(q, np.zeros(9), unilateral=False) / 1e3
+            print(f"  {mass:.0f} kg at ({x_h}, {y_h}) m: {m.static_stability(qa):.3f}, "
+                  f"{m.stability(q, np.zeros(9), np.zeros(9)):.3f}, " + " ".join(f"{v:+.1f}" for v in f)
+                  + ("  (a tyre in tension: it lifts)" if f.max() > 0 else ""))
+
+
+def plan_study() -> None:
+    from swingfree.problem import load_problem
+    from swingfree.slewing.plan import ResimSummary, baseline_motion, plan_slewing
+    from swingfree.slewing.simulate import simulate_slewing, slewing_model
+
+    problem = load_problem(ROOT / "problems" / "slewing_plan.toml")
+    t = time.perf_counter()
+    plan = plan_slewing(problem)
+    wall = time.perf_counter() - t
+    print(f"plan {problem.name}: {plan.status.value} ({plan.message}); {plan.iterations} iterations, "
+          f"solve {plan.solve_time:.2f} s, build {plan.build_time:.1f} s, {wall:.1f} s in all; z {plan.z:.5f}, "
+          f"ceiling {plan.ceiling:.5f}, predicted min u_s {plan.predicted_min_us:.5f}")
+    m = slewing_model(problem)
+    runs = {"plan (OCP, N = 40)": plan.resim_summary,
+            "each joint's quintic": ResimSummary.of(simulate_slewing(m, baseline_motion(problem), 11.0, x0=plan.x0)),
+            "arm quintic (H vertical) + slew quintic": ResimSummary.of(simulate_problem(problem))}
+    for name, s in runs.items():
+        print(f"  {name}: min u_s^dyn {s.min_us_dyn:.5f} ({100 * (s.min_us_dyn / plan.ceiling - 1):+.3f} % of the "
+              f"ceiling) at {s.t_min_us:.2f} s over {s.critical_edge}, residual swing {s.residual_swing_deg:.5f} deg, "
+              f"max swing {s.max_swing_deg:.2f} deg, max roll {s.max_roll_deg:.2f} deg, lift-offs {list(s.liftoffs)}")
+
+
 if __name__ == "__main__":
+    if "--plan" in sys.argv:
+        cells_at_rest()
+        plan_study()
+        sys.exit(0)
     reduction()
     figures()
     over_side()

@@ -73,9 +73,9 @@ from .problem import load_problem
 from .simulate import simulate
 from .trajectories import Quintic, TaskSpaceTrajectory
 
-COLUMNS = ("radius_m", "height_m", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg", "rated_static_kg",
+COLUMNS = ("radius_m", "height_m", "slew_deg", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg", "rated_static_kg",
            "rated_quintic_kg", "rated_planned_kg", "hydraulic_cylinder", "limited_by", "us_static_at_rated", "note",
-           "cell_wall_s", "cell_cpu_s", "worker_pid", "runs", "plans")
+           "cell_wall_s", "cell_cpu_s", "worker_pid", "runs", "plans", "tipping_edge")
 TIPPING_SHARE = 0.75    #: static rating: this share of the tipping load ...
 HYDRAULIC_SHARE = 0.87  #: ... or of the hydraulic capacity, whichever is lower
 FORCE_SHARE = 0.87      #: dynamic ratings: every cylinder force within this share of its relief force
@@ -189,21 +189,24 @@ def largest_passing(ok, hi: float, kg_tol: float, hint: float | None = None) -> 
     return lo, calls
 
 
-def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL) -> dict:
-    """One cell of the chart (a sweep task): the row of ``chart.csv``, its wall and CPU time [s]."""
+def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL, slew: float = 0.0) -> dict:
+    """One cell of the chart (a sweep task) at slew angle ``slew`` [rad]: the row of ``chart.csv``, its wall and
+    CPU time [s]. A slewed row (``slew`` > 0) is rated statically on the 3-D machine (``slewing.rating``)."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     problem = _problem(str(problem_path))
     c, model, p = problem.chart, problem.model, problem.model.params
     x_p, y_p = radius, height + p.yB
     x_h, y_h = (float(v) for v in kin.cutting_edge_for_lift_point(p, x_p, y_p, c["phi"]))
     row = {**dict.fromkeys(COLUMNS), "radius_m": radius, "height_m": height, "x_H": x_h, "y_H": y_h,
-           "phi_deg": math.degrees(c["phi"]), "note": "", "runs": 0, "plans": 0}
+           "phi_deg": math.degrees(c["phi"]), "note": "", "runs": 0, "plans": 0, "slew_deg": math.degrees(slew)}
     try:
         qa = model.inverse_kinematics(x_h, y_h, c["phi"])
         model.inverse_kinematics(x_h, y_h + c["drop"], c["phi"])
     except SwingfreeError as exc:
         return {**row, "note": f"out of reach: {exc}", **_times(t0, cpu0)}
     hydraulics = machine_hydraulics(problem)
+    if slew != 0.0:
+        return {**row, **_slewed(problem, qa, slew, hydraulics), **_times(t0, cpu0)}
     tip, (hyd, cylinder) = tipping_load(model, qa), hydraulic_capacity(model, qa, hydraulics)
     rated = float(min(TIPPING_SHARE * tip, HYDRAULIC_SHARE * hyd))
     row.update(tipping_kg=float(tip) if math.isfinite(tip) else None,
@@ -232,6 +235,20 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
             notes.append(f"{name}: no payload passes" + (f" ({failures[-1]})" if failures else ""))
     row["note"] = "; ".join(notes)
     return {**row, **_times(t0, cpu0)}
+
+
+def _slewed(problem, qa, slew: float, hydraulics: Hydraulics) -> dict:
+    """The static columns of a slewed row (the 3-D machine's polygon, the planar hydraulic branch)."""
+    from .slewing.rating import slewed_rating
+    from .slewing.simulate import slewing_model
+
+    hyd, cylinder = hydraulic_capacity(problem.model, qa, hydraulics)
+    out = slewed_rating(slewing_model(problem), qa, slew, hyd, TIPPING_SHARE, HYDRAULIC_SHARE)
+    note = "dynamic ratings over the side: not done yet (issue 20)"
+    if out["rated_static_kg"] is None:
+        note = "no payload: the empty machine is already at its limit in this pose"
+    return {**out, "hydraulic_kg": float(hyd) if math.isfinite(hyd) else None, "hydraulic_cylinder": cylinder,
+            "note": note}
 
 
 def _times(t0: float, cpu0: float) -> dict:
@@ -302,7 +319,9 @@ def build_chart(problem_path, settings: sweep.SweepSettings | None = None, kg_to
     if not kg_tol > 0:
         raise ProblemError(f"kg_tol must be > 0 kg, got {kg_tol!r}")
     c = problem.chart
-    tasks = [(path, r, h, kg_tol) for r in c["radii"] for h in c["heights"]]
+    if 0.0 not in c.get("slews", (0.0,)):
+        raise ProblemError(f"{path}: [chart] slew_deg must include 0 (the over-front rows the others compare with)")
+    tasks = [(path, r, h, kg_tol, s) for r in c["radii"] for h in c["heights"] for s in c.get("slews", (0.0,))]
     t0 = time.perf_counter()
     rows = sweep.run(cell, tasks, settings, label="load chart cells")
     if all(r.get("rated_static_kg") is None for r in rows):
@@ -315,7 +334,7 @@ def table_markdown(chart: dict) -> str:
     rows, problem = chart["rows"], chart["problem"]
     c = problem.chart
     radii, heights = c["radii"], sorted(c["heights"], reverse=True)
-    at = {(r["radius_m"], r["height_m"]): r for r in rows}
+    at = _front(rows)
     lines = [f"# Load chart: {problem.name}", "",
              f"Payload sling {problem.model.params.L6x:g} m, supports k = {problem.model.params.k:.4g} N/m, "
              f"b = {problem.model.params.b:.4g} Ns/m; bucket angle {math.degrees(c['phi']):g} deg. "
@@ -341,7 +360,8 @@ def table_markdown(chart: dict) -> str:
         cells = [at[(r, h)] for r in radii]
         lines.append(f"| {h:g} | " + " | ".join(_limit(c) for c in cells) + " |")
     lines.append("")
-    notes = [(r["radius_m"], r["height_m"], r["note"]) for r in rows if r["note"]]
+    lines += slewed_tables(rows, radii, heights)
+    notes = [(r["radius_m"], r["height_m"], r["note"]) for r in rows if r["note"] and not r.get("slew_deg")]
     if notes:
         lines += ["## Notes", ""] + [f"- {r:g} m, {h:g} m: {n}" for r, h, n in notes] + [""]
     return "\n".join(lines)
@@ -353,7 +373,7 @@ def write_chart(chart: dict, out_dir) -> list[Path]:
 
     out = Path(out_dir)
     c = chart["problem"].chart
-    at = {(r["radius_m"], r["height_m"]): r for r in chart["rows"]}
+    at = _front(chart["rows"])
     grids = {label: np.array([[_num(at[(r, h)].get(key)) for r in c["radii"]] for h in c["heights"]])
              for label, key in (("static", "rated_static_kg"), ("quintic", "rated_quintic_kg"),
                                 ("planned", "rated_planned_kg"))}
@@ -368,6 +388,44 @@ def write_chart(chart: dict, out_dir) -> list[Path]:
             path.unlink(missing_ok=True)
         raise
     return paths
+
+
+def _front(rows: list) -> dict:
+    """(radius, height) -> the over-front row (slew 0)."""
+    return {(r["radius_m"], r["height_m"]): r for r in rows if not r.get("slew_deg")}
+
+
+def side_ratios(rows: list) -> list[dict]:
+    """Per slewed row with both ratings: radius, height, slew_deg, the static rated loads and their ratio to the
+    over-front one of its cell."""
+    front = _front(rows)
+    out = []
+    for r in rows:
+        f = front.get((r["radius_m"], r["height_m"]))
+        if r.get("slew_deg") and f and r.get("rated_static_kg") is not None and f.get("rated_static_kg"):
+            out.append({"radius_m": r["radius_m"], "height_m": r["height_m"], "slew_deg": r["slew_deg"],
+                        "rated_kg": r["rated_static_kg"], "front_kg": f["rated_static_kg"],
+                        "ratio": r["rated_static_kg"] / f["rated_static_kg"]})
+    return out
+
+
+def slewed_tables(rows: list, radii, heights) -> list[str]:
+    """chart.md's over-side/over-rear tables: per slew angle the static rated load and its ratio to over front."""
+    lines = []
+    ratios = {(q["radius_m"], q["height_m"], q["slew_deg"]): q["ratio"] for q in side_ratios(rows)}
+    for slew in sorted({r["slew_deg"] for r in rows if r.get("slew_deg")}):
+        rated = {(r["radius_m"], r["height_m"]): r.get("rated_static_kg") for r in rows if r.get("slew_deg") == slew}
+        ratio = {(r, h): ratios.get((r, h, slew)) for r in radii for h in heights}
+        for title, values, fmt in (
+                (f"Static rated load slewed {slew:g} deg [kg] (3-D machine, weakest edge)", rated, "{:,.0f}"),
+                (f"Ratio slewed {slew:g} deg / over front (static rated loads)", ratio, "{:.3f}")):
+            lines += [f"## {title}", "", "| height [m] \\ radius [m] | " + " | ".join(f"{r:g}" for r in radii) + " |",
+                      "|---|" + "---|" * len(radii)]
+            for h in heights:
+                cells = [values.get((r, h)) for r in radii]
+                lines.append(f"| {h:g} | " + " | ".join("—" if v is None else fmt.format(v) for v in cells) + " |")
+            lines.append("")
+    return lines
 
 
 def _limit(row: dict) -> str:

@@ -23,6 +23,8 @@ def _cmd_simulate(args) -> int:
     from .trajectories import SampledTrajectory
 
     problem = load_problem(args.problem)
+    if problem.machine == "slewing":
+        return _slewing_simulate(args, problem)
     if args.trajectory:
         traj = SampledTrajectory.from_csv(args.trajectory)
         t_end = max(problem.t_end, traj.t_motion)
@@ -48,6 +50,41 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _slewing_simulate(args, problem) -> int:
+    from .slewing.study import simulate_to
+
+    for flag, given in (("--trajectory", args.trajectory), ("--plots", args.plots), ("--animate", args.animate)):
+        if given:
+            raise SwingfreeError(f"simulate {flag} runs the planar machine only; {problem.source or problem.name} "
+                                 "has [machine] model = 'slewing'")
+    simulate_to(problem, args.out)
+    return 0
+
+
+def _slewing_plan(args, problem) -> int:
+    from .plan import SolverOptions
+    from .slewing.ocp import SlewingPlanSettings
+    from .slewing.study import plan_to
+
+    for flag, given in (("--mode", args.mode), ("--free-time", args.free_time), ("--dphi-deg", args.dphi_deg),
+                        ("--robust-sling", args.robust_sling), ("--robust-mass", args.robust_mass),
+                        ("--plots", args.plots), ("--animate", args.animate)):
+        if given:
+            raise SwingfreeError(f"plan {flag} is for the planar machine only; {problem.source or problem.name} "
+                                 "has [machine] model = 'slewing'")
+    n = 40 if args.N is None else args.N
+    settings = SlewingPlanSettings(N=n, degree=args.degree, solver=SolverOptions(max_iter=500))
+    plan_to(problem, args.out, settings, u_min=args.u_min)
+    return 0
+
+
+def _refuse_slewing(problem, what: str) -> None:
+    """A one-line refusal (exit 2) of a command that does not run the slewing machine yet."""
+    if problem.machine == "slewing":
+        raise SwingfreeError(f"{what} does not run the slewing machine yet (issue 20): "
+                             f"{problem.source or problem.name} has [machine] model = 'slewing'")
+
+
 def _maybe_animate(args, out) -> None:
     if getattr(args, "animate", False):
         from .study import animate
@@ -56,7 +93,14 @@ def _maybe_animate(args, out) -> None:
 
 
 def _cmd_animate(args) -> int:
+    import json
+
     from .study import animate
+
+    summary = Path(args.result) / "summary.json"
+    if summary.is_file() and json.loads(summary.read_text()).get("machine") == "slewing":
+        raise SwingfreeError(f"animate does not draw the slewing machine yet (issue 20): {args.result} is a "
+                             "slewing result")
 
     print(f"written to {animate(args.result, args.out, fps=args.fps)}")
     return 0
@@ -92,6 +136,8 @@ def _cmd_plan(args) -> int:
     from .study import write_plan
 
     problem = load_problem(args.problem)
+    if problem.machine == "slewing":
+        return _slewing_plan(args, problem)
     changes = {}
     if args.u_min is not None:
         changes["u_min"] = args.u_min
@@ -99,7 +145,7 @@ def _cmd_plan(args) -> int:
         changes["dphi"] = math.radians(args.dphi_deg)
     robust = () if args.robust_sling is None else tuple(args.robust_sling)
     mass = () if args.robust_mass is None else tuple(args.robust_mass)
-    settings = PlannerSettings(transcription=DirectCollocation(N=args.N, degree=args.degree),
+    settings = PlannerSettings(transcription=DirectCollocation(N=60 if args.N is None else args.N, degree=args.degree),
                                solver=SolverOptions(solver=args.solver), robust_sling=robust, robust_mass=mass)
     plan = plan_problem(problem, mode=args.mode, free_time=args.free_time or None, settings=settings, **changes)
     s = plan.solver
@@ -149,6 +195,7 @@ def _cmd_compare(args) -> int:
     from .study import compare
 
     problem = load_problem(args.problem)
+    _refuse_slewing(problem, "compare")
     out = args.out or f"results/compare/{problem.name}"
     rows = compare(problem, out, robustness=not args.no_robustness)
     for row in rows:
@@ -163,15 +210,20 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_load_chart(args) -> int:
-    from .chart import build_chart, write_chart
+    from .chart import build_chart, side_ratios, write_chart
     from .sweep import SweepSettings
 
     chart = build_chart(args.problem, SweepSettings(workers=args.workers, scheduler=args.scheduler))
-    print("radius [m]  height [m]  static [kg]  quintic [kg]  planned [kg]  note")
+    print("radius [m]  height [m]  slew [deg]  static [kg]  quintic [kg]  planned [kg]  note")
     for r in chart["rows"]:
         kg = [("" if r.get(k) is None else f"{r[k]:.0f}")
               for k in ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg")]
-        print(f"{r['radius_m']:10g}  {r['height_m']:10g}  {kg[0]:>11}  {kg[1]:>12}  {kg[2]:>12}  {r['note']}")
+        print(f"{r['radius_m']:10g}  {r['height_m']:10g}  {r['slew_deg']:10g}  {kg[0]:>11}  {kg[1]:>12}  {kg[2]:>12}  "
+              f"{r['note']}")
+    for slew in sorted({q["slew_deg"] for q in side_ratios(chart["rows"])}):
+        ratios = [q["ratio"] for q in side_ratios(chart["rows"]) if q["slew_deg"] == slew]
+        print(f"slewed {slew:g} deg / over front (static rated): {min(ratios):.3f} to {max(ratios):.3f} "
+              f"over {len(ratios)} cells")
     paths = write_chart(chart, args.out)
     print(f"{len(chart['rows'])} cells in {chart['wall_s']:.1f} s; written to " + ", ".join(str(p) for p in paths))
     return 0
@@ -183,6 +235,7 @@ def _cmd_robustness(args) -> int:
     from .sweep import SweepSettings
 
     problem = load_problem(args.problem)
+    _refuse_slewing(problem, "robustness")
     result = study(problem, args.samples, SweepSettings(workers=args.workers, scheduler=args.scheduler))
     u_min = problem.plan.u_min if problem.plan.u_min is not None else 1.0
     print(f"planner             P(lift-off)  P(u_s < {u_min:g})  5% min u_s  median / 95% residual swing [deg]")
@@ -202,6 +255,7 @@ def _cmd_closed_loop(args) -> int:
     from .problem import load_problem
 
     problem = load_problem(args.problem)
+    _refuse_slewing(problem, "closed-loop")
     s = closed_loop_study(problem, args.out, seed=args.seed, robust_plan=not args.no_robust)
     print(f"status          {s['status']}" + (f": {s['message']}" if s["message"] else ""))
     print(f"min u_s^dyn     {s['min_us_dyn']:.4f} at t = {s['t_min_us_dyn']:.2f} s")
@@ -334,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="floor on u_s^dyn (default: the problem's [plan] u_min)")
     p.add_argument("--dphi-deg", type=_number(0.0, 90.0, what="an angle in [0, 90] deg"),
                    help="bucket angle freedom +- [deg]")
-    p.add_argument("--N", type=_whole(2, 2000), default=60, help="collocation intervals (default 60)")
+    p.add_argument("--N", type=_whole(2, 2000), help="collocation intervals (default 60; 40 for a slewing problem)")
     p.add_argument("--degree", type=_whole(3, 9), default=3, help="collocation degree (default 3)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt"], help="NLP solver")
     p.add_argument("--robust-sling", type=_error_list, metavar="E1,E2",

@@ -19,7 +19,8 @@ Layout (all sections optional but [motion], or [task], or a [chart])::
     [events]      sling_slack [m] or sling_slack_time [s] (payload on the ground, loose slings),
                   mass_change_time [s] and mass_fraction (sudden loss of payload)
     [plan]        options of the planners (``PlanOptions``; see swingfree.plan)
-    [chart]       radii, heights [m], phi_deg, drop [m], duration [s], swing_deg of a load chart (swingfree.chart)
+    [chart]       radii, heights [m], phi_deg, drop [m], duration [s], swing_deg, slew_deg of a load chart
+                  (swingfree.chart)
     [plant], [disturbance], [sensors]  the closed loop's true machine, gust and sensors (``plant``)
     [hydraulics]  relief_pressure_MPa, pump_flow_l_min, valve_time_constant_s, pump_power_kW (``hydraulics``)
 """
@@ -341,13 +342,15 @@ def _uncertainty(section: dict) -> dict:
 
 
 def _chart(chart: dict) -> dict:
-    """[chart] in SI and radians: radii, heights [m], phi [rad], drop [m], duration [s], swing [rad] (with defaults)."""
+    """[chart] in SI and radians: radii, heights [m], phi [rad], drop [m], duration [s], swing, slews [rad]
+    (with defaults)."""
     if not chart:
         return {}
     return {"radii": tuple(float(v) for v in chart.get("radii", ())),
             "heights": tuple(float(v) for v in chart.get("heights", ())),
             "phi": math.radians(chart.get("phi_deg", 180.0)), "drop": float(chart.get("drop", 1.0)),
-            "duration": float(chart.get("duration", 4.0)), "swing": math.radians(chart.get("swing_deg", 5.0))}
+            "duration": float(chart.get("duration", 4.0)), "swing": math.radians(chart.get("swing_deg", 5.0)),
+            "slews": tuple(math.radians(float(a)) for a in chart.get("slew_deg", (0.0,)))}
 
 
 def _events(ev: dict, motion: dict, where: str) -> tuple:

@@ -122,6 +122,10 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "duration": (_NUM, lambda v: 0 < v < 1e4, "time of the lowering [s], > 0 (default 4.0)"),
         "swing_deg": (_NUM, lambda v: -90 < v < 90,
                       "swing at the start of the lowering [deg], in (-90, 90) (default 5.0)"),
+        "slew_deg": (list, lambda v: len(v) > 0 and len(set(v)) == len(v) and all(
+            _is_number(a) and 0 <= a <= 180 for a in v),
+            "slew angles of the chart's rows [deg] (0 over the front, 90 over the side, 180 over the rear): "
+            "a non-empty list of distinct numbers in [0, 180] (default [0])"),
     },
     "uncertainty": {
         "mass": (_NUM, lambda v: 0 <= v < 0.9, "relative half-width of the payload mass, in [0, 0.9)"),

@@ -1,0 +1,111 @@
+"""Joint motions of the slewing machine's actuated joints [theta2, theta3, theta4, theta0] with a closed form.
+
+Both classes are trajectories for ``slewing.simulate.simulate_slewing``: ``symbolic(t)``
+(CasADi expressions of the joints and their rates in a scalar ``t``), ``evaluate(ts)``,
+``breakpoints`` and ``t_motion``. Before 0 and after ``t_motion`` the joints rest.
+
+- ``JointQuinticMotion``: each joint its own rest-to-rest quintic (the paper's (1)) between
+  two joint vectors, all in the same duration: the planning baseline of issue 20.
+- ``CubicSplineMotion``: piecewise constant jerk on a uniform grid (the slewing OCP's
+  motion): on interval k the joints are the cubic from node k's (qa, qad, qadd) under jerk u_k.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SwingfreeError
+from ..trajectories import quintic_values
+
+NA = 4  #: actuated joints: theta2, theta3, theta4, theta0
+
+
+class JointQuinticMotion:
+    """Each actuated joint's rest-to-rest quintic from ``qa_start`` to ``qa_end`` (4,) [rad] in ``t_f`` [s]."""
+
+    def __init__(self, qa_start, qa_end, t_f: float):
+        self.qa_start = np.asarray(qa_start, dtype=float)
+        self.qa_end = np.asarray(qa_end, dtype=float)
+        if self.qa_start.shape != (NA,) or self.qa_end.shape != (NA,):
+            raise SwingfreeError(f"JointQuinticMotion needs two joint vectors of {NA} entries")
+        if not (math.isfinite(t_f) and t_f > 0):
+            raise SwingfreeError(f"JointQuinticMotion needs a duration t_f > 0 s, got {t_f!r}")
+        self.t_f = self.t_motion = float(t_f)
+        self.breakpoints = (0.0, self.t_f)
+        t = ca.SX.sym("t")
+        y, yd, ydd = quintic_values(t, ca.DM(self.qa_start), ca.DM(self.qa_end), self.t_f, ca)
+        self._fn = ca.Function("joint_quintic", [t], [y, yd, ydd])
+
+    def symbolic(self, t):
+        """(qa, qad, qadd), each a CasADi 4-vector, in the scalar ``t`` [s]."""
+        return tuple(self._fn(t))
+
+    def evaluate(self, ts):
+        """(qa, qad, qadd), each (N, 4), at times ``ts`` (N,) [s]."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))[:, None]
+        y, yd, ydd = quintic_values(ts, self.qa_start[None, :], self.qa_end[None, :], self.t_f)
+        return y, yd, ydd
+
+
+def cubic_nodes(x0, us, h: float) -> np.ndarray:
+    """Node states (n + 1, 12) [qa, qad, qadd] from the first (12,) under jerks ``us`` (n, 4) on intervals of h [s]."""
+    xs = [np.asarray(x0, dtype=float)]
+    for u in np.asarray(us, dtype=float):
+        q, v, a = xs[-1][:NA], xs[-1][NA:2 * NA], xs[-1][2 * NA:]
+        xs.append(np.r_[q + v * h + a * h**2 / 2 + u * h**3 / 6, v + a * h + u * h**2 / 2, a + u * h])
+    return np.array(xs)
+
+
+class CubicSplineMotion:
+    """Piecewise constant jerk on n intervals of ``t_f / n``.
+
+    Parameters
+    ----------
+    xs : (n + 1, 12)
+        Node states [qa, qad, qadd] [rad, rad/s, rad/s^2]; only node 0 and the jerks define the
+        motion (``exact_nodes`` rebuilds the others from them, so the motion is exactly C2).
+    us : (n, 4)
+        Jerk of each interval [rad/s^3].
+    t_f : float
+        Duration [s]; the joints rest at the end node from then on.
+    """
+
+    def __init__(self, xs, us, t_f: float):
+        us = np.asarray(us, dtype=float)
+        n = us.shape[0]
+        if us.ndim != 2 or us.shape[1] != NA or np.asarray(xs).shape != (n + 1, 3 * NA):
+            raise SwingfreeError(f"CubicSplineMotion needs nodes (n + 1, {3 * NA}) and jerks (n, {NA})")
+        self.t_f = self.t_motion = float(t_f)
+        self.h = self.t_f / n
+        self.us = us
+        self.xs = cubic_nodes(np.asarray(xs, dtype=float)[0], us, self.h)
+        self.breakpoints = tuple(float(v) for v in np.arange(n + 1) * self.h)
+        end = np.r_[self.xs[-1][:NA], np.zeros(2 * NA)]
+        self._coef = np.vstack([self.xs[:n], end])           # per piece (n + 1): node state
+        self._jerk = np.vstack([us, np.zeros(NA)])
+        self._t0 = np.r_[np.arange(n) * self.h, self.t_f]
+        t = ca.SX.sym("t")
+        edges = ca.DM(self._t0[1:])
+        x = [ca.pw_const(t, edges, ca.DM(self._coef[:, j])) for j in range(3 * NA)]
+        u = [ca.pw_const(t, edges, ca.DM(self._jerk[:, j])) for j in range(NA)]
+        s = ca.fmax(t - ca.pw_const(t, edges, ca.DM(self._t0)), 0.0)
+        q = ca.vertcat(*[x[j] + x[NA + j] * s + x[2 * NA + j] * s**2 / 2 + u[j] * s**3 / 6 for j in range(NA)])
+        v = ca.vertcat(*[x[NA + j] + x[2 * NA + j] * s + u[j] * s**2 / 2 for j in range(NA)])
+        a = ca.vertcat(*[x[2 * NA + j] + u[j] * s for j in range(NA)])
+        self._fn = ca.Function("cubic_spline_motion", [t], [q, v, a])
+
+    def symbolic(self, t):
+        """(qa, qad, qadd), each a CasADi 4-vector, in the scalar ``t`` [s]."""
+        return tuple(self._fn(t))
+
+    def evaluate(self, ts):
+        """(qa, qad, qadd), each (N, 4), at times ``ts`` (N,) [s]."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        k = np.clip(np.searchsorted(self._t0, ts, side="right") - 1, 0, len(self._t0) - 1)
+        s = np.clip(ts - self._t0[k], 0.0, None)[:, None]
+        x, u = self._coef[k], self._jerk[k]
+        q, v, a = x[:, :NA], x[:, NA:2 * NA], x[:, 2 * NA:]
+        return q + v * s + a * s**2 / 2 + u * s**3 / 6, v + a * s + u * s**2 / 2, a + u * s

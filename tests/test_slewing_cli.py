@@ -1,0 +1,71 @@
+"""The command line with a slewing problem (issue 20): simulate and plan write the planar files with the 3-D
+columns; compare, animate, closed-loop and robustness refuse it in one line with exit status 2."""
+
+import json
+
+import pytest
+
+from swingfree.cli import main
+
+from .test_problem_cli import ROOT
+
+LIFT = ROOT / "problems" / "slewing_lift.toml"
+
+
+def test_simulate_writes_the_summary_and_the_3d_columns(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["simulate", str(LIFT), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["machine"] == "slewing" and summary["critical_edge"] == "left"
+    assert summary["min_us_dyn"] == pytest.approx(1.013, abs=5e-3)     # docs/slewing.md: 1.013 at 6.39 s
+    assert summary["residual_swing_deg"] == pytest.approx(2.61, abs=0.05)
+    assert {tyre for tyre, _ in summary["liftoffs"]} == {"AR", "BR"}
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    for column in ("theta0", "psi", "us_left", "N_AR", "tau0", "swing_deg"):
+        assert column in header
+    assert "edge left" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["compare", str(LIFT)], "compare does not run the slewing machine yet"),
+    (["closed-loop", str(LIFT)], "closed-loop does not run the slewing machine yet"),
+    (["robustness", str(LIFT), "--samples", "3"], "robustness does not run the slewing machine yet"),
+    (["simulate", str(LIFT), "--plots"], "simulate --plots runs the planar machine only"),
+    (["plan", str(LIFT), "--mode", "line"], "plan --mode is for the planar machine only"),
+    (["plan", str(LIFT), "--u-min", "5.0"], "plan failed (infeasible): the floor u_min = 5.0 is above the stability "
+                                            "ceiling"),
+])
+def test_commands_refuse_a_slewing_problem_in_one_line(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_animate_refuses_a_slewing_result(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["simulate", str(LIFT), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["animate", str(out), "--out", str(tmp_path / "m.gif")]) == 2
+    assert "animate does not draw the slewing machine yet" in capsys.readouterr().err
+    assert not (tmp_path / "m.gif").exists()
+
+
+def test_plan_writes_the_plan_its_resimulation_and_the_baseline(tmp_path, capsys, monkeypatch):
+    from swingfree.slewing import plan, study
+
+    from .test_slewing_plan import TEST_SETTINGS
+
+    # the tests' planner (interpreted derivatives, shared with test_slewing_plan): no compile on a fresh machine
+    monkeypatch.setattr(study, "plan_slewing", lambda problem, settings=None: plan.plan_slewing(problem, TEST_SETTINGS))
+    out = tmp_path / "plan"
+    assert main(["plan", str(ROOT / "problems" / "slewing_plan.toml"), "--N", "30", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "success" and s["resimulated"]["residual_swing_deg"] <= 0.01
+    assert s["resimulated"]["min_us_dyn"] >= 0.995 * s["ceiling"]
+    assert s["joint_quintic"]["residual_swing_deg"] > 1.0
+    header = (out / "plan.csv").read_text().splitlines()[0].split(",")
+    assert header[:5] == ["t", "theta2", "theta3", "theta4", "theta0"] and "theta0_dd" in header
+    assert "us_left" in (out / "timeseries.csv").read_text().splitlines()[0]
+    assert "status          success" in capsys.readouterr().out
