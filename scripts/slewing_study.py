@@ -126,10 +126,15 @@ def cells_at_rest() -> None:
 
 def plan_study() -> None:
     from swingfree.problem import load_problem
+
+    for name in ("slewing_plan", "slewing_plan_5m"):
+        plan_one(load_problem(ROOT / "problems" / f"{name}.toml"))
+
+
+def plan_one(problem) -> None:
     from swingfree.slewing.plan import ResimSummary, baseline_motion, plan_slewing
     from swingfree.slewing.simulate import simulate_slewing, slewing_model
 
-    problem = load_problem(ROOT / "problems" / "slewing_plan.toml")
     t = time.perf_counter()
     plan = plan_slewing(problem)
     wall = time.perf_counter() - t

@@ -73,9 +73,10 @@ from .problem import load_problem
 from .simulate import simulate
 from .trajectories import Quintic, TaskSpaceTrajectory
 
-COLUMNS = ("radius_m", "height_m", "slew_deg", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg", "rated_static_kg",
+COLUMNS = ("radius_m", "height_m", "x_H", "y_H", "phi_deg", "tipping_kg", "hydraulic_kg", "rated_static_kg",
            "rated_quintic_kg", "rated_planned_kg", "hydraulic_cylinder", "limited_by", "us_static_at_rated", "note",
-           "cell_wall_s", "cell_cpu_s", "worker_pid", "runs", "plans", "tipping_edge")
+           "cell_wall_s", "cell_cpu_s", "worker_pid", "runs", "plans", "slew_deg",
+           "tipping_edge")
 TIPPING_SHARE = 0.75    #: static rating: this share of the tipping load ...
 HYDRAULIC_SHARE = 0.87  #: ... or of the hydraulic capacity, whichever is lower
 FORCE_SHARE = 0.87      #: dynamic ratings: every cylinder force within this share of its relief force

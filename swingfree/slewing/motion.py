@@ -66,7 +66,7 @@ class CubicSplineMotion:
     ----------
     xs : (n + 1, 12)
         Node states [qa, qad, qadd] [rad, rad/s, rad/s^2]; only node 0 and the jerks define the
-        motion (``exact_nodes`` rebuilds the others from them, so the motion is exactly C2).
+        motion (the others are rebuilt from them, ``cubic_nodes``, so the motion is exactly C2).
     us : (n, 4)
         Jerk of each interval [rad/s^3].
     t_f : float
