@@ -53,12 +53,13 @@ def test_animate_refuses_a_slewing_result(tmp_path, capsys):
 
 
 def test_plan_writes_the_plan_its_resimulation_and_the_baseline(tmp_path, capsys, monkeypatch):
-    from swingfree.slewing import plan, study
+    from swingfree.slewing import study
 
-    from .test_slewing_plan import TEST_SETTINGS
+    from .test_slewing_plan import slewing_plan
 
-    # the tests' planner (interpreted derivatives, shared with test_slewing_plan): no compile on a fresh machine
-    monkeypatch.setattr(study, "plan_slewing", lambda problem, settings=None: plan.plan_slewing(problem, TEST_SETTINGS))
+    # the tests' plan of this problem (interpreted derivatives, solved once for both files): no compile on a fresh
+    # machine, one solve; the command's own path (files, baseline, printout) runs on it
+    monkeypatch.setattr(study, "plan_slewing", lambda problem, settings=None: slewing_plan())
     out = tmp_path / "plan"
     assert main(["plan", str(ROOT / "problems" / "slewing_plan.toml"), "--N", "30", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())

@@ -1,6 +1,7 @@
 """Planning slewing lifts (issue 20, part 5): the motions, the OCP's point function against the model, the
 layout, the failure statuses, the plan itself re-simulated, and the over-side chart rows (part 6)."""
 
+import functools
 import math
 from dataclasses import replace
 
@@ -138,9 +139,15 @@ def test_a_floor_above_the_ceiling_is_infeasible_without_a_solve(problem):
         plan_slewing(load_problem(ROOT / "problems" / "paper_fig5b.toml"))
 
 
+@functools.lru_cache(maxsize=1)
+def slewing_plan():
+    """The plan of problems/slewing_plan.toml with the tests' planner, solved once per test session."""
+    return plan_slewing(load_problem(PLAN), TEST_SETTINGS)
+
+
 @pytest.fixture(scope="module")
-def planned(problem):
-    return plan_slewing(problem, TEST_SETTINGS)
+def planned():
+    return slewing_plan()
 
 
 def test_the_slewing_plan_is_swing_free_at_the_side_ceiling_and_beats_each_joints_quintic(problem, model, planned):
