@@ -99,8 +99,10 @@ def _cmd_animate(args) -> int:
 
     summary = Path(args.result) / "summary.json"
     if summary.is_file() and json.loads(summary.read_text()).get("machine") == "slewing":
-        raise SwingfreeError(f"animate does not draw the slewing machine yet (issue 20): {args.result} is a "
-                             "slewing result")
+        from .slewing.study import animate_result
+
+        print(f"written to {animate_result(args.result, args.out, fps=args.fps)}")
+        return 0
 
     print(f"written to {animate(args.result, args.out, fps=args.fps)}")
     return 0

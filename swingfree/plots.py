@@ -375,3 +375,81 @@ def linkage(model, hydraulics, qs: dict, path, title: str = "") -> Path:
     if title:
         fig.suptitle(title, y=1.06)
     return _save(fig, path)
+
+
+def animate_slewing(ts, points, us_dyn, critical, path, names, edges, fps: float = 10.0, title: str = "") -> Path:
+    """A GIF of a slewing run in 3-D (issue 20): tyres and their support polygon with the critical edge in red,
+    the upper structure, boom, stick, bucket, sling and payload; u_s^dyn below.
+
+    ``points`` (N, n_points, 3) world positions [m] (x forward, y up, z right) of ``names`` (``slewing.kinematics
+    .POINTS``: C1, S, E, F, G, H, P, R, then the four tyres in polygon order); ``critical`` (N,) the critical
+    edge's index into ``edges`` (edge i joins tyre i and tyre i + 1); ``us_dyn`` (N,).
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    ts, pts = np.asarray(ts, float), np.asarray(points, float)
+    at = {n: i for i, n in enumerate(names)}
+    tyres = [at[n] for n in names[8:]]
+    fig = plt.figure(figsize=(6.4, 6.4))
+    ax = fig.add_subplot(4, 1, (1, 3), projection="3d")
+    low = fig.add_subplot(4, 1, 4)
+
+    def view(p):  # world (x forward, y up, z right) -> plot (x, left, up): right-handed
+        return p[..., 0], -p[..., 2], p[..., 1]
+
+    x, y, z = view(pts)
+    span = max(np.ptp(x), np.ptp(y), np.ptp(z)) / 2 + 0.5
+    mid = [(v.max() + v.min()) / 2 for v in (x, y, z)]
+    ax.set_xlim(mid[0] - span, mid[0] + span)
+    ax.set_ylim(mid[1] - span, mid[1] + span)
+    ax.set_zlim(mid[2] - span, mid[2] + span)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("left [m]")
+    ax.set_zlabel("y [m]")
+    ax.set_title(title, fontsize=9)
+    polygon, = ax.plot([], [], [], "-", color="0.3", lw=1.5)
+    edge, = ax.plot([], [], [], "-", color="C3", lw=3.5)
+    wheels, = ax.plot([], [], [], "o", color="0.1", ms=6)
+    upper, = ax.plot([], [], [], "-", color="#e0a030", lw=5.0)
+    arm, = ax.plot([], [], [], "-", color="#c07010", lw=3.0)
+    sling, = ax.plot([], [], [], "-", color="0.2", lw=1.0)
+    load, = ax.plot([], [], [], "o", color="#3060c0", ms=9)
+    low.plot(ts, us_dyn, color="C0", lw=1.0)
+    low.axhline(1.0, color="C3", lw=0.8, ls="--")
+    low.set_xlim(ts[0], ts[-1])
+    low.set_xlabel("t [s]")
+    low.set_ylabel("$u_s^{dyn}$")
+    low.grid(alpha=0.3)
+    marker, = low.plot([], [], "o", color="C3", ms=5)
+    label = low.text(0.01, 0.9, "", transform=low.transAxes, fontsize=8, va="top")
+    fig.tight_layout()
+
+    def line(artist, idx, k):
+        px, py, pz = view(pts[k, idx])
+        artist.set_data(px, py)
+        artist.set_3d_properties(pz)
+
+    def draw(t):
+        k = min(int(np.searchsorted(ts, t)), ts.size - 1)
+        line(polygon, tyres + tyres[:1], k)
+        c = int(critical[k])
+        line(edge, [tyres[c], tyres[(c + 1) % len(tyres)]], k)
+        line(wheels, tyres, k)
+        line(upper, [at["C1"], at["S"], at["E"]], k)
+        line(arm, [at[n] for n in ("E", "F", "G", "H", "P", "G")], k)
+        line(sling, [at["P"], at["R"]], k)
+        line(load, [at["R"]], k)
+        marker.set_data([ts[k]], [us_dyn[k]])
+        label.set_text(f"t = {ts[k]:.1f} s, critical edge {edges[c]}")
+        return [polygon, edge, wheels, upper, arm, sling, load, marker, label]
+
+    anim = FuncAnimation(fig, draw, frames=np.arange(ts[0], ts[-1], 1.0 / fps), blit=False)
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.gif")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=72)
+        plt.close(fig)
+        return Path(write_atomic(path, tmp.read_bytes()))
+    finally:
+        tmp.unlink(missing_ok=True)

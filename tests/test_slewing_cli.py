@@ -1,8 +1,9 @@
 """The command line with a slewing problem (issue 20): simulate and plan write the planar files with the 3-D
-columns; compare, animate, closed-loop and robustness refuse it in one line with exit status 2."""
+columns, animate draws it in 3-D; compare, closed-loop and robustness refuse it in one line with exit status 2."""
 
 import json
 
+import numpy as np
 import pytest
 
 from swingfree.cli import main
@@ -43,13 +44,20 @@ def test_commands_refuse_a_slewing_problem_in_one_line(tmp_path, capsys, argv, m
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_animate_refuses_a_slewing_result(tmp_path, capsys):
+def test_animate_draws_a_slewing_result_in_3d(tmp_path, capsys):
     out = tmp_path / "sim"
     assert main(["simulate", str(LIFT), "--out", str(out)]) == 0
-    capsys.readouterr()
-    assert main(["animate", str(out), "--out", str(tmp_path / "m.gif")]) == 2
-    assert "animate does not draw the slewing machine yet" in capsys.readouterr().err
-    assert not (tmp_path / "m.gif").exists()
+    gif = tmp_path / "m.gif"
+    assert main(["animate", str(out), "--out", str(gif), "--fps", "1"]) == 0
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == 10                        # 10 s at 1 frame per second
+        first = np.asarray(im.convert("RGB"), dtype=float)
+        im.seek(8)
+        late = np.asarray(im.convert("RGB"), dtype=float)
+    assert np.abs(first - late).mean() > 0.5            # the machine has slewed
+    assert not list(tmp_path.glob(".*.tmp.gif"))
 
 
 def test_plan_writes_the_plan_its_resimulation_and_the_baseline(tmp_path, capsys, monkeypatch):

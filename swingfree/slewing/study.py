@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import report
+from ..csvio import read_columns
 from ..errors import SwingfreeError
+from . import kinematics as kin3
 from .plan import ResimSummary, SlewingPlanSettings, baseline_motion, plan_slewing
 from .simulate import SlewingResult, simulate_problem, simulate_slewing, slewing_model
 
@@ -94,3 +96,28 @@ def plan_to(problem, out_dir, settings: SlewingPlanSettings | None = None, u_min
     print(f"joint quintic   min u_s^dyn {q['min_us_dyn']:.4f} (edge {q['critical_edge']}), residual swing "
           f"{q['residual_swing_deg']:.3f} deg")
     return summary
+
+
+def animate_result(result_dir, out, fps: float = 10.0) -> Path:
+    """``swingfree animate`` of a slewing ``simulate`` or ``plan`` folder: its timeseries.csv (the run, or the
+    plan's re-simulation) drawn in 3-D on its problem's machine (``plots.animate_slewing``)."""
+    import json
+
+    from ..problem import load_problem
+
+    folder = Path(result_dir)
+    meta = folder / "summary.json"
+    info = json.loads(meta.read_text())
+    source = report.source_of(meta, info.get("source"))
+    if source is None or not source.is_file():
+        raise SwingfreeError(f"{meta} names no readable problem file (source = {info.get('source')!r})")
+    problem = load_problem(source)
+    names = ["t", *kin3.Q_NAMES, "us_dyn", "critical_edge"]
+    data = read_columns(folder / "timeseries.csv", names, SwingfreeError, "time series")
+    model = slewing_model(problem)
+    points = np.stack([np.asarray(model.functions["points"](q)) for q in data[:, 1:10]])   # (N, 12, 3)
+    from .. import plots
+
+    kind = "plan (re-simulated)" if "status" in info else "quintic"
+    return plots.animate_slewing(data[:, 0], points, data[:, 10], data[:, 11], out, kin3.POINTS, kin3.EDGES, fps,
+                                 f"{problem.name}: {kind}")
