@@ -145,6 +145,9 @@ def plan_one(problem) -> None:
     runs = {"plan (OCP, N = 40)": plan.resim_summary,
             "each joint's quintic": ResimSummary.of(simulate_slewing(m, baseline_motion(problem), 11.0, x0=plan.x0)),
             "arm quintic (H vertical) + slew quintic": ResimSummary.of(simulate_problem(problem))}
+    for shaper in ("ZV", "ZVD", "EI"):
+        runs[f"each joint's quintic, {shaper}-shaped"] = ResimSummary.of(
+            simulate_slewing(m, baseline_motion(problem, shaper), 11.0, x0=plan.x0))
     for name, s in runs.items():
         print(f"  {name}: min u_s^dyn {s.min_us_dyn:.5f} ({100 * (s.min_us_dyn / plan.ceiling - 1):+.3f} % of the "
               f"ceiling) at {s.t_min_us:.2f} s over {s.critical_edge}, residual swing {s.residual_swing_deg:.5f} deg, "

@@ -64,6 +64,23 @@ def test_cubic_spline_motion_is_c2_its_rates_are_its_derivatives_and_it_rests_af
     assert np.allclose(after[0], m.xs[-1][:NA]) and np.allclose(after[1], 0) and np.allclose(after[2], 0)
 
 
+def test_a_shaped_joint_quintic_is_the_sum_of_its_delayed_copies_and_ends_at_t_f(problem):
+    """The shaper peers: sum_i A_i q(t - t_i) of the quintic shortened by the shaper, rest to rest in t_f."""
+    zv = baseline_motion(problem, "ZV")
+    half = math.pi / math.sqrt(problem.model.params.g / problem.model.params.L6x)
+    assert zv.delays == (0.0, pytest.approx(half)) and zv.amplitudes == (0.5, 0.5)
+    qa0, qaf = joint_targets(problem)
+    ref = JointQuinticMotion(qa0, qaf, problem.t_f - half)
+    ts = np.linspace(0.0, problem.t_f + 1.0, 61)
+    for got, a, b in zip(zv.evaluate(ts), ref.evaluate(ts), ref.evaluate(ts - half)):
+        assert np.allclose(got, 0.5 * a + 0.5 * b, atol=1e-13)
+    q, qd, qdd = zv.evaluate([problem.t_f])
+    assert np.allclose(q, qaf) and np.allclose(qd, 0) and np.allclose(qdd, 0)
+    assert np.allclose(np.asarray(zv.symbolic(3.3)[1]).ravel(), zv.evaluate([3.3])[1][0], atol=1e-13)
+    with pytest.raises(SwingfreeError, match="longer than t_f"):
+        baseline_motion(replace(problem, t_f=2.0), "ZVD")
+
+
 @pytest.mark.parametrize("change, message", [
     ({"N": 1}, r"SlewingPlanSettings.N must be a whole number >= 2"),
     ({"scheme": "gauss"}, r"SlewingPlanSettings.scheme must be 'radau' or 'legendre'"),
@@ -166,6 +183,10 @@ def test_the_slewing_plan_is_swing_free_at_the_side_ceiling_and_beats_each_joint
     assert np.abs(qd[:, 3]).max() <= p.slew_rate_max + 1e-6 and np.abs(qdd[:, 3]).max() <= p.slew_acc_max + 1e-6
     base = ResimSummary.of(simulate_slewing(model, baseline_motion(problem), planned.t_f + 3.0, x0=planned.x0))
     assert base.residual_swing_deg > 1.0 and base.min_us_dyn < s.min_us_dyn - 0.02
+    # the best shaper peer (ZV) halves the residual swing, no more: joint-space shaping leaves the centrifugal
+    # excitation (theta0_d^2) alone, and its shortened quintic lifts the rear right tyre
+    zv = ResimSummary.of(simulate_slewing(model, baseline_motion(problem, "ZV"), planned.t_f + 3.0, x0=planned.x0))
+    assert 0.1 < zv.residual_swing_deg < base.residual_swing_deg and zv.min_us_dyn < s.min_us_dyn
 
 
 def test_the_over_side_rating_is_below_the_over_front_one(problem):

@@ -5,7 +5,8 @@ Both classes are trajectories for ``slewing.simulate.simulate_slewing``: ``symbo
 ``breakpoints`` and ``t_motion``. Before 0 and after ``t_motion`` the joints rest.
 
 - ``JointQuinticMotion``: each joint its own rest-to-rest quintic (the paper's (1)) between
-  two joint vectors, all in the same duration: the planning baseline of issue 20.
+  two joint vectors, all in the same duration: the planning baseline of issue 20; optionally
+  input-shaped (a train of delayed, weighted copies ending at the same time: the shaper peers).
 - ``CubicSplineMotion``: piecewise constant jerk on a uniform grid (the slewing OCP's
   motion): on interval k the joints are the cubic from node k's (qa, qad, qadd) under jerk u_k.
 """
@@ -24,20 +25,32 @@ NA = 4  #: actuated joints: theta2, theta3, theta4, theta0
 
 
 class JointQuinticMotion:
-    """Each actuated joint's rest-to-rest quintic from ``qa_start`` to ``qa_end`` (4,) [rad] in ``t_f`` [s]."""
+    """Each actuated joint's rest-to-rest quintic from ``qa_start`` to ``qa_end`` (4,) [rad] in ``t_f`` [s].
 
-    def __init__(self, qa_start, qa_end, t_f: float):
+    With ``amplitudes`` (summing to 1) and ``delays`` [s] it is input-shaped: sum_i A_i q(t - t_i) of the quintic
+    q shortened by the last delay, so that it still ends at ``t_f`` (``plan.shaping`` designs the impulses).
+    """
+
+    def __init__(self, qa_start, qa_end, t_f: float, amplitudes=(1.0,), delays=(0.0,)):
         self.qa_start = np.asarray(qa_start, dtype=float)
         self.qa_end = np.asarray(qa_end, dtype=float)
         if self.qa_start.shape != (NA,) or self.qa_end.shape != (NA,):
             raise SwingfreeError(f"JointQuinticMotion needs two joint vectors of {NA} entries")
         if not (math.isfinite(t_f) and t_f > 0):
             raise SwingfreeError(f"JointQuinticMotion needs a duration t_f > 0 s, got {t_f!r}")
+        self.amplitudes, self.delays = tuple(float(a) for a in amplitudes), tuple(float(d) for d in delays)
+        if len(self.amplitudes) != len(self.delays) or abs(sum(self.amplitudes) - 1) > 1e-12 or \
+                min(self.delays) < 0 or max(self.delays) >= t_f:
+            raise SwingfreeError("JointQuinticMotion's impulses need as many amplitudes (sum 1) as delays in [0, t_f)")
         self.t_f = self.t_motion = float(t_f)
-        self.breakpoints = (0.0, self.t_f)
+        self.base = self.t_f - max(self.delays)
+        self.breakpoints = tuple(sorted({0.0, self.t_f, *self.delays, *(d + self.base for d in self.delays)}))
         t = ca.SX.sym("t")
-        y, yd, ydd = quintic_values(t, ca.DM(self.qa_start), ca.DM(self.qa_end), self.t_f, ca)
-        self._fn = ca.Function("joint_quintic", [t], [y, yd, ydd])
+        out = [0, 0, 0]
+        for a, d in zip(self.amplitudes, self.delays):
+            v = quintic_values(t - d, ca.DM(self.qa_start), ca.DM(self.qa_end), self.base, ca)
+            out = [o + a * w for o, w in zip(out, v)]
+        self._fn = ca.Function("joint_quintic", [t], out)
 
     def symbolic(self, t):
         """(qa, qad, qadd), each a CasADi 4-vector, in the scalar ``t`` [s]."""
@@ -46,8 +59,11 @@ class JointQuinticMotion:
     def evaluate(self, ts):
         """(qa, qad, qadd), each (N, 4), at times ``ts`` (N,) [s]."""
         ts = np.atleast_1d(np.asarray(ts, dtype=float))[:, None]
-        y, yd, ydd = quintic_values(ts, self.qa_start[None, :], self.qa_end[None, :], self.t_f)
-        return y, yd, ydd
+        out = [0, 0, 0]
+        for a, d in zip(self.amplitudes, self.delays):
+            v = quintic_values(ts - d, self.qa_start[None, :], self.qa_end[None, :], self.base)
+            out = [o + a * w for o, w in zip(out, v)]
+        return tuple(out)
 
 
 def cubic_nodes(x0, us, h: float) -> np.ndarray:

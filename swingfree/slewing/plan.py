@@ -23,6 +23,7 @@ from ..errors import SwingfreeError
 from ..model import SCENARIO_PARAMS
 from ..params import ExcavatorParams
 from ..plan.result import PlanStatus
+from ..plan.shaping import design, pendulum_frequency
 from ..plan.stagenlp import build_nlp, compiler_available
 from ..plan.verify import INFEASIBLE, LIMITS, SOLVED, VIOLATION_TOL, check_return_status
 from ..simulate import SimulationSettings
@@ -53,10 +54,18 @@ def joint_targets(problem) -> tuple:
     return (np.r_[ik(*problem.start_pose), problem.slew[0]], np.r_[ik(*problem.end_pose), problem.slew[1]])
 
 
-def baseline_motion(problem) -> JointQuinticMotion:
-    """The baseline of a slewing problem: each actuated joint's quintic from start to end in t_f."""
+def baseline_motion(problem, shaper: str | None = None) -> JointQuinticMotion:
+    """The baseline of a slewing problem: each actuated joint's quintic from start to end in t_f; with
+    ``shaper`` ("ZV", "ZVD" or "EI") input-shaped for the sling's pendulum sqrt(g / L) (``plan.shaping``),
+    ending at the same t_f: the shaper peers."""
     qa0, qaf = joint_targets(problem)
-    return JointQuinticMotion(qa0, qaf, problem.t_f)
+    if shaper is None:
+        return JointQuinticMotion(qa0, qaf, problem.t_f)
+    p = problem.model.params
+    s = design(shaper, pendulum_frequency(p.g, p.L6x))
+    if s.length >= problem.t_f:
+        raise SwingfreeError(f"the {shaper} shaper lasts {s.length:.2f} s, longer than t_f = {problem.t_f} s")
+    return JointQuinticMotion(qa0, qaf, problem.t_f, s.amplitudes, s.times)
 
 
 @dataclass(frozen=True)

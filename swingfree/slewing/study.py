@@ -3,7 +3,8 @@
 The same files as the planar commands: ``simulate`` writes timeseries.csv (``SlewingResult.columns``:
 q, rates, u_s per edge, tyre forces, ...) and summary.json; ``plan`` writes plan.csv (the planned
 joints theta2..4 and theta0 with rates and accelerations), timeseries.csv (its re-simulation) and
-summary.json (the plan's verdict and the baseline's numbers). A failed plan writes nothing.
+summary.json (the plan's verdict, the baseline's numbers and the input-shaped baselines', the peers).
+A failed plan writes nothing.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from .. import report
 from ..csvio import read_columns
 from ..errors import SwingfreeError
+from ..plan.shaping import SHAPERS
 from . import kinematics as kin3
 from .plan import ResimSummary, SlewingPlanSettings, baseline_motion, plan_slewing
 from .simulate import SlewingResult, simulate_problem, simulate_slewing, slewing_model
@@ -84,8 +86,11 @@ def plan_to(problem, out_dir, settings: SlewingPlanSettings | None = None, u_min
     model = slewing_model(problem)
     base = simulate_slewing(model, baseline_motion(problem), plan.t_f + (settings or SlewingPlanSettings()).rest,
                             x0=plan.x0)
+    rest = plan.t_f + (settings or SlewingPlanSettings()).rest
+    shaped = {name: run_summary(simulate_slewing(model, baseline_motion(problem, name), rest, x0=plan.x0))
+              for name in SHAPERS}
     summary = {"problem": problem.name, "source": report.source_from(out_dir, problem.source), "machine": "slewing",
-               **plan.summary(), "joint_quintic": run_summary(base)}
+               **plan.summary(), "joint_quintic": run_summary(base), "shaped_joint_quintic": shaped}
     out = Path(out_dir)
     report.write_csv(out / "plan.csv", plan_table(plan.motion))
     report.write_csv(out / "timeseries.csv", plan.resim.columns())
@@ -95,6 +100,9 @@ def plan_to(problem, out_dir, settings: SlewingPlanSettings | None = None, u_min
     q = summary["joint_quintic"]
     print(f"joint quintic   min u_s^dyn {q['min_us_dyn']:.4f} (edge {q['critical_edge']}), residual swing "
           f"{q['residual_swing_deg']:.3f} deg")
+    for name, r in shaped.items():
+        print(f"{name + ' shaped':15s} min u_s^dyn {r['min_us_dyn']:.4f} (edge {r['critical_edge']}), residual swing "
+              f"{r['residual_swing_deg']:.3f} deg, {len(r['liftoffs'])} tyre lift-offs")
     return summary
 
 
