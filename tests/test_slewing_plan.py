@@ -156,6 +156,17 @@ def test_a_floor_above_the_ceiling_is_infeasible_without_a_solve(problem):
         plan_slewing(load_problem(ROOT / "problems" / "paper_fig5b.toml"))
 
 
+def test_the_issues_cell_is_infeasible_at_rest_naming_the_unloaded_tyre(problem):
+    """2.5 t at 5 m slewed 90 deg: the right front tyre pulls at rest in the end pose (bilateral equilibrium),
+    so no plan that keeps the four tyres down ends there: refused before a planner is built (a solve needs 250
+    iterations to prove it), naming the tyre; the CLI's suggestion is the row's."""
+    p = replace(problem, task=((5.0, 2.0, math.pi), (5.0, 0.0, math.pi)))
+    plan = plan_slewing(p, TEST_SETTINGS)
+    assert plan.status is PlanStatus.INFEASIBLE and plan.binding == "tyre-load-BR at t = 8.00 s (at rest)"
+    assert "tyre BR carries -11.3 kN at rest in the end pose" in plan.message and plan.ceiling < 1.0
+    assert "shorten the radius" in plan.suggestion
+
+
 @functools.lru_cache(maxsize=1)
 def slewing_plan():
     """The plan of problems/slewing_plan.toml with the tests' planner, solved once per test session."""

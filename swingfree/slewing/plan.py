@@ -208,6 +208,9 @@ class SlewingPlanner:
         common = dict(t_f=float(t_f), ceiling=top, build_time=self.build_time, x0=x0)
         if u_min is not None and u_min > top:
             return unreachable_floor(u_min, **common)
+        unloaded = unloaded_at_rest(model, qa0, qaf, t_f, st.min_tyre_force)
+        if unloaded is not None:
+            return _infeasible_at_rest(unloaded, **common)
         lbx, ubx = self.bounds(qa0, qaf, x0, t_f, top, u_min, model)
         w0 = np.clip(lay.pack(**self.guess(model, qa0, qaf, x0, t_f)), lbx, ubx)
         lbg, ubg = tr.row_bounds()
@@ -268,6 +271,27 @@ def ceiling(model: SlewingExcavator, qa_start, qa_end) -> float:
     return float(min(model.stability(model.equilibrium(qa), zero, zero) for qa in (qa_start, qa_end)))
 
 
+def unloaded_at_rest(model: SlewingExcavator, qa_start, qa_end, t_f: float, min_force: float = 0.0):
+    """(tyre, pose, force [N], time [s]) of a tyre carrying less than ``min_force`` at rest in static equilibrium
+    in the start or end pose (on bilateral tyres: a pull where the real tyre lifts), or None: the OCP keeps every
+    tyre loaded, so no plan can start or end there."""
+    for qa, pose, t in ((qa_start, "start", 0.0), (qa_end, "end", t_f)):
+        forces = -model.support_forces(model.equilibrium(qa), np.zeros(kin3.N), unilateral=False)
+        k = int(np.argmin(forces))
+        if forces[k] < min_force:
+            return kin3.SUPPORTS[k], pose, float(forces[k]), t
+    return None
+
+
+def _infeasible_at_rest(unloaded, t_f: float, ceiling: float, build_time: float, x0) -> SlewingPlan:
+    tyre, pose, force, t = unloaded
+    nan = float("nan")
+    return SlewingPlan(PlanStatus.INFEASIBLE, f"tyre {tyre} carries {force / 1e3:.1f} kN at rest in the {pose} pose "
+                       "(it lifts off): the planner keeps all four tyres on the ground",
+                       ROW_SUGGESTIONS["tyre-load"], f"tyre-load-{tyre} at t = {t:.2f} s (at rest)", t_f, nan,
+                       ceiling, nan, nan, "not solved", 0, build_time, 0.0, None, x0, None, None)
+
+
 def unreachable_floor(u_min: float, t_f: float, ceiling: float, build_time: float, x0) -> SlewingPlan:
     """The INFEASIBLE plan of a floor above the ceiling (nothing solved)."""
     nan = float("nan")
@@ -304,16 +328,19 @@ def _planner_for(params: SlewingParams, settings: SlewingPlanSettings) -> Slewin
 
 
 def plan_slewing(problem, settings: SlewingPlanSettings | None = None) -> SlewingPlan:
-    """Plan a slewing problem with a planner cached per machine geometry and settings (a floor above the
-    ceiling is refused before any planner is built)."""
+    """Plan a slewing problem with a planner cached per machine geometry and settings. What no plan can do is
+    refused (INFEASIBLE) before any planner is built: a floor above the ceiling, a tyre unloaded at rest."""
     if problem.machine != "slewing":
         raise SwingfreeError(f"problem {problem.name!r} is not a slewing problem ([machine] model = "
                              f"{problem.machine!r})")
+    settings = settings or SlewingPlanSettings()
     model = slewing_model(problem)
-    u_min = problem.plan.u_min
-    if u_min is not None:
-        qa0, qaf = joint_targets(problem)
-        top = ceiling(model, qa0, qaf)
-        if u_min > top:
-            return unreachable_floor(u_min, problem.t_f, top, 0.0, initial_state(model, qa0))
-    return _planner_for(geometry(model.params), settings or SlewingPlanSettings()).plan(problem, model)
+    qa0, qaf = joint_targets(problem)
+    top, u_min = ceiling(model, qa0, qaf), problem.plan.u_min
+    common = dict(t_f=problem.t_f, ceiling=top, build_time=0.0, x0=initial_state(model, qa0))
+    if u_min is not None and u_min > top:
+        return unreachable_floor(u_min, **common)
+    unloaded = unloaded_at_rest(model, qa0, qaf, problem.t_f, settings.min_tyre_force)
+    if unloaded is not None:
+        return _infeasible_at_rest(unloaded, **common)
+    return _planner_for(geometry(model.params), settings).plan(problem, model)
