@@ -1,4 +1,5 @@
-"""Command line: ``swingfree simulate|plan|compare|closed-loop|animate|load-chart|robustness|identify-tyres``.
+"""Command line: ``swingfree simulate|plan|compare|closed-loop|export-controller|animate|load-chart|robustness|``
+``identify-tyres``.
 
 Every failure the user can cause (bad problem file, unreachable point,
 malformed CSV, infeasible plan) prints one clear line to stderr and exits
@@ -216,6 +217,19 @@ def _cmd_closed_loop(args) -> int:
     return STATUSES[s["status"]]
 
 
+def _cmd_export_controller(args) -> int:
+    from .control.export import export_controller
+    from .problem import load_problem
+
+    problem = load_problem(args.problem)
+    s = export_controller(problem, args.out)
+    print(f"recorded run    {s['status']}: {s['updates']} updates, residual swing {s['residual_swing_deg']:.4f} deg, "
+          f"min u_s^dyn {s['min_us_dyn']:.4f}")
+    print(f"written to {args.out}/: {', '.join(s['files'])}; build with {args.out}/build.sh, run "
+          "./run_controller measurements.csv commands.csv")
+    return 0
+
+
 class PlanFailed(SwingfreeError):
     """The planner returned a non-success status."""
 
@@ -384,6 +398,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seed of the sensor noise (default: the [sensors] seed)")
     p.add_argument("--no-robust", action="store_true", help="skip the robust plan's row of the table (it is slow)")
     p.set_defaults(func=_cmd_closed_loop)
+
+    p = sub.add_parser("export-controller", help="the closed-loop controller as generated C: sources, header, a loop "
+                                                "program, build.sh and a recorded run's measurements")
+    p.add_argument("problem", type=_existing_file, help="problem file (TOML); its [sensors] set the rate and delay")
+    p.add_argument("--out", required=True, type=_folder, help="folder for sf_controller.c/.h, sf_controller_data.h, "
+                   "run_controller.c, build.sh, measurements.csv, commands_python.csv (replaced if it is an export)")
+    p.set_defaults(func=_cmd_export_controller)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
     positive = _number(0.0, lo_open=True, what="a finite number > 0")

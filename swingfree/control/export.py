@@ -24,6 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..errors import SwingfreeError
 from .generated import CMD, DIAG, MEASUREMENT_NAMES, STATE_NAMES
 
 #: the columns of measurements.csv
@@ -223,9 +224,15 @@ def export_controller(problem, out, controller=None) -> dict:
     from .update import GeneratedController
 
     out = Path(out)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "build.sh").exists())):
+        raise SwingfreeError(f"--out {out}: expected a new folder, an empty one or an earlier export (it holds "
+                             "other files)")
     if controller is None:
         spec = problem.closed_loop
-        delay = spec.sensors.delay if spec is not None else 0.0
+        delay, period = (spec.sensors.delay, spec.sensors.period) if spec is not None else (0.0, 0.05)
+        if delay > period + 1e-12:
+            raise SwingfreeError(f"[sensors] delay_s = {delay}: the generated controller expects a delay of at most "
+                                 f"one control period ({period} s)")
         controller = GeneratedController(make_controller(problem), delay)
     recorder = _Recorder(controller)
     run = run_closed_loop(problem, controller=recorder)
@@ -233,6 +240,7 @@ def export_controller(problem, out, controller=None) -> dict:
     commands = replay(controller, rows)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".export-", dir=out.parent))
+    os.chmod(tmp, 0o755)
     try:
         cg = ca.CodeGenerator("sf_controller.c", {"with_header": True})
         cg.add(controller.function)
