@@ -267,20 +267,45 @@ class _Filter:
 
 
 # ---------------------------------------------------------------------- the guard, landing and brake
-def _jerk_maps(h: float) -> tuple:
+def _jerk_maps(h: float) -> list:
     """Rows g_n (3,) with jerk = g_n . (pos, rate, acc) deviation of a dead-beat landing over n = 1, 2, 3
-    periods (``command.land_jerk``), and the brake's b (2,) over ``BRAKE_PERIODS`` on (rate, acc)."""
+    periods (``command.land_jerk``)."""
     phi = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
     gamma = np.array([h**3 / 6, h * h / 2, h])
     land = []
     for n in (1, 2, 3):
         M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
         land.append(-(np.linalg.pinv(M) @ np.linalg.matrix_power(phi, n))[0])
+    return land
+
+
+def brake_expression(x0, h: float, ulo, uhi):
+    """``command.brake_jerk`` as an expression: the jerk (3,) of the next period of the shortest dead-beat stop
+    (rate and acceleration to zero; n = 6, 8, 10, 13, ... periods, x 1.25 up to 400) whose least-squares jerks
+    (every period's, every coordinate's) stay within the limits, clipped to them (n = 400 if none does)."""
     phi2, gamma2 = np.array([[1.0, h], [0.0, 1.0]]), np.array([h * h / 2, h])
-    n = BRAKE_PERIODS
-    M = np.column_stack([np.linalg.matrix_power(phi2, n - 1 - i) @ gamma2 for i in range(n)])
-    brake = -(np.linalg.pinv(M) @ np.linalg.matrix_power(phi2, n))[0]
-    return land, brake
+    lo, hi = np.where(np.isfinite(ulo), ulo, -BIG), np.where(np.isfinite(uhi), uhi, BIG)
+    state = [x0[[c + 3, c + 6]] for c in range(3)]
+    ns, n = [], BRAKE_PERIODS
+    while n < 400:
+        ns.append(n)
+        n = int(math.ceil(n * 1.25))
+    ns.append(400)
+    choice = None
+    for n in reversed(ns):  # the smallest n that fits wins: built from the largest down
+        M = np.column_stack([np.linalg.matrix_power(phi2, n - 1 - i) @ gamma2 for i in range(n)])
+        G = -(np.linalg.pinv(M) @ np.linalg.matrix_power(phi2, n))  # (n, 2): jerks per (rate, acc)
+        jerks = [ca.mtimes(ca.DM(G), st) for st in state]  # per coordinate (n,)
+        first = ca.vertcat(*[j[0] for j in jerks])
+        if choice is None:
+            choice = first
+            continue
+        fits = 1
+        for c in range(3):
+            within = ca.logic_and(ca.mmin(jerks[c]) >= lo[c] - 1e-12, ca.mmax(jerks[c]) <= hi[c] + 1e-12)
+            fits = ca.logic_and(fits, within)
+        choice = ca.if_else(fits, first, choice)
+    return ca.fmin(ca.fmax(choice, lo), hi)
 
 
 def _violation(x0, u, ref, h: float, model, limits):

@@ -30,6 +30,7 @@ from .generated import (
     _Filter,
     _guard,
     _jerk_maps,
+    brake_expression,
     lag_initial,
     lag_observe,
     plan_table,
@@ -182,7 +183,7 @@ def _estimator_function(base, sm, filt, delay: float) -> ca.Function:
     cs = [ca.SX.sym(f"c{i}", CMD.size) for i in range(3)]
     fin = 1
     for i in range(6):
-        fin = ca.logic_and(fin, m[i] - m[i] == 0)
+        fin = ca.logic_and(fin, ca.fabs(m[i]) < 1e300)  # false for nan and inf (x - x == 0 simplifies to true)
     mo = ca.if_else(fin, m, ca.DM.zeros(6))
     off = h - delay
     tk = [CMD.get(c, "task") for c in cs]
@@ -226,15 +227,13 @@ def _command_function(base) -> ca.Function:
     failed = ca.SX.sym("failed")
     x0 = _cubic(tk2, uk2, h)
     jerk, guarded = _guard(x0, uref1, du1, ref, h, model, base.limits)
-    land, brake = _jerk_maps(h)
+    land = _jerk_maps(h)
     dev = x0 - ca.DM(ref.zs[-1, :9])
     steps = ref.K + 3 - (ks + 1)
     landing = [ca.vertcat(*[ca.dot(ca.DM(g), dev[[c, c + 3, c + 6]]) for c in range(3)]) for g in land]
     u_land = ca.if_else(steps >= 3, landing[2], ca.if_else(steps == 2, landing[1],
                                                              ca.if_else(steps == 1, landing[0], ca.DM.zeros(3))))
-    ulo = np.where(np.isfinite(ref.ulo), ref.ulo, -BIG)
-    uhi = np.where(np.isfinite(ref.uhi), ref.uhi, BIG)
-    u_brake = ca.fmin(ca.fmax(ca.vertcat(*[ca.dot(ca.DM(brake), x0[[c + 3, c + 6]]) for c in range(3)]), ulo), uhi)
+    u_brake = brake_expression(x0, h, ref.ulo, ref.uhi)
     motion = ks + 1 < ref.K
     jerk = ca.if_else(failed, u_brake, ca.if_else(motion, jerk, u_land))
     guarded = ca.logic_and(ca.logic_and(guarded, motion), ca.logic_not(failed))
@@ -314,7 +313,7 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
                      "lag": lag_initial(lag), "failed": 0.0}, module=np)
     solve = ca.Function("sf_qp", [km, zm, em, dm], [ipm(qp0.standard(), gs.ipm)["v"]])
     return fn, MEM, mem0, table, {"nv": nv, "nc": nc, "rows": qp.row_slices(), "costs": qp.costs,
-                                  "status": STATUS, "parts": {"estimate": estimate, "command": command,
+                                  "status": STATUS, "builder": qb, "parts": {"estimate": estimate, "command": command,
                                                               "qp": solve}}
 
 
