@@ -182,7 +182,8 @@ class IPMSettings:
     """The fixed-iteration primal-dual interior point method (dimensionless after the scaling)."""
 
     iterations: int = 25    #: Newton iterations per update (fixed: the solve is bounded)
-    centering: float = 0.1  #: the barrier's reduction per step (sigma)
+    mehrotra: bool = False  #: Mehrotra's predictor-corrector (False: a fixed centering; measured slower here)
+    centering: float = 0.1  #: the barrier's reduction per step without Mehrotra's (sigma)
     to_boundary: float = 0.99  #: fraction of the step to the boundary of s, z >= 0
 
     def __post_init__(self):
@@ -192,10 +193,55 @@ class IPMSettings:
                 and 1 <= self.iterations <= 1000):
             raise SwingfreeError(f"IPMSettings.iterations = {self.iterations!r}: expected a whole number in "
                                  "[1, 1000]")
+        if not isinstance(self.mehrotra, bool):
+            raise SwingfreeError(f"IPMSettings.mehrotra = {self.mehrotra!r}: expected true or false")
         for name in ("centering", "to_boundary"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 < v < 1):
                 raise SwingfreeError(f"IPMSettings.{name} = {v!r}: expected a number in (0, 1)")
+
+
+def _newton_step(sp_H, sp_E, sp_G, settings: IPMSettings) -> ca.Function:
+    """One Mehrotra predictor-corrector step of the primal-dual IPM as an SX Function (straight-line code that
+    exploits the rows' sparsity): (H, g, E, b, G, w, x, y, s, z) -> (x, y, s, z)."""
+    H, E, G = ca.SX.sym("H", sp_H), ca.SX.sym("E", sp_E), ca.SX.sym("G", sp_G)
+    nv, ne, ni = sp_H.size1(), sp_E.size1(), sp_G.size1()
+    g, b, w = ca.SX.sym("g", nv), ca.SX.sym("b", ne), ca.SX.sym("w", ni)
+    x, y, s, z = ca.SX.sym("x", nv), ca.SX.sym("y", ne), ca.SX.sym("s", ni), ca.SX.sym("z", ni)
+    mu = ca.dot(s, z) / ni
+    r_d = ca.mtimes(H, x) + g + ca.mtimes(E.T, y) + ca.mtimes(G.T, z)
+    r_e = ca.mtimes(E, x) - b
+    r_i = ca.mtimes(G, x) + s - w
+    Hb = H + ca.mtimes(G.T, ca.mtimes(ca.diag(z / s), G))
+    if ne:
+        K = ca.blockcat([[Hb, E.T], [E, -1e-10 * ca.SX.eye(ne)]])  # regularised: rank-deficient rows solvable
+
+        def solve(rhs):
+            return ca.solve(K, rhs)
+    else:
+        L = ca.chol(Hb).T  # Hb = L L' (positive definite)
+
+        def solve(rhs):
+            return ca.solve(L.T, ca.solve(L, rhs))
+
+    def direction(rc):
+        q = (rc + z * r_i) / s
+        d = solve(ca.vertcat(-r_d - ca.mtimes(G.T, q), -r_e)) if ne else solve(-r_d - ca.mtimes(G.T, q))
+        dx, dy = d[:nv], d[nv:]
+        ds = -r_i - ca.mtimes(G, dx)
+        dz = (rc - z * ds) / s
+        a_s = ca.mmin(ca.if_else(ds < 0, -s / ds, 1e20))
+        a_z = ca.mmin(ca.if_else(dz < 0, -z / dz, 1e20))
+        return dx, dy, ds, dz, ca.fmin(a_s, a_z)
+
+    _, _, ds_a, dz_a, a_a = direction(-s * z)  # the affine (predictor) direction
+    a_a = ca.fmin(1.0, a_a)
+    mu_a = ca.dot(s + a_a * ds_a, z + a_a * dz_a) / ni
+    sigma = ca.fmin(ca.fmax((mu_a / mu) ** 3, 0.0), 1.0) if settings.mehrotra else settings.centering
+    corr = ds_a * dz_a if settings.mehrotra else 0
+    dx, dy, ds, dz, a_max = direction(sigma * mu - s * z - corr)
+    a = ca.fmin(1.0, settings.to_boundary * a_max)
+    return ca.Function("sf_ipm_step", [H, g, E, b, G, w, x, y, s, z], [x + a * dx, y + a * dy, s + a * ds, z + a * dz])
 
 
 def ipm(qp: dict, settings: IPMSettings) -> dict:
@@ -220,31 +266,11 @@ def ipm(qp: dict, settings: IPMSettings) -> dict:
 
     Es, bs = rows(E, b) if ne else (E, b)
     Gs, ws = rows(G, w)
-    s_ = settings
-    x = ca.MX.zeros(nv)
-    y = ca.MX.zeros(ne)
-    s = ca.fmax(ws, 1.0)
-    z = ca.MX.ones(ni)
-    zero = -1e-10 * ca.MX.eye(ne)  # a regularised equality block: rank-deficient rows stay solvable
-    for _ in range(s_.iterations):
-        mu = ca.dot(s, z) / ni
-        r_d = ca.mtimes(Hs, x) + gs + ca.mtimes(Es.T, y) + ca.mtimes(Gs.T, z)
-        r_e = ca.mtimes(Es, x) - bs
-        r_i = ca.mtimes(Gs, x) + s - ws
-        q = (s_.centering * mu - s * z + z * r_i) / s
-        Hb = Hs + ca.mtimes(Gs.T, ca.mtimes(ca.diag(z / s), Gs))
-        if ne:
-            K = ca.blockcat([[Hb, Es.T], [Es, zero]])
-            step = ca.solve(K, ca.vertcat(-r_d - ca.mtimes(Gs.T, q), -r_e), "ldl")
-        else:
-            step = ca.solve(Hb, -r_d - ca.mtimes(Gs.T, q), "ldl")
-        dx, dy = step[:nv], step[nv:]
-        ds = -r_i - ca.mtimes(Gs, dx)
-        dz = (s_.centering * mu - s * z - z * ds) / s
-        a_s = ca.mmin(ca.if_else(ds < 0, -s / ds, 1e20))
-        a_z = ca.mmin(ca.if_else(dz < 0, -z / dz, 1e20))
-        a = ca.fmin(1.0, s_.to_boundary * ca.fmin(a_s, a_z))
-        x, y, s, z = x + a * dx, y + a * dy, s + a * ds, z + a * dz
+    step = _newton_step(Hs.sparsity(), Es.sparsity(), Gs.sparsity(), settings)
+    x, y = ca.MX.zeros(nv), ca.MX.zeros(ne)
+    s, z = ca.fmax(ws, 1.0), ca.MX.ones(ni)
+    for _ in range(settings.iterations):
+        x, y, s, z = step(Hs, gs, Es, bs, Gs, ws, x, y, s, z)
     v = x * d
     viol = ca.mmax(ca.fmax(ca.mtimes(Gs, x) - ws, 0))
     if ne:
