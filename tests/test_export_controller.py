@@ -12,7 +12,7 @@ import pytest
 from swingfree.cli import main
 from swingfree.closedloop import make_controller
 from swingfree.control.export import COMMAND_COLUMNS, MEASUREMENT_COLUMNS, export_controller, read_csv
-from swingfree.control.update import GeneratedController
+from swingfree.control.generated_controller import GeneratedController
 from swingfree.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]

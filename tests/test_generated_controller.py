@@ -11,9 +11,9 @@ from swingfree.closedloop import make_controller, run_closed_loop, run_summary
 from swingfree.control.command import brake_jerk
 from swingfree.control.estimate import NS, ParameterEstimator
 from swingfree.control.generated import BRAKE_PERIODS, CMD, DIAG, ROW, GeneratedSettings, _Filter
+from swingfree.control.generated_controller import GeneratedController
 from swingfree.control.qp import IPMSettings, NamedQP, ipm
 from swingfree.control.stepmodel import StepModel
-from swingfree.control.update import GeneratedController
 from swingfree.errors import SwingfreeError
 from swingfree.problem import load_problem
 

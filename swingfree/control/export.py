@@ -221,7 +221,7 @@ def export_controller(problem, out, controller=None) -> dict:
     temporary folder first and moved into place at the end (no partial export). Returns a summary dict.
     """
     from ..closedloop import make_controller, run_closed_loop, run_summary
-    from .update import GeneratedController
+    from .generated_controller import GeneratedController
 
     out = Path(out)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "build.sh").exists())):

@@ -36,6 +36,7 @@ from .generated import (
     plan_table,
     usc_of,
 )
+from .limiter import rest_ceiling
 from .mpc import PSI_REF, TASK_REF
 from .qp import BIG, Layout, NamedQP, ipm
 from .stepmodel import NTH, NU, NZ, OUTPUTS, StepModel, rest_state
@@ -81,7 +82,8 @@ class _QPBuilder:
         self.weight = max(model.params.m5 * model.params.g, 1.0)
 
     def build(self, k, z_k, e, du0):
-        """(NamedQP, u_s prediction (c, G) at the row points)."""
+        """(NamedQP, {"us": u_s, "N": both supports' normal forces [N]} predicted at the row points as (c, G):
+        y = c + G v)."""
         gs, ref, s = self.gs, self.ref, self.gs.mpc
         N, nf = gs.horizon, self.nf
         qp = NamedQP(self.variables)
@@ -170,7 +172,10 @@ class _QPBuilder:
         qp.bound("safety_slack", 0.0, BIG)
         qp.bound("limit_slack", 0.0, BIG)
         us_G = ca.vertcat(*groups["u_s_floor"][0]) - ca.repmat(e_safe, len(points), 1)
-        return qp, (ca.vertcat(*groups["u_s_floor"][1]), us_G)
+        n_G = (ca.vertcat(*groups["N_A_floor"][0], *groups["N_B_floor"][0])
+               - ca.repmat(e_safe, 2 * len(points), 1)) * self.weight
+        n_c = ca.vertcat(*groups["N_A_floor"][1], *groups["N_B_floor"][1]) * self.weight
+        return qp, {"us": (ca.vertcat(*groups["u_s_floor"][1]), us_G), "N": (n_c, n_G)}
 
 
 def _estimator_function(base, sm, filt, delay: float) -> ca.Function:
@@ -244,6 +249,45 @@ def _command_function(base) -> ca.Function:
     return ca.Function("sf_command", [ks, c2, du1, uref1, failed, tau], [cmd, guarded])
 
 
+#: the monitor's stop reasons (bits of the diagnostics' ``reasons``)
+REASONS = ("predicted min u_s", "estimated ceiling", "a support's predicted load", "the QP cannot keep u_s")
+
+
+def _ceiling_function(base) -> ca.Function:
+    """u_s at rest in the end pose as a function of the relative parameter errors e (4,): exact in the mass
+    error on a grid (linear interpolant, -0.8 .. 2), first order in the others (``limiter.rest_ceiling``)."""
+    model, sm, ref = base.model, base.step_model, base.reference
+    theta = np.asarray(model.scenario_values, float)
+    pose = ref.zs[-1, 0:3]
+    grid = np.linspace(-0.8, 2.0, 57)
+    values = [rest_ceiling(model, sm, pose, theta * (1 + np.r_[g, 0.0, 0.0, 0.0])) for g in grid]
+    c0 = rest_ceiling(model, sm, pose, theta)
+    grad = [(rest_ceiling(model, sm, pose, theta * (1 + 1e-4 * np.eye(NTH)[i])) - c0) / 1e-4 for i in (1, 2, 3)]
+    tab = ca.interpolant("sf_ceiling", "linear", [grid], values)
+    e = ca.MX.sym("e", NTH)
+    return ca.Function("sf_ceiling_of", [e], [tab(e[0]) + ca.dot(ca.DM(grad), e[1:])])
+
+
+def _monitor(base, ceiling, k, e, sigma_mass, us_min, n_min, soft, since, stopped) -> dict:
+    """The stability limiter's stop (``limiter.StabilityMonitor.assess`` without its lower bounds and warnings):
+    after the grace, the estimate of the window's predicted min u_s or of the end pose's ceiling below
+    u_min + stop_margin, a support's predicted load at the tyre floor, or the QP unable to keep u_s, for
+    ``persistence`` s on end; a stop stays (the command brakes to rest)."""
+    ls, ref, h = base.settings.limiter, base.reference, base.period
+    t = k * h
+    settled = ca.logic_and(t >= ls.settled_grace - 1e-9, sigma_mass < ls.settled)
+    judged = ca.logic_or(t >= ls.grace - 1e-9, settled)
+    ceil = ceiling(e)
+    floor = ref.u_min + ls.stop_margin
+    bits = [us_min < floor, ceil < floor, n_min <= ls.tyre_floor, soft]
+    reasons = sum(ca.if_else(b, 2.0**i, 0.0) for i, b in enumerate(bits))
+    lasting = ca.logic_and(judged, reasons > 0)
+    since = ca.if_else(lasting, ca.if_else(since < 0, t, since), -1.0)
+    now = ca.logic_and(lasting, t - since >= ls.persistence - 1e-9)
+    stopped = ca.logic_or(stopped, ca.logic_and(now, float(ls.act)))
+    return {"stopped": stopped, "since": since, "ceiling": ceil, "reasons": ca.if_else(judged, reasons, 0.0)}
+
+
 def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) -> tuple:
     """The update Function of a ``Controller`` ``base`` (its plan, reference, model and settings).
 
@@ -263,6 +307,7 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     theta_n = np.asarray(model.scenario_values, float)
     lag = base.settings.lag
     filt = _Filter(sm, theta_n, base.settings.estimator, lagged=lag.prior > 0)
+    ceiling = _ceiling_function(base)
     estimate = _estimator_function(base, sm, filt, delay)
     command = _command_function(base)
     # --- the QP's size, then the memory
@@ -270,7 +315,7 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     qp0, _ = qb.build(km, zm, em, dm)
     nv, nc = qp0.nv, sum(r.G.shape[0] for r in qp0.rows)
     MEM = Layout([("x", NS), ("P", (NS, NS)), ("c0", CMD.size), ("c1", CMD.size), ("c2", CMD.size),
-                  ("du_plan", (NU, 3)), ("lag", LAG.size), ("failed", 1)])
+                  ("du_plan", (NU, 3)), ("lag", LAG.size), ("since", 1), ("stopped", 1), ("failed", 1)])
     # --- the update (MX)
     k, meas, mem = ca.MX.sym("k"), ca.MX.sym("measurement", 6), ca.MX.sym("memory", MEM.size)
     c = [MEM.get(mem, f"c{i}") for i in range(3)]
@@ -282,9 +327,11 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     row_k = tab(k)
     z_k = ca.vertcat(CMD.get(c[2], "task"), xp_k)
     du0 = CMD.get(c[2], "jerk") - ROW.get(row_k, "uref")
-    qp, (us_c, us_G) = qb.build(k, z_k, e, du0)
+    qp, pred = qb.build(k, z_k, e, du0)
     sol = ipm(qp.standard(), gs.ipm)
     v = sol["v"]
+    us_min = ca.mmin(pred["us"][0] + ca.mtimes(pred["us"][1], v))
+    n_min = ca.mmin(pred["N"][0] + ca.mtimes(pred["N"][1], v))
     plan = ca.horzcat(*[ca.mtimes(qb.Fsel, v[qp.index(f"jerk_{b}")]) for b in range(3)])  # periods k+1..k+3
     kept = MEM.get(mem, "du_plan")
     kept = ca.horzcat(kept[:, 1:], ca.DM.zeros(NU, 1))
@@ -292,136 +339,29 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     plan = ca.if_else(frozen, kept, plan)
     du1 = plan[:, 0]
     uref1 = ROW.get(tab(k + 1), "uref")
-    cmd, guarded = command(k, c[2], du1, uref1, failed, tau)
     slack = ca.vertcat(v[qp.index("safety_slack")], v[qp.index("limit_slack")])
     cap = gs.mpc.us_margin - gs.mpc.hard_margin
+    sigma = ca.sqrt(ca.diag(P)[NXP:NXP + NE])
+    monitor = _monitor(base, ceiling, k, e, sigma[0], us_min, n_min, slack[0] > cap + 1e-6, MEM.get(mem, "since"),
+                       MEM.get(mem, "stopped"))
+    cmd, guarded = command(k, c[2], du1, uref1, ca.logic_or(failed, monitor["stopped"]), tau)
     status = ca.if_else(failed, 4, ca.if_else(k + 1 >= ref.K - 3, 3, ca.if_else(slack[0] > cap + 1e-6, 2,
                                                                               ca.if_else(sol["primal"] > PRIMAL_TOL,
                                                                                          1, 0))))
     theta = filt.thn * (1.0 + e)
-    sigma = ca.sqrt(ca.diag(P)[NXP:NXP + NE])
     diag = DIAG.pack({"lag": tau, "theta": theta, "sigma": sigma, "bias": x[NS - 1], "xp": xp_k, "status": status,
-                      "slack": slack, "primal": sol["primal"], "us_min": ca.mmin(us_c + ca.mtimes(us_G, v)),
+                      "slack": slack, "primal": sol["primal"], "us_min": us_min, "n_min": n_min,
+                      "ceiling": monitor["ceiling"], "stop": monitor["stopped"], "reasons": monitor["reasons"],
                       "guarded": guarded, "learn": learn, "gust": gust, "tracking": tracking})
     mem_out = MEM.pack({"x": x, "P": P, "c0": c[1], "c1": c[2], "c2": cmd, "du_plan": plan, "lag": lag_out,
-                        "failed": failed})
+                        "since": monitor["since"], "stopped": monitor["stopped"], "failed": failed})
     fn = ca.Function("sf_controller_update", [k, meas, mem], [cmd, mem_out, diag],
                      ["k", "measurement", "memory"], ["command", "memory_out", "diagnostics"])
     c0 = CMD.pack({"task": ref.zs[0, :9], "jerk": ref.us[0], "lead": float(lag.prior), "lead_rate": 0.0},
                   module=np)
     mem0 = MEM.pack({"x": np.zeros(NS), "P": filt.P0, "c0": c0, "c1": c0, "c2": c0, "du_plan": np.zeros((NU, 3)),
-                     "lag": lag_initial(lag), "failed": 0.0}, module=np)
+                     "lag": lag_initial(lag), "since": -1.0, "stopped": 0.0, "failed": 0.0}, module=np)
     solve = ca.Function("sf_qp", [km, zm, em, dm], [ipm(qp0.standard(), gs.ipm)["v"]])
     return fn, MEM, mem0, table, {"nv": nv, "nc": nc, "rows": qp.row_slices(), "costs": qp.costs,
                                   "status": STATUS, "builder": qb, "parts": {"estimate": estimate, "command": command,
                                                               "qp": solve}}
-
-
-class _Count:
-    """What ``closedloop.run_summary`` reads of the Python controller's MPC and lag identifier."""
-
-    def __init__(self, **values):
-        self.__dict__.update(values)
-
-
-class GeneratedController:
-    """The closed-loop controller whose whole update is the generated Function (``build_update``), called
-    compiled through ``fastcall.DirectBuffer``; the interface of ``controller.Controller`` that the bench
-    (``closedloop.run_closed_loop``, ``run_summary``) uses.
-
-    Parameters
-    ----------
-    base : Controller
-        The Python controller of the same problem: its nominal plan, reference, model and settings.
-    delay : float
-        The sensors' fixed delay [s] (``[sensors] delay_s``), in [0, period].
-    settings : GeneratedSettings, optional
-    compiled : bool
-        Compile the Function to C (cached in ``jitcache.cache_dir()``); False: CasADi's virtual machine.
-    """
-
-    def __init__(self, base, delay: float = 0.0, settings: GeneratedSettings | None = None, compiled: bool = True):
-        from ..fastcall import DirectBuffer
-        from ..jitcache import compiled_functions
-
-        self.base = base
-        self.model, self.request, self.plan, self.reference = base.model, base.request, base.plan, base.reference
-        self.settings, self.limits, self.delay = base.settings, base.limits, float(delay)
-        self.generated_settings = settings or GeneratedSettings(mpc=base.settings.mpc)
-        fn, self.layout, self.memory0, self.table, self.info = build_update(base, delay, self.generated_settings)
-        self.function = fn
-        self.memory = self.memory0.copy()
-        lib = compiled_functions([fn], compiled, what="the generated controller", prefix="controller")[0]
-        self._update = DirectBuffer(lib)
-        self.commands = [base.first_command]
-        self.history = []     #: one dict per update: t, theta, sigma, bias, xp, status, slack, ...
-        self.guarded = 0      #: commands changed by the last guard
-        self.failure: str | None = None
-        self.lag = _Count(tau=float(base.settings.lag.prior))
-        self.mpc = _Count(failures=0, soft=0)
-        self.theta_nominal = np.asarray(self.model.scenario_values, float)
-
-    @property
-    def period(self) -> float:
-        return self.settings.period
-
-    @property
-    def first_command(self):
-        return self.commands[0]
-
-    @property
-    def theta(self) -> np.ndarray:
-        """The current estimate of (m5 [kg], L6x [m], k [N/m], b [Ns/m])."""
-        return self.history[-1]["theta"] if self.history else self.theta_nominal
-
-    @property
-    def bias(self) -> float:
-        return float(self.history[-1]["bias"]) if self.history else 0.0
-
-    @property
-    def aborted(self) -> bool:
-        return False
-
-    def limiter_report(self) -> dict:
-        """The limiter's record (the generated controller has no limiter yet: level ok, nothing stopped)."""
-        return {"level": "ok", "first_warn_t": None, "first_stop_t": None, "reason": "", "warn_count": 0,
-                "warn_episodes": 0, "min_ceiling_estimate": None, "min_ceiling_lower_bound": None, "levels": [],
-                "aborted": False, "manoeuvre": None, "soft_qps": int(self.mpc.soft)}
-
-    def step(self, k: int, values) -> tuple:
-        """One call of the generated update: (command (14,), diagnostics) for the measurement ``values`` (6,)."""
-        cmd, mem, diag = self._update(float(k), values, self.memory)
-        self.memory = mem.copy()
-        return cmd.copy(), diag.copy()
-
-    def update(self, measurement):
-        """One control update at t_k = k h; returns the command of period k + 1 (a ``Command``)."""
-        from .command import Command
-
-        h, k = self.period, len(self.history)
-        if not measurement.t <= k * h + 1e-9:
-            raise SwingfreeError(f"measurement from t = {measurement.t} s at the update of t = {k * h} s: "
-                                 "a measurement cannot come from the future")
-        if self.failure is None:
-            self.failure = measurement.problem()
-        values = np.r_[measurement.values, np.asarray(measurement.joints, float).ravel()]
-        cmd, diag = self.step(k, values)
-        get = self.layout.get
-        status = STATUS[int(round(float(DIAG.get(diag, "status")[0])))]
-        guarded = bool(DIAG.get(diag, "guarded")[0] > 0.5)
-        self.guarded += int(guarded)
-        self.lag.tau = float(DIAG.get(diag, "lag")[0])
-        self.mpc.failures += int(status == "inaccurate")
-        self.mpc.soft += int(status == "soft")
-        command = Command((k + 1) * h, (k + 2) * h, CMD.get(cmd, "task").copy(), CMD.get(cmd, "jerk").copy(),
-                          self.model.ik_rates, guarded, float(CMD.get(cmd, "lead")[0]),
-                          float(CMD.get(cmd, "lead_rate")[0]))
-        self.commands.append(command)
-        del get
-        self.history.append({"t": k * h, "theta": DIAG.get(diag, "theta").copy(),
-                             "sigma": DIAG.get(diag, "sigma").copy(), "bias": float(DIAG.get(diag, "bias")[0]),
-                             "xp": DIAG.get(diag, "xp").copy(), "status": status,
-                             "slack": float(DIAG.get(diag, "slack")[0]), "primal": float(DIAG.get(diag, "primal")[0]),
-                             "us_min": float(DIAG.get(diag, "us_min")[0]), "learn": bool(DIAG.get(diag, "learn")[0]),
-                             "gust": bool(DIAG.get(diag, "gust")[0]), "lag": self.lag.tau, "limiter": "ok"})
-        return command

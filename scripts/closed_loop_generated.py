@@ -1,0 +1,76 @@
+"""The generated controller (#19) against the Python one on the same closed-loop runs, side by side.
+
+Runs: the closed-loop examples (closed_loop_fig5b, closed_loop_heavy), Fig. 7 (paper_fig7, its default
+bench) and the 16 corners of ``closed_loop_sweep.py --bench real`` (payload and sling +-15 %, tyres +-30 %,
+damping -50 %, 0.2 s servos told 0.15 s, elastic sling, +-300 N gusts, noisy biased sensors, 50 ms delay).
+Each run: the same problem, plan and sensor seed for both controllers.
+
+Writes results/closed_loop/generated.json and generated.md.
+Usage: python scripts/closed_loop_generated.py [--quick]   (--quick: the examples only)
+"""
+
+import argparse
+import json
+import time
+import tomllib
+from pathlib import Path
+
+from closed_loop_sweep import BASES, variants
+
+from swingfree.closedloop import make_controller, run_closed_loop, run_summary
+from swingfree.control.generated_controller import GeneratedController
+from swingfree.problem import load_problem, problem_from_dict
+from swingfree.report import markdown_table, write_atomic, write_json
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = ("status", "residual_swing_deg", "min_us_dyn", "update_ms_median", "update_ms_p99", "update_ms_max",
+        "overruns", "qp_failures", "guarded")
+
+
+def _row(label: str, corner: str, which: str, s: dict, wall: float) -> dict:
+    e = s["estimates"]
+    return {"run": label, "corner": corner, "controller": which, **{k: s[k] for k in KEYS},
+            "sling_length": e["sling_length"], "mass": e["mass"], "lag": e["actuator_lag_s"], "run_s": wall}
+
+
+def side_by_side(problem, label: str, corner: str = "") -> list:
+    base = make_controller(problem)
+    spec = problem.closed_loop
+    gen = GeneratedController(base, spec.sensors.delay if spec is not None else 0.0)
+    rows = []
+    for which, ctl in (("generated", gen), ("python", base)):
+        t = time.perf_counter()
+        s = run_summary(run_closed_loop(problem, controller=ctl))
+        rows.append(_row(label, corner, which, s, time.perf_counter() - t))
+        print(f"{label} {corner} {which}: {s['status']}, residual {s['residual_swing_deg']:.4f} deg, min u_s "
+              f"{s['min_us_dyn']:.4f}, update {s['update_ms_median']:.2f} / {s['update_ms_p99']:.2f} ms",
+              flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the examples only")
+    args = ap.parse_args()
+    rows = []
+    for name in ("closed_loop_fig5b", "closed_loop_heavy", "paper_fig7"):
+        rows += side_by_side(load_problem(ROOT / "problems" / f"{name}.toml"), name)
+    if not args.quick:
+        for base in BASES:
+            data = tomllib.loads((ROOT / "problems" / f"{base}.toml").read_text())
+            for (dm, dl, dk), d in variants(data, "real"):
+                corner = f"m{dm:+.0%} L{dl:+.0%} k{dk:+.0%}"
+                rows += side_by_side(problem_from_dict(d, source=f"{base} {corner}"), base, corner)
+    out = ROOT / "results" / "closed_loop"
+    write_json(out / "generated.json", {"rows": rows})
+    fmt = {"residual_swing_deg": ".4f", "min_us_dyn": ".4f", "update_ms_median": ".2f", "update_ms_p99": ".2f",
+           "update_ms_max": ".2f", "sling_length": ".4f", "mass": ".0f", "lag": ".3f"}
+    cols = [(c, c, fmt.get(c, "")) for c in ("run", "corner", "controller", *KEYS, "sling_length", "mass", "lag")]
+    table = markdown_table(rows, cols)
+    write_atomic(out / "generated.md", "# The generated controller against the Python one (same runs)\n\n"
+                 "`python3 scripts/closed_loop_generated.py`\n\n" + table + "\n")
+    print(json.dumps({"runs": len(rows)}))
+
+
+if __name__ == "__main__":
+    main()
