@@ -3,7 +3,9 @@
 Runs: the closed-loop examples (closed_loop_fig5b, closed_loop_heavy), Fig. 7 (paper_fig7, its default
 bench) and the 16 corners of ``closed_loop_sweep.py --bench real`` (payload and sling +-15 %, tyres +-30 %,
 damping -50 %, 0.2 s servos told 0.15 s, elastic sling, +-300 N gusts, noisy biased sensors, 50 ms delay).
-Each run: the same problem, plan and sensor seed for both controllers.
+Each run: the same problem, plan and sensor seed for every controller: the generated one (its window's model
+relinearised about the plan on the estimated machine every update), the same with the plan's linearisation on
+the told machine baked as data (``GeneratedSettings.relinearise = False``) and the Python one.
 
 Writes results/closed_loop/generated.json and generated.md.
 Usage: python scripts/closed_loop_generated.py [--quick]   (--quick: the examples only)
@@ -18,6 +20,7 @@ from pathlib import Path
 from closed_loop_sweep import BASES, variants
 
 from swingfree.closedloop import make_controller, run_closed_loop, run_summary
+from swingfree.control.generated import GeneratedSettings
 from swingfree.control.generated_controller import GeneratedController
 from swingfree.problem import load_problem, problem_from_dict
 from swingfree.report import markdown_table, write_atomic, write_json
@@ -36,9 +39,11 @@ def _row(label: str, corner: str, which: str, s: dict, wall: float) -> dict:
 def side_by_side(problem, label: str, corner: str = "") -> list:
     base = make_controller(problem)
     spec = problem.closed_loop
-    gen = GeneratedController(base, spec.sensors.delay if spec is not None else 0.0)
+    delay = spec.sensors.delay if spec is not None else 0.0
+    gen = GeneratedController(base, delay)
+    fixed = GeneratedController(base, delay, GeneratedSettings(mpc=base.settings.mpc, relinearise=False))
     rows = []
-    for which, ctl in (("generated", gen), ("python", base)):
+    for which, ctl in (("generated", gen), ("generated, plan's linearisation", fixed), ("python", base)):
         t = time.perf_counter()
         s = run_summary(run_closed_loop(problem, controller=ctl))
         rows.append(_row(label, corner, which, s, time.perf_counter() - t))

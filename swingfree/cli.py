@@ -208,8 +208,8 @@ def _cmd_closed_loop(args) -> int:
     print(f"min u_s^dyn     {s['min_us_dyn']:.4f} at t = {s['t_min_us_dyn']:.2f} s")
     print(f"residual swing  {s['residual_swing_deg']:.4f} deg")
     print(f"max dy_A        {s['max_dy_A'] * 1e3:.2f} mm, lift-off {s['liftoff_time']:.3f} s")
-    print(f"updates         {s['updates']}: {s['update_ms_median']:.1f} ms median, {s['update_ms_max']:.1f} ms max, "
-          f"{s['overruns']} overruns")
+    print(f"updates         {s['updates']}: {s['update_ms_median']:.1f} ms median, {s['update_ms_p99']:.1f} ms p99, "
+          f"{s['update_ms_max']:.1f} ms max, {s['overruns']} overruns")
     e = s["estimates"]
     print(f"estimates       sling {e['sling_length']:.4f} m, mass {e['mass']:.1f} kg, "
           f"sensor bias {e['sensor_bias_deg']:.3f} deg, lag {e['actuator_lag_s']:.3f} s")

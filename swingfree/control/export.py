@@ -168,7 +168,7 @@ static const double SF_MEMORY0[SF_N_MEMORY] = {{
 """
 
 
-class _Recorder:
+class Recorder:
     """A controller that records every measurement it is given (the rest is the wrapped controller's)."""
 
     def __init__(self, controller):
@@ -234,7 +234,7 @@ def export_controller(problem, out, controller=None) -> dict:
             raise SwingfreeError(f"[sensors] delay_s = {delay}: the generated controller expects a delay of at most "
                                  f"one control period ({period} s)")
         controller = GeneratedController(make_controller(problem), delay)
-    recorder = _Recorder(controller)
+    recorder = Recorder(controller)
     run = run_closed_loop(problem, controller=recorder)
     rows = measurement_rows(recorder.measurements)
     commands = replay(controller, rows)

@@ -71,6 +71,8 @@ class GeneratedSettings:
     blocks: tuple = (1, 1, 1, 2, 2, 4, 4, 8)  #: periods per jerk block from period k + 1 (sum horizon - 1)
     row_every: int = 4                #: constraint and cost rows every this many periods of the window
     w_path: float = 0.0               #: weight of the mean square swing deviation from the plan's, in 1 mrad
+    relinearise: bool = True          #: the window's model about the plan on the estimated machine, every update
+    #: (False: the plan's linearisation on the told machine with the estimate to first order, baked as data)
     speed_rows: bool = False          #: joint-speed rows in the QP (False: the last guard alone keeps them)
     w_end: float = 1e5                #: weight of the task state off the plan at the window's end / TASK_REF
     mpc: MPCSettings = field(default_factory=MPCSettings)    #: weights and margins (as the Python MPC's)
@@ -92,8 +94,9 @@ class GeneratedSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"GeneratedSettings.{name} = {v!r}: expected a finite number >= 0")
-        if not isinstance(self.speed_rows, bool):
-            raise SwingfreeError(f"GeneratedSettings.speed_rows = {self.speed_rows!r}: expected true or false")
+        for name in ("speed_rows", "relinearise"):
+            if not isinstance(getattr(self, name), bool):
+                raise SwingfreeError(f"GeneratedSettings.{name} = {getattr(self, name)!r}: expected true or false")
         for name, kind in (("mpc", MPCSettings), ("ipm", IPMSettings)):
             if not isinstance(getattr(self, name), kind):
                 raise SwingfreeError(f"GeneratedSettings.{name}: expected a {kind.__name__}")

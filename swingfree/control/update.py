@@ -61,8 +61,9 @@ def _rest_sensitivity(model, ref, theta) -> np.ndarray:
 class _QPBuilder:
     """The window's condensed QP from the plan's table (MX expressions of k, z_k, e and the committed jerk)."""
 
-    def __init__(self, tab, ref, model, gs: GeneratedSettings):
-        self.tab, self.ref, self.gs = tab, ref, gs
+    def __init__(self, tab, ref, model, gs: GeneratedSettings, sm: StepModel):
+        self.tab, self.ref, self.gs, self.sm = tab, ref, gs, sm
+        self.theta_nominal = ca.DM(np.asarray(model.scenario_values, float))
         self.free = list(ref.free)
         nf = len(self.free)
         self.nf = nf
@@ -101,9 +102,14 @@ class _QPBuilder:
         r = z_k - ROW.get(col[0], "zl")
         S = ca.MX(NZ, nv)
         states = [(r, S)]
+        theta = self.theta_nominal * (1.0 + e)
         for i in range(N):
-            A, B = ROW.get(col[i], "A"), ROW.get(col[i], "B")
-            rn = ca.mtimes(A, r) + ca.mtimes(ROW.get(col[i], "Pe"), e) + ROW.get(col[i], "d")
+            if gs.relinearise:  # about the plan's states and jerks on the estimated machine
+                zn, A, B, _ = self.sm.step_jac(ROW.get(col[i], "zl"), ROW.get(col[i], "uref"), theta, ref.h)
+                rn = ca.mtimes(A, r) + zn - ROW.get(col[i + 1], "zl")
+            else:  # the plan's linearisation on the told machine, the estimate to first order
+                A, B = ROW.get(col[i], "A"), ROW.get(col[i], "B")
+                rn = ca.mtimes(A, r) + ca.mtimes(ROW.get(col[i], "Pe"), e) + ROW.get(col[i], "d")
             Sn = ca.mtimes(A, S)
             if i == 0:
                 rn += ca.mtimes(B, du0)
@@ -124,8 +130,12 @@ class _QPBuilder:
         path_M, path_c, task_M, task_c = [], [], [], []
         for i in points:
             r, S = states[i]
-            y, C, De = ROW.get(col[i], "y"), ROW.get(col[i], "C"), ROW.get(col[i], "De")
-            oc = y + ca.mtimes(C, r) + ca.mtimes(De, e)
+            if gs.relinearise:
+                y, C = self.sm.outputs_jac(ROW.get(col[i], "zl"), theta)
+                oc = y + ca.mtimes(C, r)
+            else:
+                y, C, De = ROW.get(col[i], "y"), ROW.get(col[i], "C"), ROW.get(col[i], "De")
+                oc = y + ca.mtimes(C, r) + ca.mtimes(De, e)
             oG = ca.mtimes(C, S)
             groups["u_s_floor"][0].append(oG[0, :] + e_safe)
             groups["u_s_floor"][1].append(oc[0])
@@ -303,7 +313,7 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     sm = StepModel.build(model, h, compiled=False)
     table = plan_table(base.step_model, model, ref, gs)
     tab = ca.interpolant("sf_plan", "linear", [np.arange(table.shape[0], dtype=float)], table.ravel())
-    qb = _QPBuilder(tab, ref, model, gs)
+    qb = _QPBuilder(tab, ref, model, gs, sm)
     theta_n = np.asarray(model.scenario_values, float)
     lag = base.settings.lag
     filt = _Filter(sm, theta_n, base.settings.estimator, lagged=lag.prior > 0)
