@@ -71,8 +71,9 @@ class GeneratedSettings:
     blocks: tuple = (1, 1, 1, 2, 2, 4, 4, 8)  #: periods per jerk block from period k + 1 (sum horizon - 1)
     row_every: int = 4                #: constraint and cost rows every this many periods of the window
     w_path: float = 0.0               #: weight of the mean square swing deviation from the plan's, in 1 mrad
-    relinearise: bool = True          #: the window's model about the plan on the estimated machine, every update
-    #: (False: the plan's linearisation on the told machine with the estimate to first order, baked as data)
+    relinearise: bool = False         #: the window's model relinearised about the plan on the estimated machine
+    #: every update (False: the plan's linearisation on the told machine baked as data, the estimate to first
+    #: order; measured better and faster on the real bench, docs/generated_controller.md)
     speed_rows: bool = False          #: joint-speed rows in the QP (False: the last guard alone keeps them)
     w_end: float = 1e5                #: weight of the task state off the plan at the window's end / TASK_REF
     mpc: MPCSettings = field(default_factory=MPCSettings)    #: weights and margins (as the Python MPC's)
