@@ -13,6 +13,7 @@ import math
 import sys
 from pathlib import Path
 
+from . import cliargs
 from .errors import SwingfreeError
 
 
@@ -139,7 +140,6 @@ def _print_summary(summary: dict) -> None:
 
 
 def _cmd_plan(args) -> int:
-    import math
 
     from .plan import DirectCollocation, PlannerSettings, SolverOptions
     from .plan.registry import plan_problem
@@ -303,79 +303,6 @@ class PlanFailed(SwingfreeError):
     """The planner returned a non-success status."""
 
 
-def _error_list(text: str) -> list[float]:
-    """Comma-separated relative errors, e.g. "-0.2,0.2"."""
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        values = []
-    if not values or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers such as -0.2,0.2, got {text!r}")
-    return values
-
-
-def _number(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False, what: str = "a number"):
-    """An argparse type: a finite float in [lo, hi] (or (lo, hi] with ``lo_open``)."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            v = math.nan
-        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
-        return v
-    return parse
-
-
-def _whole(lo: int, hi: int):
-    """An argparse type: a whole number in [lo, hi]."""
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            v = lo - 1
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"expected a whole number in [{lo}, {hi}], got {text!r}")
-        return v
-    return parse
-
-
-def _folder(text: str) -> str:
-    """An argparse type: a folder to write into (created if missing), not an existing file."""
-    path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text!r} is an existing file: expected a folder to write into")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise argparse.ArgumentTypeError(f"{str(parent)!r} is a file: cannot create the folder {text!r}")
-            break
-    return text
-
-
-def _existing_file(text: str) -> str:
-    """An argparse type: a readable file."""
-    if not Path(text).is_file():
-        raise argparse.ArgumentTypeError(f"no such file {text!r}")
-    return text
-
-
-def _gif(text: str) -> str:
-    """An argparse type: a GIF path to write (its folder is created)."""
-    path = Path(text)
-    if path.suffix.lower() != ".gif" or path.is_dir():
-        raise argparse.ArgumentTypeError(f"expected a .gif file, got {text!r}")
-    return text
-
-
-def _png(text: str) -> str:
-    """An argparse type: a PNG path to write (its folder must exist)."""
-    path = Path(text)
-    if path.suffix.lower() != ".png" or path.is_dir() or not path.parent.is_dir():
-        raise argparse.ArgumentTypeError(f"expected a .png file in an existing folder, got {text!r}")
-    return text
-
-
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line naming the option (exit status 2)."""
 
@@ -385,7 +312,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _cluster_options(p) -> None:
     """--workers and --scheduler of a command that runs its tasks on dask.distributed."""
-    p.add_argument("--workers", type=_whole(1, 256),
+    p.add_argument("--workers", type=cliargs.whole(1, 256),
                    help="local worker processes (default: one per core; 1: no cluster)")
     p.add_argument("--scheduler", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
 
@@ -396,98 +323,102 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("simulate", help="simulate a problem's quintic (or a given trajectory) on the full model")
-    p.add_argument("problem", type=_existing_file, help="problem file (TOML), e.g. problems/paper_fig5b.toml")
-    p.add_argument("--out", required=True, type=_folder, help="folder for summary.json and timeseries.csv")
-    p.add_argument("--trajectory", type=_existing_file,
+    p.add_argument("problem", type=cliargs.existing_file, help="problem file (TOML), e.g. problems/paper_fig5b.toml")
+    p.add_argument("--out", required=True, type=cliargs.folder, help="folder for summary.json and timeseries.csv")
+    p.add_argument("--trajectory", type=cliargs.existing_file,
                    help="CSV with columns t, theta2..4, theta2_d.., theta2_dd.. (rad) instead of the quintic")
     p.add_argument("--plots", action="store_true", help="also draw the paper-style figures")
     p.add_argument("--animate", action="store_true", help="also write motion.gif")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("plan", help="plan a swing-free, tip-safe motion by optimal control and verify it")
-    p.add_argument("problem", type=_existing_file, help="problem file (TOML)")
-    p.add_argument("--out", required=True, type=_folder,
+    p.add_argument("problem", type=cliargs.existing_file, help="problem file (TOML)")
+    p.add_argument("--out", required=True, type=cliargs.folder,
                    help="folder for plan.csv, summary.json (and with --plots the comparison figures)")
     p.add_argument("--plots", action="store_true",
                    help="also draw comparison.png, joints.png and stability_vs_height.png (about 1 s)")
     p.add_argument("--mode", choices=["paper", "line", "corridor", "free"],
                    help="path freedom (default: the problem's [plan] mode)")
     p.add_argument("--free-time", action="store_true", help="minimise the duration (needs u_min)")
-    p.add_argument("--u-min", type=_number(0.0, 10.0, lo_open=True, what="a floor in (0, 10]"),
+    p.add_argument("--u-min", type=cliargs.number(0.0, 10.0, lo_open=True, what="a floor in (0, 10]"),
                    help="floor on u_s^dyn (default: the problem's [plan] u_min)")
-    p.add_argument("--dphi-deg", type=_number(0.0, 90.0, what="an angle in [0, 90] deg"),
+    p.add_argument("--dphi-deg", type=cliargs.number(0.0, 90.0, what="an angle in [0, 90] deg"),
                    help="bucket angle freedom +- [deg]")
-    p.add_argument("--N", type=_whole(2, 2000), help="collocation intervals (default 60; 40 for a slewing problem)")
-    p.add_argument("--degree", type=_whole(3, 9), default=3, help="collocation degree (default 3)")
+    p.add_argument("--N", type=cliargs.whole(2, 2000),
+                   help="collocation intervals (default 60; 40 for a slewing problem)")
+    p.add_argument("--degree", type=cliargs.whole(3, 9), default=3, help="collocation degree (default 3)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt"], help="NLP solver")
-    p.add_argument("--robust-sling", type=_error_list, metavar="E1,E2",
+    p.add_argument("--robust-sling", type=cliargs.error_list, metavar="E1,E2",
                    help="relative sling-length errors the plan must also bring to rest, e.g. -0.2,0.2 "
                         "(default: the problem's [plan] robust_sling)")
     p.add_argument("--animate", action="store_true", help="also write motion.gif (the quintic and the plan)")
-    p.add_argument("--robust-mass", type=_error_list, metavar="E1,E2",
+    p.add_argument("--robust-mass", type=cliargs.error_list, metavar="E1,E2",
                    help="relative payload-mass errors the plan must also hold (floor, supports, rest), "
                         "e.g. -0.15,0.15 (default: the problem's [plan] robust_mass)")
     p.set_defaults(func=_cmd_plan)
 
     p = sub.add_parser("compare", help="run every planner on a problem and compare them on the full model")
-    p.add_argument("problem", type=_existing_file, help="problem file (TOML)")
-    p.add_argument("--out", type=_folder, help="folder (default results/compare/<scenario>)")
+    p.add_argument("problem", type=cliargs.existing_file, help="problem file (TOML)")
+    p.add_argument("--out", type=cliargs.folder, help="folder (default results/compare/<scenario>)")
     p.add_argument("--no-robustness", action="store_true", help="skip the sling-length robustness study")
     p.add_argument("--animate", action="store_true", help="also write motion.gif (the quintic and the OCP plan)")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("animate", help="a GIF of a simulate, plan or compare result folder")
     p.add_argument("result", help="the --out folder of swingfree simulate, plan or compare")
-    p.add_argument("--out", required=True, type=_gif, help="the GIF to write, e.g. motion.gif")
-    p.add_argument("--fps", type=_number(1.0, 50.0, what="frames per second in [1, 50]"), default=10.0,
+    p.add_argument("--out", required=True, type=cliargs.gif, help="the GIF to write, e.g. motion.gif")
+    p.add_argument("--fps", type=cliargs.number(1.0, 50.0, what="frames per second in [1, 50]"), default=10.0,
                    help="frames per second (default 10)")
     p.set_defaults(func=_cmd_animate)
 
     p = sub.add_parser("load-chart", help="rated loads over the problem's [chart] grid: static, quintic and planned")
-    p.add_argument("problem", type=_existing_file,
+    p.add_argument("problem", type=cliargs.existing_file,
                    help="problem file (TOML) with a [chart] section, e.g. problems/load_chart.toml")
-    p.add_argument("--out", required=True, type=_folder, help="folder for chart.csv, chart.md and chart.png")
+    p.add_argument("--out", required=True, type=cliargs.folder, help="folder for chart.csv, chart.md and chart.png")
     _cluster_options(p)
     p.set_defaults(func=_cmd_load_chart)
 
     p = sub.add_parser("robustness", help="every planner's motion on machines drawn from the problem's [uncertainty]")
-    p.add_argument("problem", type=_existing_file, help="problem file (TOML) with an [uncertainty] section")
-    p.add_argument("--samples", type=_whole(1, 100000), required=True, help="machines to draw")
-    p.add_argument("--out", required=True, type=_folder, help="folder for samples.csv, summary.md and the plot")
+    p.add_argument("problem", type=cliargs.existing_file, help="problem file (TOML) with an [uncertainty] section")
+    p.add_argument("--samples", type=cliargs.whole(1, 100000), required=True, help="machines to draw")
+    p.add_argument("--out", required=True, type=cliargs.folder, help="folder for samples.csv, summary.md and the plot")
     _cluster_options(p)
     p.set_defaults(func=_cmd_robustness)
     p = sub.add_parser("closed-loop", help="run the controller on the problem's [plant] and compare it with the "
                                           "open-loop motions")
-    p.add_argument("problem", type=_existing_file, help="problem file (TOML) with [plant], [disturbance], [sensors]")
-    p.add_argument("--out", required=True, type=_folder,
+    p.add_argument("problem", type=cliargs.existing_file,
+                   help="problem file (TOML) with [plant], [disturbance], [sensors]")
+    p.add_argument("--out", required=True, type=cliargs.folder,
                    help="folder for summary.json, executed.csv, commanded.csv, table.csv/md, estimates.csv and "
                         "closed_loop.png; exit status 0 ok, 3 aborted, 4 unsafe or overturned, 5 plant or "
                         "controller failed, 2 bad input")
-    p.add_argument("--seed", type=_whole(0, 2**32 - 1), default=None,
+    p.add_argument("--seed", type=cliargs.whole(0, 2**32 - 1), default=None,
                    help="seed of the sensor noise (default: the [sensors] seed)")
     p.add_argument("--no-robust", action="store_true", help="skip the robust plan's row of the table (it is slow)")
     p.set_defaults(func=_cmd_closed_loop)
 
     p = sub.add_parser("export-controller", help="the closed-loop controller as generated C: sources, header, a loop "
                                                 "program, build.sh and a recorded run's measurements")
-    p.add_argument("problem", type=_existing_file, help="problem file (TOML); its [sensors] set the rate and delay")
-    p.add_argument("--out", required=True, type=_folder, help="folder for sf_controller.c/.h, sf_controller_data.h, "
+    p.add_argument("problem", type=cliargs.existing_file,
+                   help="problem file (TOML); its [sensors] set the rate and delay")
+    p.add_argument("--out", required=True, type=cliargs.folder,
+                   help="folder for sf_controller.c/.h, sf_controller_data.h, "
                    "run_controller.c, build.sh, measurements.csv, commands_python.csv (replaced if it is an export)")
     p.set_defaults(func=_cmd_export_controller)
 
     p = sub.add_parser("identify-tyres", help="tyre stiffness and damping from a free-decay accelerometer record")
-    positive = _number(0.0, lo_open=True, what="a finite number > 0")
-    p.add_argument("data", type=_existing_file, help="CSV with columns t, a_x, a_y (s, m/s^2)")
+    positive = cliargs.number(0.0, lo_open=True, what="a finite number > 0")
+    p.add_argument("data", type=cliargs.existing_file, help="CSV with columns t, a_x, a_y (s, m/s^2)")
     p.add_argument("--mass", type=positive, required=True, help="mass of machine and fixed arm m [kg]")
     p.add_argument("--inertia", type=positive, required=True, help="inertia about the mass centre J [kg m^2]")
     p.add_argument("--la", type=positive, required=True, help="distance from the mass centre to support A [m]")
     p.add_argument("--lb", type=positive, required=True, help="distance from the mass centre to support B [m]")
-    p.add_argument("--xm", type=_number(what="a finite number"), required=True,
+    p.add_argument("--xm", type=cliargs.number(what="a finite number"), required=True,
                    help="accelerometer x_M relative to the mass centre [m]")
-    p.add_argument("--ym", type=_number(what="a finite number"), required=True,
+    p.add_argument("--ym", type=cliargs.number(what="a finite number"), required=True,
                    help="accelerometer y_M relative to the mass centre [m], not 0")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", type=_png, help="PNG of measured vs fitted s_dd")
+    p.add_argument("--plot", type=cliargs.png, help="PNG of measured vs fitted s_dd")
     p.set_defaults(func=_cmd_identify)
     return parser
 

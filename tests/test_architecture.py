@@ -69,6 +69,7 @@ LAYERS = (
     ("control.export",),
     ("chart", "montecarlo", "paper", "study", "loopstudy"),
     ("bench",),
+    ("cliargs",),
     ("cli",),
     ("__main__", "__init__"),
 )
