@@ -32,7 +32,8 @@ import numpy as np
 
 from ..errors import SwingfreeError
 from .estimate import BIAS, MEASURED, NE, NS, NXP, SWING_RATE
-from .mpc import PSI_REF, TASK_REF, MPCSettings, tail_weight
+from .linear import tail_weight
+from .mpc import PSI_REF, TASK_REF, MPCSettings
 from .qp import BIG, IPMSettings, Layout
 from .stepmodel import NTH, NU, NY, NZ, StepModel, rest_state
 
@@ -133,7 +134,7 @@ def plan_table(sm: StepModel, model, ref, gs: "GeneratedSettings") -> np.ndarray
     y, C = y.T, C.reshape(NY, n, NZ).transpose(1, 0, 2)
     De = _output_theta_jacobian(sm, zs, theta) * theta
     usc = usc_of(ref)
-    W = cost_to_go(A, B, ref, usc, tail_weight(sm, z_rest, theta, h, gs.mpc.tail), gs)
+    W = cost_to_go(A, B, ref, usc, tail_weight(sm, z_rest, theta, h, gs.mpc.tail)[0], gs)
     rows = []
     for j in range(n):
         active = 1.0 if j < K else 0.0

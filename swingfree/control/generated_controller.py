@@ -77,6 +77,12 @@ class GeneratedController:
         return float(self.history[-1]["bias"]) if self.history else 0.0
 
     @property
+    def landed(self) -> bool:
+        """The last command starts at rest and stays there (the landing, or the brake after a stop, has ended)."""
+        c = self.commands[-1]
+        return bool(np.max(np.abs(c.task[3:9])) <= 1e-6 and np.max(np.abs(c.jerk)) <= 1e-9)
+
+    @property
     def aborted(self) -> bool:
         """The monitor stopped the lift (the arm was braked to rest)."""
         return bool(self.history) and self.history[-1]["stop"]
