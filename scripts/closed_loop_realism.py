@@ -101,7 +101,7 @@ def main():
         ("lag_s", "lag estimate [s]", ".3f"), ("blind_residual_deg", "lag unknown: residual [deg]", ".4f"),
         ("blind_min_us", "lag unknown: min u_s", ".4f"), ("blind_status", "lag unknown: status", "")])
     write_atomic(out / "realism.md", table)
-    update_readme(ROOT / "README.md", "closed-loop-realism", table)
+    update_readme(ROOT / "docs" / "closed_loop.md", "closed-loop-realism", table)
 
 
 if __name__ == "__main__":

@@ -384,11 +384,15 @@ class SafeManoeuvre:
         moves = [brake_and_move(x1, target_pose, n0 - 1, plan_ref, scale) for scale in BRAKE_SCALES]
         family = [np.vstack([jerk0, move]) for move in moves if move is not None] or \
             [np.vstack([jerk0, brake_and_move(x1, target_pose, n0 - 1, plan_ref, BRAKE_SCALES[0], strict=False)])]
-        margins = [rollout_margin(monitor.sm, z0, u, theta, 1.0, settings.tyre_floor, weight, h,
-                                  settings.settle_duration) for u in family]
         # the hardest brake predicted to keep both tyres down with BRAKE_MARGIN (a gentler one travels further on),
-        # else the one of the largest margin
-        us = family[next((i for i, m in enumerate(margins) if m >= BRAKE_MARGIN), int(np.argmax(margins)))]
+        # else the one of the largest margin; rolled out hardest first, until one holds
+        margins = []
+        for u in family:
+            margins.append(rollout_margin(monitor.sm, z0, u, theta, 1.0, settings.tyre_floor, weight, h,
+                                          settings.settle_duration))
+            if margins[-1] >= BRAKE_MARGIN:
+                break
+        us = family[int(np.argmax(margins)) if margins[-1] < BRAKE_MARGIN else len(margins) - 1]
         n = us.shape[0]
         task = _task_states(z0[0:9], us, h)
         zs = np.hstack([task, np.tile(np.asarray(z0, float)[9:], (n + 1, 1))])  # passive columns: unused
