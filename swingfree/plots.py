@@ -200,7 +200,7 @@ def animate(runs: dict, path, scene=None, payload_radius: float = 0.0, fps: floa
     ``runs`` maps a label to (params, result): the machine's ``ExcavatorParams`` and its ``SimulationResult``.
     With ``hydraulics`` (a ``Hydraulics``) every frame draws the cylinders and the bucket's rocker and link.
     """
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import FuncAnimation
 
     labels = list(runs)
     fig, axes = plt.subplots(2, len(labels), figsize=(4.6 * len(labels), 5.4), squeeze=False,
@@ -262,15 +262,7 @@ def animate(runs: dict, path, scene=None, payload_radius: float = 0.0, fps: floa
         return out
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.gif")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=72)
-        plt.close(fig)
-        return Path(write_atomic(path, tmp.read_bytes()))
-    finally:
-        tmp.unlink(missing_ok=True)
+    return _save_gif(anim, fig, path, fps)
 
 
 def load_chart(radii, heights, ratings: dict, path, title: str = "") -> Path:
@@ -397,7 +389,7 @@ def animate_slewing(ts, points, us_dyn, critical, path, names, edges, fps: float
     .POINTS``: C1, S, E, F, G, H, P, R, then the four tyres in polygon order); ``critical`` (N,) the critical
     edge's index into ``edges`` (edge i joins tyre i and tyre i + 1); ``us_dyn`` (N,).
     """
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import FuncAnimation
 
     ts, pts = np.asarray(ts, float), np.asarray(points, float)
     at = {n: i for i, n in enumerate(names)}
@@ -456,6 +448,13 @@ def animate_slewing(ts, points, us_dyn, critical, path, names, edges, fps: float
         return [polygon, edge, wheels, upper, arm, sling, load, marker, label]
 
     anim = FuncAnimation(fig, draw, frames=np.arange(ts[0], ts[-1], 1.0 / fps), blit=False)
+    return _save_gif(anim, fig, path, fps)
+
+
+def _save_gif(anim, fig, path, fps: int) -> Path:
+    """Write an animation as a GIF atomically (a temporary file beside it, then renamed)."""
+    from matplotlib.animation import PillowWriter
+
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp.gif")
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -141,14 +141,7 @@ def brake_jerk(x0, h: float, periods: int, ulo, uhi) -> np.ndarray:
     phi = np.array([[1.0, h], [0.0, 1.0]])
     gamma = np.array([h * h / 2, h])
     state = np.vstack([x0[3:6], x0[6:9]])  # (rate, acceleration) x (x_H, y_H, phi)
-    lo, hi = np.where(np.isfinite(ulo), ulo, -np.inf), np.where(np.isfinite(uhi), uhi, np.inf)
-    n = periods
-    while True:
-        M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
-        jerks = np.linalg.lstsq(M, -np.linalg.matrix_power(phi, n) @ state, rcond=None)[0]  # (n, 3)
-        if np.all((jerks >= lo - 1e-12) & (jerks <= hi + 1e-12)) or n >= 400:
-            return np.clip(jerks[0], ulo, uhi)
-        n = int(math.ceil(n * 1.25))
+    return _dead_beat(phi, gamma, state, periods, ulo, uhi)
 
 
 def land_jerk(x0, end, h: float, ulo, uhi, periods: int = 3) -> np.ndarray:
@@ -161,9 +154,16 @@ def land_jerk(x0, end, h: float, ulo, uhi, periods: int = 3) -> np.ndarray:
         return np.zeros(3)
     phi = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
     gamma = np.array([h**3 / 6, h * h / 2, h])
-    lo, hi = np.where(np.isfinite(ulo), ulo, -np.inf), np.where(np.isfinite(uhi), uhi, np.inf)
     state = np.vstack([dev[0:3], dev[3:6], dev[6:9]])  # (3 derivatives, 3 coords)
-    n = max(3, int(periods))
+    return _dead_beat(phi, gamma, state, max(3, int(periods)), ulo, uhi)
+
+
+def _dead_beat(phi, gamma, state, periods: int, ulo, uhi) -> np.ndarray:
+    """The first jerk (3,) of the fewest constant-jerk periods (at least ``periods``) that take ``state``
+    (derivatives x coordinates) to zero under ``x+ = phi x + gamma u`` with least-squares jerks within
+    ``ulo``, ``uhi`` (3,); clipped to them if even 400 periods are not enough."""
+    lo, hi = np.where(np.isfinite(ulo), ulo, -np.inf), np.where(np.isfinite(uhi), uhi, np.inf)
+    n = periods
     while True:
         M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
         jerks = np.linalg.lstsq(M, -np.linalg.matrix_power(phi, n) @ state, rcond=None)[0]  # (n, 3)
