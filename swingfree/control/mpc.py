@@ -90,7 +90,8 @@ class MPCSettings:
     confidence: float = 0.0           #: the stability and support rows hold at this many standard deviations of
     #: the parameter errors (first order, the estimator's covariance; 0: on the estimate)
     tail_rows: float = 1.5            #: the stability and support rows also hold this long after t_f, on the free
-    #: motion from the end state (a base still rocking when the arm stops can lift a tyre) [s]
+    #: motion from the end state (a base still rocking when the arm stops can lift a tyre), from relinearise_end
+    #: seconds before t_f on [s]
 
     def __post_init__(self):
         ints = ("block", "coarse_block", "row_every", "max_rows")
@@ -417,11 +418,14 @@ class TrackingMPC:
         # the safety outputs also after t_f: the free motion from the end state (``tail_weight``)
         n = ref.K - k
         ep = r[n, 9:] + lin.zs[o + n, 9:] - lin.xp_rest
-        ys = np.vstack([y[:, 0:3], lin.tail_y + lin.tail_T @ ep])
-        Gs = np.concatenate([G[:, 0:3, :], np.einsum("mij,jc->mic", lin.tail_T, S[n, 9:])])
+        # (only in the motion's last relinearise_end seconds: the free motion is linear about the rest state, and
+        # an end state far from it, early in a lift, is no prediction of what follows t_f)
+        T = lin.tail_T if n * ref.h <= s.relinearise_end + 1e-9 else lin.tail_T[:0]
+        ys = np.vstack([y[:, 0:3], lin.tail_y + T @ ep])
+        Gs = np.concatenate([G[:, 0:3, :], np.einsum("mij,jc->mic", T, S[n, 9:])])
         low = ys.copy()  # the rows' values: the estimate, or its lower bound (robust rows)
         if self._cov is not None and lin.sens is not None:
-            points = np.r_[o + sel, np.full(lin.tail_T.shape[0], o + n)]  # after t_f: the sensitivity at t_f
+            points = np.r_[o + sel, np.full(T.shape[0], o + n)]  # after t_f: the sensitivity at t_f
             low -= s.confidence * sigma(lin.sens[points] * self.model.scenario_values, self._cov)
         robust = ys - low
         weight = max(self.model.params.m5 * self.model.params.g, 1.0)
@@ -461,7 +465,7 @@ class TrackingMPC:
 def _prediction(lin: Linearisation, k: int, K: int, row_every: int, info: dict, v) -> Prediction:
     """u_s, N_A, N_B now and at the row points after the QP of update k (v None: without its correction)."""
     o, n = k - lin.k0, K - k
-    tail = n + row_every * np.arange(1, lin.tail_T.shape[0] + 1)  # the points after t_f
+    tail = n + row_every * np.arange(1, info["safety_y"].shape[0] - info["sel"].size + 1)  # the points after t_f
     sel = np.r_[0, info["sel"], tail]
     y = np.vstack([(lin.y[o] + lin.C[o] @ info["r0"])[None, 0:3], info["safety_y"]])
     if v is not None:
