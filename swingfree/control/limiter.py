@@ -38,7 +38,8 @@ else the one of the largest margin (a gentler brake travels further on). It
 is tracked by a tracking MPC of its own (the same QP: residual swing after the move
 minimised, the tip constraints hard, on their lower bounds at ``confidence`` where it can
 be and else on the estimate), then held. Planning it costs one small QP build, one root
-solve per candidate pose and five rollouts, within one period's budget (measured: the manoeuvre's ``plan_ms``).
+solve per candidate pose and up to five brakes and rollouts, within one period's budget
+(measured: the manoeuvre's ``plan_ms``).
 """
 
 from __future__ import annotations
@@ -381,18 +382,22 @@ class SafeManoeuvre:
         x1 = _task_states(z0[0:9], [jerk0], h)[-1]
         n0 = max(4, int(round((duration or settings.manoeuvre_duration) / h)))
         weight = max(float(theta[0]) * model.params.g, 1.0)
-        moves = [brake_and_move(x1, target_pose, n0 - 1, plan_ref, scale) for scale in BRAKE_SCALES]
-        family = [np.vstack([jerk0, move]) for move in moves if move is not None] or \
-            [np.vstack([jerk0, brake_and_move(x1, target_pose, n0 - 1, plan_ref, BRAKE_SCALES[0], strict=False)])]
         # the hardest brake predicted to keep both tyres down with BRAKE_MARGIN (a gentler one travels further on),
-        # else the one of the largest margin; rolled out hardest first, until one holds
-        margins = []
-        for u in family:
-            margins.append(rollout_margin(monitor.sm, z0, u, theta, 1.0, settings.tyre_floor, weight, h,
+        # else the one of the largest margin; made and rolled out hardest first, until one holds
+        family, margins = [], []
+        for scale in BRAKE_SCALES:
+            move = brake_and_move(x1, target_pose, n0 - 1, plan_ref, scale)
+            if move is None:
+                continue
+            family.append(np.vstack([jerk0, move]))
+            margins.append(rollout_margin(monitor.sm, z0, family[-1], theta, 1.0, settings.tyre_floor, weight, h,
                                           settings.settle_duration))
             if margins[-1] >= BRAKE_MARGIN:
                 break
-        us = family[int(np.argmax(margins)) if margins[-1] < BRAKE_MARGIN else len(margins) - 1]
+        if family:
+            us = family[-1] if margins[-1] >= BRAKE_MARGIN else family[int(np.argmax(margins))]
+        else:
+            us = np.vstack([jerk0, brake_and_move(x1, target_pose, n0 - 1, plan_ref, BRAKE_SCALES[0], strict=False)])
         n = us.shape[0]
         task = _task_states(z0[0:9], us, h)
         zs = np.hstack([task, np.tile(np.asarray(z0, float)[9:], (n + 1, 1))])  # passive columns: unused

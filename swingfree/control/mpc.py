@@ -85,8 +85,8 @@ class MPCSettings:
     hard_tip: bool = True             #: u_s >= u_min + hard_margin and the supports loaded are hard (the slack
     #: <= us_margin - hard_margin), the soft QP only if that one fails; "soft": the solution breaks the hard rows
     hard_margin: float = 0.005        #: the hard rows' margin above u_min (room for the model's nonlinearity)
-    relax_end: float = 1.0            #: in the motion's last seconds a QP whose end at rest is out of reach drops
-    #: the end's equality rows (the landing reaches it after t_f) [s]
+    relax_end: float = 1.0            #: in the motion's last seconds a QP whose end at rest is out of reach keeps
+    #: the end as a penalty instead of its equality rows (the landing reaches it after t_f) [s]
     confidence: float = 0.0           #: the stability and support rows hold at this many standard deviations of
     #: the parameter errors (first order, the estimator's covariance; 0: on the estimate)
     tail_rows: float = 1.5            #: the stability and support rows also hold this long after t_f, on the free
@@ -317,7 +317,7 @@ class TrackingMPC:
                     break
                 i += 1
         hard = i < len(tries) - (2 if end_rows is not None else 1)
-        if not hard:
+        if not hard and self.s.hard_tip:  # (as before: the hard QPs that failed are counted)
             self.soft += 1
         relaxed = end_rows is not None and i == len(tries) - 1
         # a hard QP that failed numerically: its soft one holds the cap
