@@ -20,7 +20,7 @@ from swingfree.control.limiter import (
     rest_ceiling,
     safety_sensitivities,
 )
-from swingfree.control.mpc import MPCSettings, Prediction, TrackingMPC
+from swingfree.control.mpc import MPCSettings, Prediction, TrackingMPC, blocks
 from swingfree.errors import SwingfreeError
 from swingfree.model import Excavator
 from swingfree.simulate import simulate
@@ -272,3 +272,38 @@ def test_a_plant_near_its_ceiling_is_warned_not_stopped(ctl):
     assert report["warn_count"] > 100 and report["levels"][:10] == ["ok"] * 10
     s = summarize_run(run.result, problem.t_f)
     assert s["liftoff_time"] == 0.0 and s["min_us_dyn"] >= problem.plan.u_min
+
+
+def test_a_ceiling_within_the_ceiling_margin_stops_and_a_prediction_within_it_does_not(ctl):
+    """The end pose's ceiling must hold u_min + ceiling_margin (0.025: a real machine's base rocks more than the
+    model says); the predicted minimum only u_min + stop_margin (0.005)."""
+    theta = ctl.theta_nominal
+    c = rest_ceiling(ctl.model, ctl.step_model, _end(ctl), theta)
+    u_min = c - 0.02
+
+    def levels(settings, us):
+        mon = StabilityMonitor(ctl.model, ctl.step_model, u_min, settings)
+        return [mon.assess(t, _prediction(theta, us), _end(ctl), theta, None).level for t in (0.5, 0.6, 0.75)], mon
+
+    stopped, mon = levels(LimiterSettings(), np.full(4, c + 0.3))
+    assert stopped == ["warn", "warn", "stop"] and f"estimated ceiling {c:.3f} < u_min" in mon.stop_reason
+    assert "+ 0.025" in mon.stop_reason
+    assert levels(LimiterSettings(ceiling_margin=0.005), np.full(4, c + 0.3))[0] == ["warn"] * 3
+    dipping = np.full(4, u_min + 0.01)  # the prediction 0.01 above u_min: warned, not stopped
+    assert levels(LimiterSettings(ceiling_margin=0.005), dipping)[0] == ["warn"] * 3
+    with pytest.raises(SwingfreeError, match="LimiterSettings.warn_margin"):
+        LimiterSettings(ceiling_margin=0.06)
+
+def test_the_end_margin_is_the_rows_robust_part_in_the_last_seconds_only(ctl):
+    """In the motion's last relinearise_end seconds the stability and support rows ask end_margin more where
+    feasible: the robust shift the QP drops when it is not (confidence 0: no other robust part)."""
+    ref, theta = ctl.reference, ctl.theta_nominal
+    du = np.zeros((ref.K, 3))
+    mpc = TrackingMPC(ctl.step_model, ref, ctl.model, MPCSettings(end_margin=0.02))
+    for k, in_end in ((ref.K // 2, False), (ref.K - 30, True)):
+        mpc.solve(k, ref.zs[k], du, theta)
+        shift = mpc._condense(k, ref.zs[k], du, blocks(k, ref.K, mpc.s, ref.h))[1]["robust_shift"]
+        assert (np.max(shift) > 0) == in_end
+    assert mpc.prediction.ks[-1] > ref.K and mpc.prediction.K == ref.K  # the end phase predicts past t_f
+    with pytest.raises(SwingfreeError, match="MPCSettings.end_margin"):
+        MPCSettings(end_margin=-0.1)

@@ -10,8 +10,8 @@ Jacobians, of the ceiling by differences of the rest state; the covariance is th
 estimator's). The levels:
 
 - ``warn``: a lower bound within ``warn_margin`` of u_min (reported; the lift goes on);
-- ``stop``: the *estimate* of the predicted minimum or of the ceiling below
-  u_min + ``stop_margin``, a support's predicted force at ``tyre_floor``, or the
+- ``stop``: the *estimate* of the predicted minimum below u_min + ``stop_margin`` or
+  of the ceiling below u_min + ``ceiling_margin``, a support's predicted force at ``tyre_floor``, or the
   MPC unable to keep its hard tip constraints (status ``soft``), each for
   ``persistence`` seconds on end (a single update's excursion is no reason to
   abort); or at once: a sensor failure (a
@@ -67,7 +67,9 @@ class LimiterSettings:
     act: bool = True                  #: execute the safe manoeuvre on a stop (False: monitor and report only)
     confidence: float = 3.0           #: lower bounds at this many standard deviations of the parameter errors
     warn_margin: float = 0.05         #: warn when a lower bound of u_s comes within this of u_min
-    stop_margin: float = 0.005        #: stop when an estimate of u_s falls below u_min + this
+    stop_margin: float = 0.005        #: stop when an estimate of the predicted minimum falls below u_min + this
+    ceiling_margin: float = 0.025     #: ... or of the end pose's ceiling below u_min + this (a real machine whose
+    #: ceiling held u_min by 0.015-0.018 lifted a tyre in its last second: its base rocks more than the model says)
     tyre_floor: float = 0.0           #: stop when a support's predicted normal force reaches this [N]
     grace: float = 0.5                #: the predictions are judged (warn, stop, the guard's floor) from this time
     #: on [s]: before, the estimates are still converging from the told values (a sensor failure stops at once)
@@ -85,17 +87,17 @@ class LimiterSettings:
         for name in ("act", "guard"):
             if not isinstance(getattr(self, name), bool):
                 raise SwingfreeError(f"LimiterSettings.{name} = {getattr(self, name)!r}: expected true or false")
-        for name in ("confidence", "warn_margin", "stop_margin", "grace", "settled", "settled_grace", "persistence",
-                     "hold_margin",
-                     "manoeuvre_duration", "settle_swing", "settle_duration"):
+        for name in ("confidence", "warn_margin", "stop_margin", "ceiling_margin", "grace", "settled", "settled_grace",
+                     "persistence", "hold_margin", "manoeuvre_duration", "settle_swing", "settle_duration"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"LimiterSettings.{name} = {v!r}: expected a finite number >= 0")
         if not (isinstance(self.tyre_floor, (int, float)) and math.isfinite(self.tyre_floor)):
             raise SwingfreeError(f"LimiterSettings.tyre_floor = {self.tyre_floor!r}: expected a finite force [N]")
-        if self.warn_margin < self.stop_margin:
+        if self.warn_margin < max(self.stop_margin, self.ceiling_margin):
             raise SwingfreeError(f"LimiterSettings.warn_margin = {self.warn_margin}: expected >= stop_margin "
-                                 f"= {self.stop_margin} (a warning comes before a stop)")
+                                 f"= {self.stop_margin} and ceiling_margin = {self.ceiling_margin} (a warning comes "
+                                 "before a stop)")
         for name in ("manoeuvre_duration", "settle_duration"):
             if getattr(self, name) < 0.5:
                 raise SwingfreeError(f"LimiterSettings.{name} = {getattr(self, name)}: expected >= 0.5 s")
@@ -212,8 +214,8 @@ class StabilityMonitor:
             now.append("sensor failure: a measurement is not finite")
         if guard_margin < 0:
             now.append(f"the last guard: every candidate command breaks the floor (margin {guard_margin:.4f})")
-        if ceil < u_min + s.stop_margin:
-            lasting.append(f"estimated ceiling {ceil:.3f} < u_min {u_min:g} + {s.stop_margin:g} {told}")
+        if ceil < u_min + s.ceiling_margin:
+            lasting.append(f"estimated ceiling {ceil:.3f} < u_min {u_min:g} + {s.ceiling_margin:g} {told}")
         if us_min < u_min + s.stop_margin:
             lasting.append(f"predicted min u_s {us_min:.3f} < u_min {u_min:g} + {s.stop_margin:g} {told}")
         if tyre_min <= s.tyre_floor:

@@ -92,6 +92,8 @@ class MPCSettings:
     tail_rows: float = 1.5            #: the stability and support rows also hold this long after t_f, on the free
     #: motion from the end state (a base still rocking when the arm stops can lift a tyre), from relinearise_end
     #: seconds before t_f on [s]
+    end_margin: float = 0.02          #: in the motion's last relinearise_end seconds the stability and support
+    #: rows hold this much more where feasible (u_s; supports: times the payload's weight; see ``_rows``)
 
     def __post_init__(self):
         ints = ("block", "coarse_block", "row_every", "max_rows")
@@ -100,15 +102,13 @@ class MPCSettings:
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a whole number >= 1")
         if self.coarse_block % self.block:
-            raise SwingfreeError(f"MPCSettings.coarse_block = {self.coarse_block}: expected a multiple of "
-                                 f"block = {self.block}")
+            raise SwingfreeError(f"MPCSettings.coarse_block = {self.coarse_block}: expected a multiple of block")
         for name in ("fine_horizon", "w_swing", "w_jerk", "w_task", "slack_weight", "tail", "relinearise_every",
-                     "near_margin", "qp_time_limit",
-                     "relinearise_end", "relinearise_theta"):
+                     "near_margin", "qp_time_limit", "relinearise_end", "relinearise_theta"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number > 0")
-        for name in ("us_margin", "force_floor", "tail_rows", "confidence", "relax_end"):
+        for name in ("us_margin", "force_floor", "tail_rows", "end_margin", "confidence", "relax_end"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a finite number >= 0")
@@ -163,6 +163,7 @@ class Prediction:
     lin: "Linearisation | None" = None  #: the linearisation it was made on ...
     rows: np.ndarray | None = None      #: ... and the points' indices in it (m,)
     Ye: np.ndarray | None = None        #: sensitivities to theta (m, 3, 4) if given (else from lin, by the limiter)
+    K: int | None = None                #: the motion's periods (points at ks > K: the free motion after t_f)
 
 
 class TrackingMPC:
@@ -427,8 +428,11 @@ class TrackingMPC:
         if self._cov is not None and lin.sens is not None:
             points = np.r_[o + sel, np.full(T.shape[0], o + n)]  # after t_f: the sensitivity at t_f
             low -= s.confidence * sigma(lin.sens[points] * self.model.scenario_values, self._cov)
-        robust = ys - low
         weight = max(self.model.params.m5 * self.model.params.g, 1.0)
+        if T.shape[0]:  # the model under-predicts the base's rocking at and after t_f (its damping estimate runs
+            # high); the robust part of the rows, dropped where infeasible
+            low -= s.end_margin * np.array([1.0, weight, weight])
+        robust = ys - low
         blocks_ = []   # (rows, lo, hi, margin, raised): rows use slack column -2 (safety) or -1 (limits)
         a = Gs[:, 0, :].copy()
         a[:, -2] = 1.0
@@ -471,7 +475,7 @@ def _prediction(lin: Linearisation, k: int, K: int, row_every: int, info: dict, 
     if v is not None:
         y[1:] += np.einsum("mic,c->mi", info["safety_G"], v)
     # (the sensitivities after t_f are taken as those at t_f: the free motion's own are not propagated)
-    return Prediction(k + sel, y, lin.theta.copy(), lin, o + np.minimum(sel, n))
+    return Prediction(k + sel, y, lin.theta.copy(), lin, o + np.minimum(sel, n), K=K)
 
 
 def _finite(qp: dict) -> bool:
