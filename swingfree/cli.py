@@ -211,7 +211,10 @@ def _cmd_compare(args) -> int:
     from .study import compare
 
     problem = load_problem(args.problem)
-    _refuse_slewing(problem, "compare")
+    if problem.machine == "slewing":
+        from .slewing.compare import compare_command
+
+        return compare_command(args, problem)
     out = args.out or f"results/compare/{problem.name}"
     rows = compare(problem, out, robustness=not args.no_robustness)
     for row in rows:

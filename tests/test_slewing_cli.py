@@ -1,5 +1,6 @@
 """The command line with a slewing problem (issue 20): simulate and plan write the planar files with the 3-D
-columns, animate draws it in 3-D; compare, closed-loop and robustness refuse it in one line with exit status 2."""
+columns, animate draws it in 3-D; closed-loop and robustness refuse it in one line with exit status 2 (compare:
+tests/test_slewing_compare.py)."""
 
 import json
 
@@ -28,7 +29,6 @@ def test_simulate_writes_the_summary_and_the_3d_columns(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["compare", str(LIFT)], "compare does not run the slewing machine yet"),
     (["closed-loop", str(LIFT)], "closed-loop does not run the slewing machine yet"),
     (["robustness", str(LIFT), "--samples", "3"], "robustness does not run the slewing machine yet"),
     (["simulate", str(LIFT), "--plots"], "simulate --plots runs the planar machine only"),

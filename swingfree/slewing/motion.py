@@ -125,3 +125,67 @@ class CubicSplineMotion:
         x, u = self._coef[k], self._jerk[k]
         q, v, a = x[:, :NA], x[:, NA:2 * NA], x[:, 2 * NA:]
         return q + v * s + a * s**2 / 2 + u * s**3 / 6, v + a * s + u * s**2 / 2, a + u * s
+
+
+class PathMotion:
+    """The joints on the straight joint-space path qa(s) = qa_start + s (qa_end - qa_start), s in [0, 1],
+    under a piecewise constant path acceleration (TOPP-RA's profile, ``slewing.topp``).
+
+    Parameters
+    ----------
+    qa_start, qa_end : (4,)
+        Joints at s = 0 and s = 1 [rad].
+    ss : (n + 1,)
+        Path positions of the grid, increasing from 0 to 1 [-].
+    sds : (n + 1,)
+        Path speed at each grid point [1/s], >= 0, zero at both ends; on interval k the path acceleration is
+        (sds[k+1]^2 - sds[k]^2) / (2 (ss[k+1] - ss[k])) and the interval lasts 2 (ss[k+1] - ss[k]) /
+        (sds[k] + sds[k+1]) (exact for a constant acceleration).
+    """
+
+    def __init__(self, qa_start, qa_end, ss, sds):
+        self.qa_start, self.qa_end = np.asarray(qa_start, dtype=float), np.asarray(qa_end, dtype=float)
+        ss, sds = np.asarray(ss, dtype=float), np.asarray(sds, dtype=float)
+        if self.qa_start.shape != (NA,) or self.qa_end.shape != (NA,):
+            raise SwingfreeError(f"PathMotion needs two joint vectors of {NA} entries")
+        if ss.ndim != 1 or ss.shape != sds.shape or ss.size < 2 or abs(ss[0]) > 1e-12 or abs(ss[-1] - 1) > 1e-12 \
+                or np.any(np.diff(ss) <= 0):
+            raise SwingfreeError("PathMotion needs increasing path positions from 0 to 1 and a speed at each")
+        mean = sds[:-1] + sds[1:]
+        if not np.all(np.isfinite(sds)) or np.any(sds < 0) or np.any(mean <= 0):
+            raise SwingfreeError("PathMotion needs finite path speeds >= 0 that never stop inside the path")
+        ds = np.diff(ss)
+        dts = 2.0 * ds / mean
+        self.sdds = (sds[1:] ** 2 - sds[:-1] ** 2) / (2.0 * ds)      # (n,) [1/s^2]
+        self.ts = np.r_[0.0, np.cumsum(dts)]                          # (n + 1,) knot times [s]
+        self.ss, self.sds = ss, sds
+        self.t_f = self.t_motion = float(self.ts[-1])
+        self.breakpoints = tuple(float(v) for v in self.ts)
+        # per piece (n + 2: at rest before 0, the n intervals, at rest from t_f on): s, s_d, s_dd at its start
+        self._coef = np.column_stack([np.r_[0.0, ss[:-1], 1.0], np.r_[0.0, sds[:-1], 0.0], np.r_[0.0, self.sdds, 0.0]])
+        self._t0 = np.r_[0.0, self.ts]
+        t = ca.SX.sym("t")
+        edges = ca.DM(self.ts)
+        s0, v0, a0 = (ca.pw_const(t, edges, ca.DM(self._coef[:, j])) for j in range(3))
+        tau = ca.fmax(t - ca.pw_const(t, edges, ca.DM(self._t0)), 0.0)
+        delta = ca.DM(self.qa_end - self.qa_start)
+        s, sd, sdd = s0 + v0 * tau + a0 * tau**2 / 2, v0 + a0 * tau, a0
+        self._fn = ca.Function("path_motion", [t], [ca.DM(self.qa_start) + s * delta, sd * delta, sdd * delta])
+
+    def path(self, ts):
+        """(s, sd, sdd), each (N,), at times ``ts`` (N,) [s]."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        k = np.searchsorted(self.ts, ts, side="right")
+        tau = np.clip(ts - self._t0[k], 0.0, None)
+        s0, v0, a0 = self._coef[k].T
+        return s0 + v0 * tau + a0 * tau**2 / 2, v0 + a0 * tau, a0
+
+    def symbolic(self, t):
+        """(qa, qad, qadd), each a CasADi 4-vector, in the scalar ``t`` [s]."""
+        return tuple(self._fn(t))
+
+    def evaluate(self, ts):
+        """(qa, qad, qadd), each (N, 4), at times ``ts`` (N,) [s]."""
+        s, sd, sdd = self.path(ts)
+        delta = (self.qa_end - self.qa_start)[None, :]
+        return self.qa_start[None, :] + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta

@@ -126,6 +126,6 @@ def animate_result(result_dir, out, fps: float = 10.0) -> Path:
     points = np.stack([np.asarray(model.functions["points"](q)) for q in data[:, 1:10]])   # (N, 12, 3)
     from .. import plots
 
-    kind = "plan (re-simulated)" if "status" in info else "quintic"
+    kind = "plan (re-simulated)" if "status" in info else info.get("trajectory", "quintic")
     return plots.animate_slewing(data[:, 0], points, data[:, 10], data[:, 11], out, kin3.POINTS, kin3.EDGES, fps,
                                  f"{problem.name}: {kind}")
