@@ -207,7 +207,7 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
         return {**row, "note": f"out of reach: {exc}", **_times(t0, cpu0)}
     hydraulics = machine_hydraulics(problem)
     if slew != 0.0:
-        return {**row, **_slewed(problem, qa, slew, hydraulics), **_times(t0, cpu0)}
+        return {**_slewed(problem, row, qa, slew, hydraulics, kg_tol), **_times(t0, cpu0)}
     tip, (hyd, cylinder) = tipping_load(model, qa), hydraulic_capacity(model, qa, hydraulics)
     rated = float(min(TIPPING_SHARE * tip, HYDRAULIC_SHARE * hyd))
     row.update(tipping_kg=float(tip) if math.isfinite(tip) else None,
@@ -219,37 +219,53 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
         return {**row, "note": why, **_times(t0, cpu0)}
     us_target = static_stability(model, qa, rated)
     row.update(rated_static_kg=rated, us_static_at_rated=us_target)
+    row["note"] = _dynamic(row, {"quintic": _quintic_run, "planned": _planned_run}, problem, (x_h, y_h), rated,
+                           lambda result: passes(result, us_target, hydraulics), kg_tol)
+    return {**row, **_times(t0, cpu0)}
+
+
+def _dynamic(row: dict, runs: dict, problem, cell_h, rated: float, check, kg_tol: float) -> str:
+    """Bisect each dynamic rating (``runs``: name -> run(problem, x_h, y_h, mass, row)) into ``row``; the note."""
     notes = []
-    for name, run in (("quintic", _quintic_run), ("planned", _planned_run)):
+    for name, run in runs.items():
         failures = []
 
         def ok(mass, run=run, failures=failures):
-            result, why = run(problem, x_h, y_h, mass, row)
+            result, why = run(problem, *cell_h, mass, row)
             if result is None:
                 failures.append(why)
                 return False
-            return passes(result, us_target, hydraulics)
+            return check(result)
 
         value, _ = largest_passing(ok, rated, kg_tol, hint=row["rated_quintic_kg"] if name == "planned" else None)
         row[f"rated_{name}_kg"] = value
         if value is None:
             notes.append(f"{name}: no payload passes" + (f" ({failures[-1]})" if failures else ""))
-    row["note"] = "; ".join(notes)
-    return {**row, **_times(t0, cpu0)}
+    return "; ".join(notes)
 
 
-def _slewed(problem, qa, slew: float, hydraulics: Hydraulics) -> dict:
-    """The static columns of a slewed row (the 3-D machine's polygon, the planar hydraulic branch)."""
+def _slewed(problem, row: dict, qa, slew: float, hydraulics: Hydraulics, kg_tol: float) -> dict:
+    """A slewed row: the static columns (the 3-D machine's polygon, the planar hydraulic branch) and the dynamic
+    ratings of the motion into the cell at that slew angle on the 3-D simulator (``slewing.dynrating``)."""
+    from .slewing import dynrating
     from .slewing.rating import slewed_rating
     from .slewing.simulate import slewing_model
 
     hyd, cylinder = hydraulic_capacity(problem.model, qa, hydraulics)
     out = slewed_rating(slewing_model(problem), qa, slew, hyd, TIPPING_SHARE, HYDRAULIC_SHARE)
-    note = "dynamic ratings over the side: not done yet (issue 20)"
+    row.update(out, hydraulic_kg=float(hyd) if math.isfinite(hyd) else None, hydraulic_cylinder=cylinder)
     if out["rated_static_kg"] is None:
-        note = "no payload: the empty machine is already at its limit in this pose"
-    return {**out, "hydraulic_kg": float(hyd) if math.isfinite(hyd) else None, "hydraulic_cylinder": cylinder,
-            "note": note}
+        return {**row, "note": "no payload: the empty machine is already at its limit in this pose"}
+    runs = {name: functools.partial(_with_slew, run, slew) for name, run in
+            (("quintic", dynrating.quintic_run), ("planned", dynrating.planned_run))}
+    target = out["us_static_at_rated"]
+    row["note"] = _dynamic(row, runs, problem, (row["x_H"], row["y_H"]), out["rated_static_kg"],
+                           lambda result: dynrating.passes(result, target, hydraulics), kg_tol)
+    return row
+
+
+def _with_slew(run, slew: float, problem, x_h: float, y_h: float, mass: float, row: dict):
+    return run(problem, x_h, y_h, mass, row, slew)
 
 
 def _times(t0: float, cpu0: float) -> dict:
@@ -396,36 +412,64 @@ def _front(rows: list) -> dict:
     return {(r["radius_m"], r["height_m"]): r for r in rows if not r.get("slew_deg")}
 
 
+RATINGS = (("static", "rated_static_kg"), ("quintic", "rated_quintic_kg"), ("planned", "rated_planned_kg"))
+
+
 def side_ratios(rows: list) -> list[dict]:
-    """Per slewed row with both ratings: radius, height, slew_deg, the static rated loads and their ratio to the
-    over-front one of its cell."""
+    """Per slewed row with both static ratings: radius, height, slew_deg, the static rated loads and their ratio to
+    the over-front one of its cell (``ratio``), and ``quintic_ratio``, ``planned_ratio``: the dynamic ones' (None
+    where either is missing)."""
     front = _front(rows)
     out = []
     for r in rows:
         f = front.get((r["radius_m"], r["height_m"]))
         if r.get("slew_deg") and f and r.get("rated_static_kg") is not None and f.get("rated_static_kg"):
-            out.append({"radius_m": r["radius_m"], "height_m": r["height_m"], "slew_deg": r["slew_deg"],
-                        "rated_kg": r["rated_static_kg"], "front_kg": f["rated_static_kg"],
-                        "ratio": r["rated_static_kg"] / f["rated_static_kg"]})
+            q = {"radius_m": r["radius_m"], "height_m": r["height_m"], "slew_deg": r["slew_deg"],
+                 "rated_kg": r["rated_static_kg"], "front_kg": f["rated_static_kg"],
+                 "ratio": r["rated_static_kg"] / f["rated_static_kg"]}
+            for kind, key in RATINGS[1:]:
+                q[f"{kind}_ratio"] = r[key] / f[key] if r.get(key) is not None and f.get(key) else None
+            out.append(q)
+    return out
+
+
+def ratio_ranges(rows: list) -> list[dict]:
+    """Per slew angle and rating (static, quintic, planned): the smallest and largest ratio to over front, the
+    number of cells with both and how many of them are below over front."""
+    ratios = side_ratios(rows)
+    out = []
+    for slew in sorted({q["slew_deg"] for q in ratios}):
+        for kind, _ in RATINGS:
+            key = "ratio" if kind == "static" else f"{kind}_ratio"
+            vals = [q[key] for q in ratios if q["slew_deg"] == slew and q[key] is not None]
+            if vals:
+                out.append({"slew_deg": slew, "rating": kind, "min": min(vals), "max": max(vals), "cells": len(vals),
+                            "below": sum(v < 1.0 for v in vals)})
     return out
 
 
 def slewed_tables(rows: list, radii, heights) -> list[str]:
-    """chart.md's over-side/over-rear tables: per slew angle the static rated load and its ratio to over front."""
+    """chart.md's over-side/over-rear tables: per slew angle the rated loads (static and dynamic) and their ratios
+    to over front."""
     lines = []
-    ratios = {(q["radius_m"], q["height_m"], q["slew_deg"]): q["ratio"] for q in side_ratios(rows)}
+    ratios = {(q["radius_m"], q["height_m"], q["slew_deg"]): q for q in side_ratios(rows)}
+    names = {"static": "Static rated load", "quintic": "Dynamic rated load, paper's quintic",
+             "planned": "Dynamic rated load, slewing OCP"}
     for slew in sorted({r["slew_deg"] for r in rows if r.get("slew_deg")}):
-        rated = {(r["radius_m"], r["height_m"]): r.get("rated_static_kg") for r in rows if r.get("slew_deg") == slew}
-        ratio = {(r, h): ratios.get((r, h, slew)) for r in radii for h in heights}
-        for title, values, fmt in (
-                (f"Static rated load slewed {slew:g} deg [kg] (3-D machine, weakest edge)", rated, "{:,.0f}"),
-                (f"Ratio slewed {slew:g} deg / over front (static rated loads)", ratio, "{:.3f}")):
-            lines += [f"## {title}", "", "| height [m] \\ radius [m] | " + " | ".join(f"{r:g}" for r in radii) + " |",
-                      "|---|" + "---|" * len(radii)]
-            for h in heights:
-                cells = [values.get((r, h)) for r in radii]
-                lines.append(f"| {h:g} | " + " | ".join("—" if v is None else fmt.format(v) for v in cells) + " |")
-            lines.append("")
+        for kind, key in RATINGS:
+            rated = {(r["radius_m"], r["height_m"]): r.get(key) for r in rows if r.get("slew_deg") == slew}
+            rk = "ratio" if kind == "static" else f"{kind}_ratio"
+            ratio = {(r, h): ratios.get((r, h, slew), {}).get(rk) for r in radii for h in heights}
+            for title, values, fmt in (
+                    (f"{names[kind]} slewed {slew:g} deg [kg] (3-D machine, weakest edge)", rated, "{:,.0f}"),
+                    (f"Ratio slewed {slew:g} deg / over front ({kind} rated loads)", ratio, "{:.3f}")):
+                lines += [f"## {title}", "",
+                          "| height [m] \\ radius [m] | " + " | ".join(f"{r:g}" for r in radii) + " |",
+                          "|---|" + "---|" * len(radii)]
+                for h in heights:
+                    cells = [values.get((r, h)) for r in radii]
+                    lines.append(f"| {h:g} | " + " | ".join("—" if v is None else fmt.format(v) for v in cells) + " |")
+                lines.append("")
     return lines
 
 

@@ -229,7 +229,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_load_chart(args) -> int:
-    from .chart import build_chart, side_ratios, write_chart
+    from .chart import build_chart, ratio_ranges, write_chart
     from .sweep import SweepSettings
 
     chart = build_chart(args.problem, SweepSettings(workers=args.workers, scheduler=args.scheduler))
@@ -239,10 +239,9 @@ def _cmd_load_chart(args) -> int:
               for k in ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg")]
         print(f"{r['radius_m']:10g}  {r['height_m']:10g}  {r['slew_deg']:10g}  {kg[0]:>11}  {kg[1]:>12}  {kg[2]:>12}  "
               f"{r['note']}")
-    for slew in sorted({q["slew_deg"] for q in side_ratios(chart["rows"])}):
-        ratios = [q["ratio"] for q in side_ratios(chart["rows"]) if q["slew_deg"] == slew]
-        print(f"slewed {slew:g} deg / over front (static rated): {min(ratios):.3f} to {max(ratios):.3f} "
-              f"over {len(ratios)} cells")
+    for q in ratio_ranges(chart["rows"]):
+        print(f"slewed {q['slew_deg']:g} deg / over front ({q['rating']} rated): {q['min']:.3f} to {q['max']:.3f} "
+              f"over {q['cells']} cells, below in {q['below']}")
     paths = write_chart(chart, args.out)
     print(f"{len(chart['rows'])} cells in {chart['wall_s']:.1f} s; written to " + ", ".join(str(p) for p in paths))
     return 0

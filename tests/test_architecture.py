@@ -51,7 +51,7 @@ LAYERS = (
     ("slewing.ocp",),
     ("slewing.plan", "slewing.topp"),
     ("slewing.study",),
-    ("slewing.compare",),
+    ("slewing.compare", "slewing.dynrating"),
     ("plan.registry",),
     ("plan",),
     ("ocp",),

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from swingfree.chart import HYDRAULIC_SHARE, TIPPING_SHARE, cell, hydraulic_capacity, machine_hydraulics
+from swingfree.chart import HYDRAULIC_SHARE, TIPPING_SHARE, hydraulic_capacity, machine_hydraulics
 from swingfree.chart import tipping_load as planar_tipping_load
 from swingfree.errors import ProblemError, SwingfreeError
 from swingfree.plan.result import PlanStatus
@@ -219,15 +219,6 @@ def test_the_over_side_rating_is_below_the_over_front_one(problem):
     assert 1.0 < side["us_static_at_rated"] < 1 / TIPPING_SHARE
     qa_side = np.r_[qa, math.pi / 2]
     assert static_stability(m3, qa_side, side["tipping_kg"]) == pytest.approx(1.0, abs=1e-9)   # its definition
-
-
-def test_a_slewed_chart_row_has_its_slew_angle_and_the_static_rating(tmp_path):
-    path = tmp_path / "chart.toml"
-    path.write_text('[payload]\nmass = 2500.0\nsling_length = 1.5\n[chart]\nradii = [5.0]\nheights = [1.0]\n'
-                    'slew_deg = [0.0, 90.0]\n')
-    row = cell(str(path), 5.0, 1.0, slew=math.pi / 2)
-    assert row["slew_deg"] == pytest.approx(90.0) and row["tipping_edge"] == "left"
-    assert row["rated_static_kg"] > 0 and row["rated_quintic_kg"] is None and "not done yet" in row["note"]
 
 
 @pytest.mark.parametrize("value, message", [

@@ -199,11 +199,13 @@ class SlewingPlanner:
         qa0, qaf = joint_targets(problem)
         return self.plan_joints(model, qa0, qaf, problem.t_f, problem.plan.u_min, problem.plan.residual_swing)
 
-    def plan_joints(self, model, qa0, qaf, t_f: float, u_min=None, residual_swing=None) -> SlewingPlan:
-        """Plan from rest at ``qa0`` to rest at ``qaf`` (each (4,) [rad]) in ``t_f`` [s] on ``model``."""
+    def plan_joints(self, model, qa0, qaf, t_f: float, u_min=None, residual_swing=None,
+                    swing: float = 0.0) -> SlewingPlan:
+        """Plan from rest at ``qa0`` to rest at ``qaf`` (each (4,) [rad]) in ``t_f`` [s] on ``model``; the payload
+        starts deflected by ``swing`` [rad] in the boom plane (``simulate.initial_state``)."""
         st, tr, lay = self.settings, self.transcription, self.transcription.layout
         qa0, qaf = np.asarray(qa0, float), np.asarray(qaf, float)
-        x0 = initial_state(model, qa0)
+        x0 = initial_state(model, qa0, swing)
         top = ceiling(model, qa0, qaf)
         common = dict(t_f=float(t_f), ceiling=top, build_time=self.build_time, x0=x0)
         if u_min is not None and u_min > top:
@@ -320,6 +322,11 @@ def geometry(params: SlewingParams) -> SlewingParams:
     """``params`` with the scenario parameters (m5, L6x, k, b) of the paper: what a planner is built for."""
     paper = ExcavatorParams.paper()
     return params.replace(planar=params.planar.replace(**{k: getattr(paper, k) for k in SCENARIO_PARAMS}))
+
+
+def planner_for(model: SlewingExcavator, settings: SlewingPlanSettings | None = None) -> "SlewingPlanner":
+    """The planner of ``model``'s geometry (any payload, sling and tyres), built once per process and settings."""
+    return _planner_for(geometry(model.params), settings or SlewingPlanSettings())
 
 
 @functools.lru_cache(maxsize=4)
