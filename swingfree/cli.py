@@ -104,8 +104,8 @@ def _cmd_animate(args) -> int:
 
     from .study import animate
 
-    summary = Path(args.result) / "summary.json"
-    if summary.is_file() and json.loads(summary.read_text()).get("machine") == "slewing":
+    meta = [Path(args.result) / n for n in ("summary.json", "run.json") if (Path(args.result) / n).is_file()]
+    if meta and json.loads(meta[0].read_text()).get("machine") == "slewing":
         from .slewing.study import animate_result
 
         print(f"written to {animate_result(args.result, args.out, fps=args.fps)}")

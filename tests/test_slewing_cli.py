@@ -78,3 +78,19 @@ def test_plan_writes_the_plan_its_resimulation_and_the_baseline(tmp_path, capsys
     assert header[:5] == ["t", "theta2", "theta3", "theta4", "theta0"] and "theta0_dd" in header
     assert "us_left" in (out / "timeseries.csv").read_text().splitlines()[0]
     assert "status          success" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["paper_fig5a", "paper_fig5b", "paper_fig7"])
+def test_simulate_of_the_paper_figures_on_the_slewing_machine_gives_the_planar_numbers(tmp_path, name):
+    """The issue's target: `simulate` of Figs. 5a/5b/7 with [machine] model = "slewing" gives the planar min u_s^dyn
+    and max dy_A within 1e-5 (summary.json of each command)."""
+    planar, slewing = tmp_path / "planar", tmp_path / "slewing"
+    source = ROOT / "problems" / f"{name}.toml"
+    problem = tmp_path / f"{name}.toml"
+    problem.write_text(source.read_text() + '\n[machine]\nmodel = "slewing"\n')
+    assert main(["simulate", str(source), "--out", str(planar)]) == 0
+    assert main(["simulate", str(problem), "--out", str(slewing)]) == 0
+    p, s = (json.loads((d / "summary.json").read_text()) for d in (planar, slewing))
+    assert s["machine"] == "slewing" and s["critical_edge"] == "front"
+    assert abs(s["min_us_dyn"] - p["min_us_dyn"]) < 1e-5
+    assert abs(s["max_dy_A"] - p["max_dy_A"]) < 1e-5 and abs(s["max_dy_B"] - p["max_dy_B"]) < 1e-5

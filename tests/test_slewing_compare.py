@@ -189,6 +189,18 @@ def test_compare_prints_one_line_per_planner(compared):
     assert f"written to {out}/table.md" in printed
 
 
+def test_animate_of_a_slewing_compare_folder_draws_its_plan(compared, tmp_path):
+    _, out, _ = compared
+    gif = tmp_path / "m.gif"
+    with contextlib.redirect_stdout(io.StringIO()) as printed:
+        assert main(["animate", str(out), "--out", str(gif), "--fps", "1"]) == 0
+    assert str(gif) in printed.getvalue()
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames >= 11                        # the plan's re-simulation: 8 s and 3 s of rest
+
+
 @pytest.mark.parametrize("extra, message", [
     ("[events]\nmass_change_time = 4.0\nmass_fraction = 0.5\n", "the slewing simulator has no [events] yet"),
 ])

@@ -29,10 +29,13 @@ class SlewingPlanFailed(SwingfreeError):
 
 
 def run_summary(result: SlewingResult) -> dict:
-    """The JSON numbers of a slewing run (SI, degrees as named)."""
+    """The JSON numbers of a slewing run (SI, degrees as named); ``max_dy_A`` / ``max_dy_B``: the largest
+    deformation of the rear tyres AR, AL (the planar support A) / the front tyres BL, BR (B) [m]."""
     s = ResimSummary.of(result).as_dict()
     overturned = any(e.kind == "overturned" for e in result.events)
+    a, b = [kin3.SUPPORTS.index(n) for n in ("AR", "AL")], [kin3.SUPPORTS.index(n) for n in ("BL", "BR")]
     return {**s, "t_min_us_dyn": s.pop("t_min_us"), "overturned": overturned, "t_end": float(result.ts[-1]),
+            "max_dy_A": float(result.dy[:, a].max()), "max_dy_B": float(result.dy[:, b].max()),
             "events": [{"t": e.t, "support": e.support, "kind": e.kind} for e in result.events]}
 
 
@@ -114,6 +117,12 @@ def animate_result(result_dir, out, fps: float = 10.0) -> Path:
     from ..problem import load_problem
 
     folder = Path(result_dir)
+    if not (folder / "summary.json").is_file() and (folder / "run.json").is_file():  # a compare folder: its plan
+        done = [n for n in json.loads((folder / "run.json").read_text()).get("planners", [])
+                if (folder / n / "summary.json").is_file()]
+        if not done:
+            raise SwingfreeError(f"{folder} holds no planner's run to animate")
+        folder = folder / ("ocp" if "ocp" in done else done[0])
     meta = folder / "summary.json"
     info = json.loads(meta.read_text())
     source = report.source_of(meta, info.get("source"))
