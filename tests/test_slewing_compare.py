@@ -217,3 +217,20 @@ def test_compare_refuses_what_the_slewing_machine_cannot_run_yet_in_one_line(tmp
 def test_compare_slewing_refuses_a_planar_problem(tmp_path):
     with pytest.raises(SwingfreeError, match="is not a slewing problem"):
         slewing_compare.compare_slewing(load_problem(ROOT / "problems" / "paper_fig5b.toml"), tmp_path / "x")
+
+
+def test_an_overturned_peer_is_reported_as_such_without_a_residual_swing():
+    """2.0 t at 5 m (problems/slewing_plan_5m.toml): TOPP-RA's time-optimal slew (4.04 s) holds the floor on the
+    rigid model, yet the swinging payload overturns the machine over its left side."""
+    from swingfree.slewing.simulate import initial_state, simulate_slewing
+
+    problem = load_problem(ROOT / "problems" / "slewing_plan_5m.toml")
+    model = slewing_model(problem)
+    qa0, qaf = joint_targets(problem)
+    res = plan_slewing_topp(model, qa0, qaf, SlewingToppSettings(u_min=default_floor(model, qa0, qaf)))
+    result = simulate_slewing(model, res.motion, res.t_f + 3.0, x0=initial_state(model, qa0))
+    row = slewing_compare._row({"planner": "topp_time_optimal", "motion": res.motion, "wall": 0.0, "note": "x"},
+                               result)
+    assert row["status"] == "overturned" and row["overturned"] and row["critical_edge"] == "left"
+    assert "residual_swing_deg" not in row and row["note"].startswith("overturned at t = ")
+    assert result.ts[-1] < res.t_f + 3.0 and row["min_us_dyn"] < 1.0

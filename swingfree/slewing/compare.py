@@ -98,6 +98,8 @@ def _row(outcome: dict, result) -> dict:
             "liftoffs": len(lifts), "overturned": s["overturned"], "peak_theta0_d": float(np.abs(qd[:, 3]).max()),
             "peak_theta0_dd": float(np.abs(qdd[:, 3]).max()), "peak_arm_d": float(np.abs(qd[:, :3]).max()),
             "planning_wall_s": outcome["wall"], "note": outcome["note"]}
+    if s["overturned"]:  # the run stopped when the machine tipped: no residual swing to speak of
+        row.update(residual_swing_deg=None, note=f"overturned at t = {s['t_end']:.2f} s; {row['note']}")
     return {k: v for k, v in row.items() if v is not None}
 
 
@@ -196,8 +198,10 @@ def compare_command(args, problem) -> int:
             print(f"{row['planner']:18s} failed: {row['note']}")
             continue
         lift = f"{row['liftoff_tyre']} at {row['liftoff_time']:.2f} s" if row["liftoffs"] else "none"
+        swing = (f"residual swing {row['residual_swing_deg']:.4f} deg" if not row["overturned"]
+                 else row["note"].split(";")[0].upper())
         print(f"{row['planner']:18s} t_f {row['duration']:6.2f} s  min u_s {row['min_us_dyn']:.4f} "
-              f"({row['critical_edge']})  residual swing {row['residual_swing_deg']:.4f} deg  lift-off {lift}")
+              f"({row['critical_edge']})  {swing}  lift-off {lift}")
     print(f"written to {out}/table.md")
     if getattr(args, "animate", False):
         done = [r["planner"] for r in rows if r["status"] != "failed"]
