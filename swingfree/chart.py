@@ -47,6 +47,11 @@ a payload lighter than one that passes also passes
 dynamic rating is never above the static one. A plan that fails (any status
 but success) counts as not passing.
 
+A ``[chart] slew_deg`` angle > 0 adds a row per cell rated on the 3-D machine: statically over the support
+polygon's weakest edge (``slewing.rating``), dynamically by the same bisection on the quintic's and the slewing
+OCP's motion into the cell at that slew angle, re-simulated in 3-D (``slewing.dynrating``: the criteria above with
+no two tyres off the ground at once for "supports down").
+
 A chart problem needs no [motion]: its cells are its motions.
 A cell whose start or end pose is out of reach, or whose lift point gives no
 tipping load (P not beyond the tipping point B), is left empty with the
