@@ -77,7 +77,11 @@ def planner_motions(problem, ocp_settings: SlewingPlanSettings | None = None) ->
                 f"{res.accel_jump[0]:.3g} / {res.accel_jump[1]:.3g} rad/s^2 at t = 0 / t_f") if res.success \
             else res.message
         out.append({"planner": name, "motion": res.motion, "wall": res.wall_time, "note": note})
-    plan, wall = _timed(lambda: plan_slewing(problem, ocp_settings))
+    try:
+        plan, wall = _timed(lambda: plan_slewing(problem, ocp_settings))
+    except SwingfreeError as exc:
+        out.append({"planner": "ocp", "motion": None, "wall": float("nan"), "note": f"planner: {exc}"})
+        return out
     out.append({"planner": "ocp", "motion": plan.motion if plan.ok else None, "wall": wall,
                 "note": (f"slewing OCP, {plan.iterations} iterations, solve {plan.solve_time:.2f} s, ceiling "
                          f"{plan.ceiling:.4f}") if plan.ok else f"{plan.status.value}: {plan.message}"})
@@ -199,7 +203,7 @@ def compare_command(args, problem) -> int:
             continue
         lift = f"{row['liftoff_tyre']} at {row['liftoff_time']:.2f} s" if row["liftoffs"] else "none"
         swing = (f"residual swing {row['residual_swing_deg']:.4f} deg" if not row["overturned"]
-                 else row["note"].split(";")[0].upper())
+                 else "OVERTURNED" + row["note"].split(";")[0].removeprefix("overturned"))
         print(f"{row['planner']:18s} t_f {row['duration']:6.2f} s  min u_s {row['min_us_dyn']:.4f} "
               f"({row['critical_edge']})  {swing}  lift-off {lift}")
     print(f"written to {out}/table.md")
