@@ -234,3 +234,17 @@ def test_an_overturned_peer_is_reported_as_such_without_a_residual_swing():
     assert row["status"] == "overturned" and row["overturned"] and row["critical_edge"] == "left"
     assert "residual_swing_deg" not in row and row["note"].startswith("overturned at t = ")
     assert result.ts[-1] < res.t_f + 3.0 and row["min_us_dyn"] < 1.0
+
+
+def test_a_plan_refused_at_rest_is_a_failed_row_and_the_peers_still_run(tmp_path):
+    """problems/slewing_lift.toml ends at H = (4, 0) m slewed 90 deg, where tyre BR pulls at rest: the OCP refuses
+    it before any solve (docs/slewing.md), the other planners run."""
+    rows = slewing_compare.compare_slewing(load_problem(ROOT / "problems" / "slewing_lift.toml"), tmp_path,
+                                           robustness=False)
+    by = {r["planner"]: r for r in rows}
+    assert list(by) == PLANNERS and by["ocp"]["status"] == "failed"
+    assert "tyre BR carries" in by["ocp"]["note"] and not (tmp_path / "ocp").exists()
+    assert all(by[n]["status"] in ("ok", "overturned") for n in PLANNERS[:-1])
+    assert by["quintic"]["min_us_dyn"] == pytest.approx(1.0131, abs=1e-4)     # as swingfree simulate reports it
+    with open(tmp_path / "table.csv") as fh:
+        assert [r["status"] for r in csv.DictReader(fh)][-1] == "failed"
