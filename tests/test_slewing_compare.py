@@ -234,6 +234,8 @@ def test_an_overturned_peer_is_reported_as_such_without_a_residual_swing():
     assert row["status"] == "overturned" and row["overturned"] and row["critical_edge"] == "left"
     assert "residual_swing_deg" not in row and row["note"].startswith("overturned at t = ")
     assert result.ts[-1] < res.t_f + 3.0 and row["min_us_dyn"] < 1.0
+    curve = slewing_compare.robustness_curves(problem, {"topp": res.motion}, (0.0,))["topp"]
+    assert len(curve) == 1 and np.isnan(curve[0])                          # no residual swing of a tipped run
 
 
 def test_a_plan_refused_at_rest_is_a_failed_row_and_the_peers_still_run(tmp_path):

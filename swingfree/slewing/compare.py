@@ -178,7 +178,8 @@ def markdown(rows: list[dict]) -> str:
 
 
 def robustness_curves(problem, motions: dict, errors, rest: float = 3.0) -> dict:
-    """Residual spherical swing [deg] of each motion, designed for the nominal sling, on slings of L (1 + e)."""
+    """Residual spherical swing [deg] of each motion, designed for the nominal sling, on slings of L (1 + e); NaN
+    (null in JSON) where the machine overturns."""
     qa0, _ = joint_targets(problem)
     curves = {}
     for name, motion in motions.items():
@@ -188,7 +189,8 @@ def robustness_curves(problem, motions: dict, errors, rest: float = 3.0) -> dict
             model = slewing_model(scaled)
             sim = simulate_slewing(model, motion, motion.t_motion + rest, x0=initial_state(model, qa0),
                                    settings=problem.simulation)
-            vals.append(ResimSummary.of(sim).residual_swing_deg)
+            tipped = any(ev.kind == "overturned" for ev in sim.events)
+            vals.append(float("nan") if tipped else ResimSummary.of(sim).residual_swing_deg)
         curves[name] = vals
     return curves
 
