@@ -104,8 +104,8 @@ def _cmd_animate(args) -> int:
 
     from .study import animate
 
-    summary = Path(args.result) / "summary.json"
-    if summary.is_file() and json.loads(summary.read_text()).get("machine") == "slewing":
+    meta = [Path(args.result) / n for n in ("summary.json", "run.json") if (Path(args.result) / n).is_file()]
+    if meta and json.loads(meta[0].read_text()).get("machine") == "slewing":
         from .slewing.study import animate_result
 
         print(f"written to {animate_result(args.result, args.out, fps=args.fps)}")
@@ -211,7 +211,10 @@ def _cmd_compare(args) -> int:
     from .study import compare
 
     problem = load_problem(args.problem)
-    _refuse_slewing(problem, "compare")
+    if problem.machine == "slewing":
+        from .slewing.compare import compare_command
+
+        return compare_command(args, problem)
     out = args.out or f"results/compare/{problem.name}"
     rows = compare(problem, out, robustness=not args.no_robustness)
     for row in rows:
@@ -226,7 +229,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_load_chart(args) -> int:
-    from .chart import build_chart, side_ratios, write_chart
+    from .chart import build_chart, ratio_ranges, write_chart
     from .sweep import SweepSettings
 
     chart = build_chart(args.problem, SweepSettings(workers=args.workers, scheduler=args.scheduler))
@@ -236,10 +239,9 @@ def _cmd_load_chart(args) -> int:
               for k in ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg")]
         print(f"{r['radius_m']:10g}  {r['height_m']:10g}  {r['slew_deg']:10g}  {kg[0]:>11}  {kg[1]:>12}  {kg[2]:>12}  "
               f"{r['note']}")
-    for slew in sorted({q["slew_deg"] for q in side_ratios(chart["rows"])}):
-        ratios = [q["ratio"] for q in side_ratios(chart["rows"]) if q["slew_deg"] == slew]
-        print(f"slewed {slew:g} deg / over front (static rated): {min(ratios):.3f} to {max(ratios):.3f} "
-              f"over {len(ratios)} cells")
+    for q in ratio_ranges(chart["rows"]):
+        print(f"slewed {q['slew_deg']:g} deg / over front ({q['rating']} rated): {q['min']:.3f} to {q['max']:.3f} "
+              f"over {q['cells']} cells, below in {q['below']}")
     paths = write_chart(chart, args.out)
     print(f"{len(chart['rows'])} cells in {chart['wall_s']:.1f} s; written to " + ", ".join(str(p) for p in paths))
     return 0
