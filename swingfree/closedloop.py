@@ -37,7 +37,9 @@ from . import metrics
 from .control import Command, Controller, ControllerSettings, LagSettings, Measurement
 from .errors import SimulationError
 from .model import Excavator
+from .plan.registry import with_hydraulics
 from .plan.request import PlanRequest
+from .plan.settings import PlannerSettings
 from .plant import Sensors
 from .plantmodel import ActuatorModel, PayloadForce, PlantModel
 from .simulate import SimulationResult
@@ -49,6 +51,8 @@ STATUSES = {"ok": 0, "aborted": 3, "unsafe": 4, "overturned": 4, "plant_failed":
 SUMMARY_KEYS = ("status", "message", "min_us_dyn", "t_min_us_dyn", "residual_swing_deg", "max_dy_A", "liftoff_time",
                 "update_ms_median", "update_ms_p99", "update_ms_max", "updates", "overruns", "qp_failures",
                 "guarded", "estimates", "limiter")
+#: the keys summary.json gains with [hydraulics] (``hydroplant.plant_summary`` of the plant's run)
+HYDRAULIC_SUMMARY_KEYS = ("peak_pressure_MPa", "peak_pump_flow_l_min", "peak_pump_demand_l_min")
 EXECUTED_RATE = 200.0  #: samples per second of executed.csv and commanded.csv [Hz]
 LANDING_LIMIT = 10.0  #: the loop runs at most this long after the plan's end to land its motion [s]
 
@@ -66,9 +70,13 @@ def _spec(problem):
     return problem.closed_loop if problem.closed_loop is not None else ClosedLoopSpec()
 
 
-def true_plant(problem) -> PlantModel:
+def true_plant(problem, valve_lead: float | None = None) -> PlantModel:
     """The plant of a problem: its true machine with the [plant]'s actuators (as told in [actuators] where
-    [plant] says nothing) and sling and the [disturbance]'s force on the payload (``plantmodel.PlantModel``)."""
+    [plant] says nothing) and sling and the [disturbance]'s force on the payload (``plantmodel.PlantModel``).
+
+    With [hydraulics] the ``hydroplant.HydraulicPlant`` of the told cylinders with the [plant]'s supply, its
+    machine control leading the valves by ``valve_lead`` [s] (None: the TOLD ``valve_time_constant_s``; the
+    true lag is the plant's own)."""
     spec = _spec(problem)
     plant, dist = spec.plant, spec.disturbance
     sling = plant.sling_stiffness if plant is not None else None
@@ -78,8 +86,10 @@ def true_plant(problem) -> PlantModel:
 
         supply = replace(problem.hydraulics.supply, **(plant.supply_overrides() if plant is not None else {}))
         oil = {"bulk_modulus": plant.bulk_modulus, "dead_volume": plant.dead_volume} if plant is not None else {}
+        # the machine control leads the valves by the TOLD lag (the controller's set-points carry no lead)
+        lead = problem.hydraulics.supply.valve_time_constant if valve_lead is None else valve_lead
         return HydraulicPlant(plant_model(problem), problem.hydraulics.with_supply(supply), sling, forces,
-                              problem.simulation, **oil)
+                              problem.simulation, valve_lead=lead, **oil)
     tau = spec.actuator_time_constant
     if plant is not None and plant.actuator_time_constant is not None:
         tau = plant.actuator_time_constant
@@ -192,8 +202,11 @@ def make_controller(problem, settings: ControllerSettings | None = None) -> Cont
                   pitch_noise=max(sensors.pitch_noise, 1e-9), pitch_rate_noise=max(sensors.pitch_rate_noise, 1e-9),
                   load_noise=sensors.boom_torque_noise)
     lag: LagSettings = replace(base.lag, joint_noise=sensors.joint_noise, prior=spec.actuator_time_constant)
+    planner = None
+    if problem.hydraulics is not None:  # the valves are led by the machine control (``true_plant``): no servo lag
+        lag, planner = replace(lag, identify=False, prior=0.0), with_hydraulics(PlannerSettings(), problem)
     return Controller(problem.model, PlanRequest.from_problem(problem),
-                      replace(base, period=sensors.period, estimator=est, lag=lag))
+                      replace(base, period=sensors.period, estimator=est, lag=lag), planner)
 
 
 def _executed(latency: str, ctl: Controller, commands: list, ready: list, k: int) -> Command:
@@ -211,13 +224,14 @@ def _executed(latency: str, ctl: Controller, commands: list, ready: list, k: int
 
 
 def run_closed_loop(problem, controller: Controller | None = None, seed: int | None = None,
-                    clock=time.perf_counter) -> ClosedLoopRun:
+                    clock=time.perf_counter, plant: PlantModel | None = None) -> ClosedLoopRun:
     """The closed loop of ``problem`` on its true plant (see the module docstring).
 
-    ``seed`` overrides the [sensors] seed of the noise; ``clock() -> s`` times the updates.
+    ``seed`` overrides the [sensors] seed of the noise; ``clock() -> s`` times the updates; ``plant`` replaces
+    ``true_plant(problem)`` (a study's variant of the machine).
     """
     spec = _spec(problem)
-    plant = true_plant(problem)
+    plant = plant or true_plant(problem)
     ctl = controller or make_controller(problem)
     sensors, dist = spec.sensors, spec.disturbance
     bench = SensorBench(sensors, sensors.seed if seed is None else seed)

@@ -21,6 +21,7 @@ from .closedloop import (
 from .control import Controller
 from .errors import SimulationError
 from .plan.ocp import planner_for
+from .plan.registry import with_hydraulics
 from .plan.settings import PlannerSettings
 from .plant import PlantSpec
 from .trajectories import SampledTrajectory
@@ -42,6 +43,8 @@ def resimulate(problem, path, t_f: float) -> dict:
 def ideal_twin(problem):
     """The true machine with ideal joints (its sling and the disturbance's force as they are)."""
     spec = problem.closed_loop
+    if problem.hydraulics is not None:  # the rigid model's ideal joints instead of the cylinders
+        problem = dataclasses.replace(problem, hydraulics=None)
     if spec is None:
         return true_plant(problem)
     ideal = dataclasses.replace(spec.plant or PlantSpec(), actuator_time_constant=0.0, joint_speed_limit=None)
@@ -78,8 +81,8 @@ def open_loop_rows(problem, run: ClosedLoopRun, robust_plan: bool = True) -> tup
     if not robust_plan:
         rows.append({"planner": "robust_plan", "status": "skipped", "note": note})
         return {k: v for k, v in runs.items() if v is not None}, rows
-    robust_settings = PlannerSettings(transcription=ctl.plan_settings.transcription, robust_sling=sling,
-                                      robust_mass=mass)
+    robust_settings = with_hydraulics(PlannerSettings(transcription=ctl.plan_settings.transcription,
+                                                      robust_sling=sling, robust_mass=mass), problem)
     robust = planner_for(problem.model, robust_settings).plan(ctl.request, model=problem.model)
     if robust.success:
         runs["robust_plan"], row = _peer(problem, "robust_plan", robust.trajectory(), t_f, note)

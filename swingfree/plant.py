@@ -249,13 +249,16 @@ _GENERIC_KEYS = ("actuator_time_constant_s", "joint_speed_limit")
 
 
 def _check_hydraulic_plant(sections: dict, where: str) -> None:
-    """[plant]'s hydraulic keys need [hydraulics]; with it the generic actuator keys are refused."""
+    """[plant]'s hydraulic keys need [hydraulics]; with it the generic actuator keys and [actuators] are refused."""
     plant = sections.get("plant", {})
     if "hydraulics" in sections:
         for key in _GENERIC_KEYS:
             if key in plant:
                 raise ProblemError(f"{where}[plant] {key}: with [hydraulics] the plant is the hydraulic one; give "
                                    f"its valves and pump as [plant] {', '.join(_HYDRAULIC_KEYS)}")
+        if "actuators" in sections:  # the valves' told lag is [hydraulics]'s; the machine control leads by it
+            raise ProblemError(f"{where}[actuators]: with [hydraulics] the controller is told the valves' lag as "
+                               "[hydraulics] valve_time_constant_s; remove [actuators]")
         if "dead_volume_l" in plant and "bulk_modulus_MPa" not in plant:
             raise ProblemError(f"{where}[plant] dead_volume_l needs bulk_modulus_MPa (the cylinders' compliance)")
     else:

@@ -56,6 +56,7 @@ LAYERS = (
     ("ocp",),
     ("control.stepmodel", "control.actuators", "control.command", "control.qp"),
     ("control.linear",),
+    ("control.hydrorows",),
     ("control.estimate", "control.mpc"),
     ("control.generated",),
     ("control.limiter",),

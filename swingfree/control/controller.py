@@ -66,6 +66,7 @@ from ..plan.transcription import state_bounds
 from .actuators import ArmModel, LagIdentifier, LagSettings
 from .command import Command, brake_jerk, land_jerk, landed
 from .estimate import EstimatorSettings, ParameterEstimator
+from .hydrorows import with_rows
 from .limiter import LimiterSettings, SafeManoeuvre, StabilityMonitor, period_margin
 from .mpc import MPCSettings, Reference, TrackingMPC
 from .stepmodel import StepModel, rest_state
@@ -187,7 +188,7 @@ class Controller:
         self.limits = ps.limits
         self.plan = plan
         self.reference = ref = reference_from_plan(plan, h, self.limits)
-        self.step_model = StepModel.build(model, h, s.compiled)
+        self.step_model = with_rows(StepModel.build(model, h, s.compiled), model, self.limits.hydraulics, s.compiled)
         self.mpc = TrackingMPC(self.step_model, ref, model, s.mpc)
         self.theta_nominal = model.scenario_values.copy()
         self.estimator: ParameterEstimator | None = None

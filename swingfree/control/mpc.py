@@ -39,10 +39,7 @@ the terminal equality; the task dynamics are exact (piecewise-cubic task states)
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import sys
 import time
 from dataclasses import dataclass
 
@@ -51,6 +48,7 @@ import numpy as np
 
 from ..errors import SwingfreeError
 from .linear import Linearisation, safety_sensitivities, sigma, step_jacobians, tail_weight, two_sided
+from .qp import quiet_stdout as _quiet_stdout
 from .stepmodel import NZ, StepModel, rest_state
 
 #: what one unit of the task deviation cost is: (x_H, y_H, phi) [m, m, rad], their rates, accelerations
@@ -442,6 +440,8 @@ class TrackingMPC:
         lim = ref.joint_speed
         for i in (3, 4, 5):
             blocks_ += two_sided(G[:, i, :], y[:, i], -lim, lim, lim)
+        if self.sm.cylinders is not None:  # [hydraulics]: the cylinders' forces and the pump flow (``hydrorows``)
+            blocks_ += self.sm.cylinders.blocks(lin, o, sel, r, S)
         zt = lin.zs[o + sel] + r[sel]
         for c in self.free:
             for off in (0, 3, 6):
@@ -476,21 +476,3 @@ def _prediction(lin: Linearisation, k: int, K: int, row_every: int, info: dict, 
 
 def _finite(qp: dict) -> bool:
     return all(np.all(~np.isnan(v)) for v in qp.values())
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence the C library's standard output (file descriptor 1) for a moment."""
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:  # no file descriptor 1 (embedded use): nothing to silence
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)

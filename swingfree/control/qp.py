@@ -21,6 +21,9 @@ norm first.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from dataclasses import dataclass
 
 import casadi as ca
@@ -277,3 +280,21 @@ def ipm(qp: dict, settings: IPMSettings) -> dict:
         viol = ca.fmax(viol, ca.mmax(ca.fabs(ca.mtimes(Es, x) - bs)))
     dual = ca.mmax(ca.fabs(ca.mtimes(Hs, x) + gs + ca.mtimes(Es.T, y) + ca.mtimes(Gs.T, z)))
     return {"v": v, "primal": viol, "mu": ca.dot(s, z) / ni, "dual": dual}
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """Silence the C library's standard output (file descriptor 1) for a moment."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no file descriptor 1 (embedded use): nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)

@@ -85,6 +85,7 @@ class StepModel:
     outputs_jac: ca.Function  #: (z, theta) -> y, C
     substeps: int             #: Runge-Kutta steps per period
     load: ca.Function | None = None  #: (z, theta) -> boom torque tau2 [N m], d tau2/dz (1, 15), d tau2/dtheta (1, 4)
+    cylinders: object = None  #: the cylinder rows with [hydraulics] (``hydrorows.CylinderRows``; None: none)
 
     @classmethod
     def build(cls, model: Excavator, period: float, compiled: bool | None = None) -> "StepModel":
