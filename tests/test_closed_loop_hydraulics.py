@@ -16,6 +16,7 @@ from swingfree.closedloop import (
     make_controller,
     run_closed_loop,
     run_summary,
+    summarize_run,
     true_plant,
 )
 from swingfree.control.hydrorows import ROWS, cylinder_values, row_bounds, rows_function
@@ -24,8 +25,10 @@ from swingfree.control.stepmodel import rest_state
 from swingfree.errors import ProblemError
 from swingfree.hydraulics import CYLINDERS, L_MIN, MPA
 from swingfree.hydroplant import HydraulicPlant, valve_demand
-from swingfree.plan.rows import FLOW_EPS, HYDRAULIC_MARGIN, P_SCALE, Q_SCALE
+from swingfree.loopstudy import resimulate
+from swingfree.plan.rows import FLOW_EPS, HYDRAULIC_MARGIN, P_SCALE, Q_SCALE, W_EPS, W_SCALE
 
+from .test_closed_loop import LIFT
 from .test_problem_cli import ROOT
 
 PROBLEM = ROOT / "problems" / "closed_loop_hydraulics.toml"
@@ -53,7 +56,7 @@ def told(tmp_path_factory):
     """``swingfree closed-loop`` of the problem file (told valves): its exit status and summary.json."""
     out = tmp_path_factory.mktemp("clh")
     code = main(["closed-loop", str(PROBLEM), "--out", str(out), "--no-robust"])
-    return code, json.loads((out / "summary.json").read_text())
+    return code, json.loads((out / "summary.json").read_text()), out
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +66,7 @@ def cut(tmp_path_factory):
     with_rows = run_closed_loop(problem)
     ctl = make_controller(problem)
     ctl.mpc.sm = replace(ctl.mpc.sm, cylinders=None)  # today's MPC: no cylinder rows
+    ctl.limiter.sm = ctl.step_model = ctl.mpc.sm
     return problem, with_rows, run_closed_loop(problem, ctl)
 
 
@@ -82,7 +86,7 @@ def test_actuators_with_hydraulics_are_refused(tmp_path):
 
 
 def test_the_closed_loop_on_the_told_cylinders_is_swing_free_and_reports_them(told):
-    code, s = told
+    code, s, _ = told
     assert code == 0 and s["status"] == "ok"
     assert s["residual_swing_deg"] < 0.05 and s["min_us_dyn"] >= 1.0 and s["liftoff_time"] == 0.0
     assert set(s) == set(SUMMARY_KEYS) | set(HYDRAULIC_SUMMARY_KEYS)
@@ -94,6 +98,16 @@ def test_the_closed_loop_on_the_told_cylinders_is_swing_free_and_reports_them(to
     assert s["peak_pressure_MPa"]["stick"]["side"] == "rod"
     for key in ("peak_pump_flow_l_min", "peak_pump_demand_l_min"):
         assert s[key]["pump"] == 400.0 and 150.0 < s[key]["value"] <= 400.0 and 0.0 <= s[key]["t"] <= 17.0
+
+
+def test_the_executed_joints_re_simulate_to_the_summary_on_the_rigid_machine(told):
+    """The cylinders are rigid: the plant's actual joints (executed.csv) driven as ideal joints of the true rigid
+    machine give the run's stability and swing."""
+    _, s, out = told
+    problem = load_problem(PROBLEM)
+    again = resimulate(problem, out / "executed.csv", problem.t_f)
+    assert again["min_us_dyn"] == pytest.approx(s["min_us_dyn"], abs=1e-4)
+    assert again["residual_swing_deg"] == pytest.approx(s["residual_swing_deg"], abs=2e-3)
 
 
 def test_the_summary_peaks_are_the_plants_series(cut):
@@ -156,9 +170,16 @@ def test_the_rows_are_the_cylinder_forces_and_the_smooth_pump_flow(cut):
                            - np.asarray(rows_function(model, hyd)(z - e, th)[0]).ravel()) / 2e-6
                           for e in np.eye(15) * 1e-6])
     assert np.max(np.abs(D - fd)) < 1e-6 * np.max(np.abs(D))
+    assert np.max(np.abs(D[4] - fd[4])) < 1e-6 * np.max(np.abs(D[4]))  # the power row, on its own scale
     lo, hi = row_bounds(hyd)
-    assert ROWS == ("boom-force", "stick-force", "bucket-force", "pump-flow")
+    ld = hyd.arms(qa) * qad
+    work = np.sum(np.maximum(force * ld, 0.0))  # the power the pump delivers
+    assert work <= g[4] * W_SCALE <= work + 1.5 * W_EPS
+    assert ROWS == ("boom-force", "stick-force", "bucket-force", "pump-flow", "pump-power")
     assert hi[3] == pytest.approx(HYDRAULIC_MARGIN * 200.0 * L_MIN / Q_SCALE) and lo[3] == -np.inf
+    assert hi[4] == np.inf  # no pump power given: no power rows
+    with_power = row_bounds(hyd.with_supply(replace(hyd.supply, pump_power=9e4)))[1][4]
+    assert with_power == pytest.approx(HYDRAULIC_MARGIN * 9e4 / W_SCALE)
     assert lo[:3] * hyd.cap_areas * P_SCALE == pytest.approx(-HYDRAULIC_MARGIN * 32e6 * hyd.rod_areas)
     f_sym = cylinder_values(model, hyd, z, th)[0]
     assert np.asarray(f_sym).ravel() == pytest.approx(force, rel=1e-9)
@@ -177,6 +198,7 @@ def _row_errors(ctl, scale: float) -> tuple:
     r, S = mpc._predict(k, ref.zs[k], du, bl)
     sel = np.arange(2, int(round(3.0 / h)) + 1, 2)
     rows = sm.cylinders.blocks(mpc.lin, 0, sel, r, S)  # lower and upper force rows per cylinder, the pump's upper
+    assert len(rows) == 7  # (no pump power given: no power rows)
     nf, free = len(mpc.free), mpc.free
     v = np.zeros(mpc.nv)
     v[:3 * nf] = scale * np.random.default_rng(3).standard_normal(3 * nf)
@@ -208,3 +230,19 @@ def test_the_qp_rows_predict_the_nonlinear_rollout(cut):
     assert np.all(small < big / 15.0)  # measured 26-37 x (the forces), 21 x (the pump flow)
     assert np.all(small < 0.05 * change)  # measured 0.1 % (forces), 3 % (the pump: the bucket near rest,
     # where the smooth |L_d| bends within FLOW_EPS)
+
+
+def test_the_limiters_safe_manoeuvre_keeps_the_cut_pump(tmp_path):
+    """The 8 s lift told 2500 kg lifting 3800 (the limiter stops it: the end pose's ceiling is below u_min) on a
+    250 l/min pump, told and true: the safe manoeuvre's MPC has the cylinder rows (the controller's step model) and
+    keeps the valves within the pump. Without them its brake and return ask 510.8 l/min, the flow share falls to
+    0.49 and min u_s to 1.005 (``scripts/closed_loop_hydraulics.py``)."""
+    path = tmp_path / "lift.toml"
+    path.write_text(LIFT + "[hydraulics]\npump_flow_l_min = 250.0\n[plant]\nmass = 3800.0\n"
+                    "pump_flow_l_min = 250.0\n[sensors]\nrate_hz = 20.0\nswing_noise_deg = 0.1\ndelay_s = 0.05\n")
+    problem = load_problem(path)
+    run = run_closed_loop(problem)
+    ctl = run.controller
+    assert run.status == "aborted" and ctl.manoeuvre is not None and ctl.manoeuvre.mpc.sm.cylinders is not None
+    assert valve_demand(run.result, run.plant.hydraulics).max() / L_MIN <= 250.0 * (1 + PUMP_TOLERANCE)  # 247.1
+    assert summarize_run(run.result, problem.t_f)["min_us_dyn"] >= problem.plan.u_min - 0.02  # measured 1.139

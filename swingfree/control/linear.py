@@ -34,7 +34,7 @@ class Linearisation:
     tail_T: np.ndarray  #: ... and their change with the passive deviation at t_f after the motion (m, 3, 6)
     P: np.ndarray       #: dz+/dtheta (n, 15, 4)
     sens: np.ndarray | None = None  #: d(u_s, N_A, N_B)/dtheta along zs (n + 1, 3, 4) (``safety_sensitivities``)
-    cylinders: tuple | None = None  #: the cylinder rows g (n + 1, 4), dg/dz (n + 1, 4, 15) along zs (``hydrorows``)
+    cylinders: tuple | None = None  #: the cylinder rows g (n + 1, 5), dg/dz (n + 1, 5, 15) along zs (``hydrorows``)
 
 
 def tail_weight(step_model: StepModel, z_rest, theta, h: float, tail: float, safety: float = 0.0,
