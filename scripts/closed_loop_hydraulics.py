@@ -5,8 +5,10 @@
    the valves by the told lag (``valves``: what ``closedloop.true_plant`` builds), no lead at all (``none``: the
    last session's closed loop), or the controller's set-points led as for a first-order servo by the told lag,
    ``q_set = q + 0.08 q_d`` (``set-points``: the ``Command``'s lead of [actuators]).
-2. The MPC's cylinder rows: the pump cut to half (200 l/min, told and true) and the true swing 13 deg instead of
-   the told 7, with and without the rows (the nominal plan has the cylinder rows in both).
+2. The MPC's cylinder rows: the pump cut to half (200 l/min, told and true), or a pump power of 15 kW (told and
+   true), and the true swing 13 deg instead of the told 7, with and without the rows (the nominal plan has the
+   cylinder rows in both). The pump power is sum max(0, F_i s v_i) of the plant's forces and flow-shared valve
+   speeds; the power share is the plant's power regulator's.
 3. The limiter's safe manoeuvre on the cylinders: an 8 s lift (x_H = 4 m, y_H 3 -> -3 m, told 2500 kg, u_min 1.15,
    the test suite's) lifting 3800 kg, which the limiter stops (the end pose's ceiling is below u_min), on a
    250 l/min pump (told and true), with and without the rows.
@@ -28,7 +30,7 @@ import numpy as np
 from swingfree import load_problem
 from swingfree.closedloop import make_controller, run_closed_loop, run_summary, true_plant
 from swingfree.control import ControllerSettings, LagSettings
-from swingfree.hydraulics import L_MIN
+from swingfree.hydraulics import CYLINDERS, L_MIN
 from swingfree.report import markdown_table, write_atomic, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,17 +69,19 @@ delay_s = 0.05
 """
 
 
-def variant(problem, *, valves=None, pump=None, swing=None, mass=None):
-    """The problem with the true valve lag [s], the pump [l/min] (told and true), the true swing [deg] or the
-    true payload [kg] changed."""
+def variant(problem, *, valves=None, pump=None, power=None, swing=None, mass=None):
+    """The problem with the true valve lag [s], the pump [l/min] or its power [kW] (told and true), the true swing
+    [deg] or the true payload [kg] changed."""
     spec = problem.closed_loop
     plant = spec.plant
     if valves is not None:
         plant = replace(plant, valve_time_constant=valves)
-    if pump is not None:
-        plant = replace(plant, pump_flow=pump * L_MIN)
-        told = problem.hydraulics.with_supply(replace(problem.hydraulics.supply, pump_flow=pump * L_MIN))
-        problem = replace(problem, hydraulics=told)
+    for key, value in (("pump_flow", None if pump is None else pump * L_MIN),
+                       ("pump_power", None if power is None else power * 1e3)):
+        if value is not None:
+            plant = replace(plant, **{key: value})
+            told = problem.hydraulics.with_supply(replace(problem.hydraulics.supply, **{key: value}))
+            problem = replace(problem, hydraulics=told)
     if swing is not None:
         plant = replace(plant, swing=math.radians(swing))
     if mass is not None:
@@ -101,12 +105,15 @@ def run(problem, lead: str = "valves", rows: bool = True) -> dict:
     plant = true_plant(problem, valve_lead=0.0 if lead != "valves" else None)
     r = run_closed_loop(problem, ctl, plant=plant)
     s = run_summary(r)
-    res = r.result
+    res, e = r.result, r.result.extra
+    power = sum(np.maximum(0.0, e[f"force_{c}"] * e[f"valve_{c}"] * e["flow_share"]) for c in CYLINDERS)
     return {"status": s["status"], "message": s["message"], "min_us_dyn": s["min_us_dyn"],
             "residual_swing_deg": s["residual_swing_deg"],
             "peak_demand_l_min": s["peak_pump_demand_l_min"]["value"],
             "peak_flow_l_min": s["peak_pump_flow_l_min"]["value"],
             "min_share": float(np.min(res.extra["flow_share"])),
+            "peak_power_kW": float(np.max(power) / 1e3),
+            "min_power_share": float(np.min(e["pump_share"])) if "pump_share" in e else "",
             "peak_boom_MPa": s["peak_pressure_MPa"]["boom"]["value"],
             "stop_t": s["limiter"].get("first_stop_t") or "", "soft_qps": s["limiter"].get("soft_qps"),
             "mass_estimate": s["estimates"]["mass"], "wall_s": time.perf_counter() - t0}
@@ -120,6 +127,8 @@ def main() -> list:
              ("valves 0.10 s", "set-points", True, {"valves": 0.10}),
              ("pump 200 l/min, swing 13 deg", "valves", True, {"pump": 200.0, "swing": -13.0}),
              ("pump 200 l/min, swing 13 deg", "valves", False, {"pump": 200.0, "swing": -13.0}),
+             ("pump power 15 kW, swing 13 deg", "valves", True, {"power": 15.0, "swing": -13.0}),
+             ("pump power 15 kW, swing 13 deg", "valves", False, {"power": 15.0, "swing": -13.0}),
              ("8 s lift, 3800 kg (told 2500), pump 250 l/min", "valves", True, None),
              ("8 s lift, 3800 kg (told 2500), pump 250 l/min", "valves", False, None)]
     with tempfile.TemporaryDirectory() as tmp:
@@ -140,6 +149,7 @@ def main() -> list:
         ("residual_swing_deg", "residual swing [deg]", ".4f"),
         ("peak_demand_l_min", "peak valve demand [l/min]", ".1f"),
         ("peak_flow_l_min", "peak pump flow [l/min]", ".1f"), ("min_share", "min flow share", ".3f"),
+        ("peak_power_kW", "peak pump power [kW]", ".2f"), ("min_power_share", "min power share", ".3f"),
         ("peak_boom_MPa", "peak boom [MPa]", ".2f"), ("stop_t", "limiter stop [s]", ".2f"),
         ("mass_estimate", "mass estimate [kg]", ".0f"), ("message", "message", "")])
     write_atomic(OUT.with_suffix(".md"), f"<!-- closed-loop-hydraulics:start -->\n{table}\n"
