@@ -20,6 +20,11 @@ after a stop) that pose is held to the end of the run.
 A run on which the machine overturns, or whose plant integration or controller fails,
 ends there with what was executed up to then.
 
+With ``[hydraulics]`` the plant is ``hydroplant.HydraulicPlant`` (the told cylinders, the ``[plant]``'s supply):
+its machine control leads the valves by the told ``valve_time_constant_s`` and the controller's set-points carry
+no servo lead (``make_controller``); the nominal plan and the MPC keep the cylinder rows; ``summary.json`` gains
+``HYDRAULIC_SUMMARY_KEYS`` (docs/hydraulics.md).
+
 Outcomes (``STATUSES``): ``ok``; ``aborted`` (stopped safely by the limiter); ``unsafe``
 (a lift-off or the floor u_min violated); ``overturned``; ``plant_failed``;
 ``controller_failed``.
