@@ -9,7 +9,9 @@
    true), and the true swing 13 deg instead of the told 7, with and without the rows (the nominal plan has the
    cylinder rows in both). The pump power is sum max(0, F_i s v_i) of the plant's forces and flow-shared valve
    speeds; the power share is the plant's power regulator's.
-3. The limiter's safe manoeuvre on the cylinders: an 8 s lift (x_H = 4 m, y_H 3 -> -3 m, told 2500 kg, u_min 1.15,
+3. The cylinders as oil springs (true bulk modulus 1.4 GPa, 2 l dead volumes; the controller knows rigid ones):
+   the closed loop and its nominal plan open loop ("open loop": no controller, the valves led).
+4. The limiter's safe manoeuvre on the cylinders: an 8 s lift (x_H = 4 m, y_H 3 -> -3 m, told 2500 kg, u_min 1.15,
    the test suite's) lifting 3800 kg, which the limiter stops (the end pose's ceiling is below u_min), on a
    250 l/min pump (told and true), with and without the rows.
 
@@ -28,7 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from swingfree import load_problem
-from swingfree.closedloop import make_controller, run_closed_loop, run_summary, true_plant
+from swingfree.closedloop import (
+    make_controller,
+    run_closed_loop,
+    run_summary,
+    simulate_on_plant,
+    summarize_run,
+    true_plant,
+)
 from swingfree.control import ControllerSettings, LagSettings
 from swingfree.hydraulics import CYLINDERS, L_MIN
 from swingfree.report import markdown_table, write_atomic, write_json
@@ -69,13 +78,15 @@ delay_s = 0.05
 """
 
 
-def variant(problem, *, valves=None, pump=None, power=None, swing=None, mass=None):
+def variant(problem, *, valves=None, pump=None, power=None, swing=None, mass=None, oil=None):
     """The problem with the true valve lag [s], the pump [l/min] or its power [kW] (told and true), the true swing
-    [deg] or the true payload [kg] changed."""
+    [deg], the true payload [kg] or the true oil's bulk modulus [MPa] (2 l dead volumes) changed."""
     spec = problem.closed_loop
     plant = spec.plant
     if valves is not None:
         plant = replace(plant, valve_time_constant=valves)
+    if oil is not None:
+        plant = replace(plant, bulk_modulus=oil * 1e6, dead_volume=(2e-3,) * 3)
     for key, value in (("pump_flow", None if pump is None else pump * L_MIN),
                        ("pump_power", None if power is None else power * 1e3)):
         if value is not None:
@@ -89,8 +100,26 @@ def variant(problem, *, valves=None, pump=None, power=None, swing=None, mass=Non
     return replace(problem, closed_loop=replace(spec, plant=plant))
 
 
+def open_loop(problem) -> dict:
+    """The controller's nominal plan executed open loop on the plant (the machine control leading the valves)."""
+    t0 = time.perf_counter()
+    ctl = make_controller(problem)
+    plant = true_plant(problem)
+    res = simulate_on_plant(problem, ctl.plan.trajectory(), problem.t_end, plant=plant)
+    s = {**summarize_run(res, problem.t_f), **plant.summary(res)}
+    lifted = [e for e in res.events if e.kind == "liftoff"]
+    return {"status": f"lift-off at {lifted[0].t:.2f} s" if lifted else "no lift-off", "message": "",
+            "min_us_dyn": s["min_us_dyn"], "residual_swing_deg": s["residual_swing_deg"],
+            "peak_demand_l_min": s["peak_pump_demand_l_min"]["value"],
+            "peak_flow_l_min": s["peak_pump_flow_l_min"]["value"], "min_share": float(np.min(res.extra["flow_share"])),
+            "peak_boom_MPa": s["peak_pressure_MPa"]["boom"]["value"], "wall_s": time.perf_counter() - t0}
+
+
 def run(problem, lead: str = "valves", rows: bool = True) -> dict:
-    """One closed loop; ``lead``: valves, none or set-points (module docstring); ``rows``: the MPC's cylinder rows."""
+    """One closed loop; ``lead``: valves, none or set-points (module docstring); ``rows``: the MPC's cylinder rows;
+    ``lead = "open loop"``: the nominal plan without the controller (``open_loop``)."""
+    if lead == "open loop":
+        return open_loop(problem)
     t0 = time.perf_counter()
     told = problem.hydraulics.supply.valve_time_constant
     if lead == "set-points":  # the Command's servo lead by the told valve lag, fixed
@@ -129,6 +158,8 @@ def main() -> list:
              ("pump 200 l/min, swing 13 deg", "valves", False, {"pump": 200.0, "swing": -13.0}),
              ("pump power 15 kW, swing 13 deg", "valves", True, {"power": 15.0, "swing": -13.0}),
              ("pump power 15 kW, swing 13 deg", "valves", False, {"power": 15.0, "swing": -13.0}),
+             ("oil springs 1.4 GPa, 2 l", "valves", True, {"oil": 1400.0}),
+             ("oil springs 1.4 GPa, 2 l", "open loop", True, {"oil": 1400.0}),
              ("8 s lift, 3800 kg (told 2500), pump 250 l/min", "valves", True, None),
              ("8 s lift, 3800 kg (told 2500), pump 250 l/min", "valves", False, None)]
     with tempfile.TemporaryDirectory() as tmp:
@@ -137,7 +168,7 @@ def main() -> list:
         lift = load_problem(path)
     rows = []
     for plant, lead, with_rows, change in cases:
-        row = {"plant": plant, "lead": lead, "rows": "yes" if with_rows else "no",
+        row = {"plant": plant, "lead": lead, "rows": "-" if lead == "open loop" else "yes" if with_rows else "no",
                **run(lift if change is None else variant(base, **change), lead, with_rows)}
         print(row, flush=True)
         rows.append(row)

@@ -227,7 +227,7 @@ def test_the_qp_rows_predict_the_nonlinear_rollout(cut):
     big, _ = _row_errors(ctl, 0.01)
     small, change = _row_errors(ctl, 0.002)
     assert np.all(change > 1e-3)  # the correction moves every row (0.1 % of A_cap 10 MPa; 0.4 l/min)
-    assert np.all(small < big / 15.0)  # measured 26-37 x (the forces), 21 x (the pump flow)
+    assert np.all(small < big / 15.0)  # measured 25-26 x (the forces), 21 x (the pump flow)
     assert np.all(small < 0.05 * change)  # measured 0.1 % (forces), 3 % (the pump: the bucket near rest,
     # where the smooth |L_d| bends within FLOW_EPS)
 
