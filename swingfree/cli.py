@@ -115,6 +115,17 @@ def _cmd_animate(args) -> int:
     return 0
 
 
+def _print_hydraulics(summary: dict) -> None:
+    """The cylinders' peak pressures and the pump's peak flow and demand (with [hydraulics] only)."""
+    for name, peak in summary.get("peak_pressure_MPa", {}).items():
+        print(f"peak p {name:7s} {peak['value']:.1f} MPa ({peak['side']}, relief {peak['relief']:g}) "
+              f"at t = {peak['t']:.2f} s")
+    for key, label in (("peak_pump_flow_l_min", "peak pump flow "), ("peak_pump_demand_l_min", "peak valve dem.")):
+        if key in summary:
+            flow = summary[key]
+            print(f"{label} {flow['value']:.0f} l/min (pump {flow['pump']:g}) at t = {flow['t']:.2f} s")
+
+
 def _print_summary(summary: dict) -> None:
     if summary.get("overturned"):
         print(f"OVERTURNED      the machine tipped over: the run stopped at t = {summary['t_end']:.2f} s")
@@ -122,15 +133,7 @@ def _print_summary(summary: dict) -> None:
     print(f"min u_s^st      {summary['min_us_static']:.4f}")
     print(f"residual swing  {summary['residual_swing_deg']:.3f} deg (max {summary['max_swing_deg']:.2f} deg)")
     print(f"max dy_A        {summary['max_dy_A'] * 1e3:.2f} mm, lift-off {summary['liftoff_time']:.3f} s")
-    for name, peak in summary.get("peak_pressure_MPa", {}).items():
-        print(f"peak p {name:7s} {peak['value']:.1f} MPa ({peak['side']}, relief {peak['relief']:g}) "
-              f"at t = {peak['t']:.2f} s")
-    if "peak_pump_flow_l_min" in summary:
-        flow = summary["peak_pump_flow_l_min"]
-        print(f"peak pump flow  {flow['value']:.0f} l/min (pump {flow['pump']:g}) at t = {flow['t']:.2f} s")
-    if "peak_pump_demand_l_min" in summary:
-        flow = summary["peak_pump_demand_l_min"]
-        print(f"peak valve dem. {flow['value']:.0f} l/min (pump {flow['pump']:g}) at t = {flow['t']:.2f} s")
+    _print_hydraulics(summary)
     if "min_clearance_m" in summary:
         print(f"min clearance   {summary['min_clearance_m']:.3f} m ({summary['clearance_at']}, "
               f"t = {summary['t_min_clearance']:.2f} s)")
@@ -279,6 +282,7 @@ def _cmd_closed_loop(args) -> int:
     print(f"min u_s^dyn     {s['min_us_dyn']:.4f} at t = {s['t_min_us_dyn']:.2f} s")
     print(f"residual swing  {s['residual_swing_deg']:.4f} deg")
     print(f"max dy_A        {s['max_dy_A'] * 1e3:.2f} mm, lift-off {s['liftoff_time']:.3f} s")
+    _print_hydraulics(s)
     print(f"updates         {s['updates']}: {s['update_ms_median']:.1f} ms median, {s['update_ms_p99']:.1f} ms p99, "
           f"{s['update_ms_max']:.1f} ms max, {s['overruns']} overruns")
     e = s["estimates"]

@@ -2,6 +2,8 @@
 MPC's cylinder rows (against finite differences, an independent inverse dynamics and the nonlinear rollout) and a
 closed loop on a cut pump that keeps its demand within it."""
 
+import contextlib
+import io
 import json
 from dataclasses import replace
 
@@ -53,10 +55,12 @@ def _variant(tmp_path, changes: dict, name: str = "p.toml"):
 
 @pytest.fixture(scope="module")
 def told(tmp_path_factory):
-    """``swingfree closed-loop`` of the problem file (told valves): its exit status and summary.json."""
+    """``swingfree closed-loop`` of the problem file (told valves): its exit status, summary.json, folder and what
+    it printed."""
     out = tmp_path_factory.mktemp("clh")
-    code = main(["closed-loop", str(PROBLEM), "--out", str(out), "--no-robust"])
-    return code, json.loads((out / "summary.json").read_text()), out
+    with contextlib.redirect_stdout(io.StringIO()) as printed:
+        code = main(["closed-loop", str(PROBLEM), "--out", str(out), "--no-robust"])
+    return code, json.loads((out / "summary.json").read_text()), out, printed.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +90,11 @@ def test_actuators_with_hydraulics_are_refused(tmp_path):
 
 
 def test_the_closed_loop_on_the_told_cylinders_is_swing_free_and_reports_them(told):
-    code, s, _ = told
+    code, s, _, printed = told
     assert code == 0 and s["status"] == "ok"
+    boom = s["peak_pressure_MPa"]["boom"]
+    assert f"peak p boom    {boom['value']:.1f} MPa ({boom['side']}, relief 32)" in printed
+    assert f"peak pump flow  {s['peak_pump_flow_l_min']['value']:.0f} l/min (pump 400)" in printed
     assert s["residual_swing_deg"] < 0.05 and s["min_us_dyn"] >= 1.0 and s["liftoff_time"] == 0.0
     assert set(s) == set(SUMMARY_KEYS) | set(HYDRAULIC_SUMMARY_KEYS)
     assert s["estimates"]["actuator_lag_s"] == 0.0  # no servo lag identified: the valves are led
@@ -103,7 +110,7 @@ def test_the_closed_loop_on_the_told_cylinders_is_swing_free_and_reports_them(to
 def test_the_executed_joints_re_simulate_to_the_summary_on_the_rigid_machine(told):
     """The cylinders are rigid: the plant's actual joints (executed.csv) driven as ideal joints of the true rigid
     machine give the run's stability and swing."""
-    _, s, out = told
+    _, s, out, _ = told
     problem = load_problem(PROBLEM)
     again = resimulate(problem, out / "executed.csv", problem.t_f)
     assert again["min_us_dyn"] == pytest.approx(s["min_us_dyn"], abs=1e-4)
