@@ -297,6 +297,10 @@ def _cmd_export_controller(args) -> int:
     from .problem import load_problem
 
     problem = load_problem(args.problem)
+    _refuse_slewing(problem, "export-controller")
+    if problem.hydraulics is not None:  # (its QP has no cylinder rows: it would drop them silently)
+        raise SwingfreeError(f"export-controller does not generate the cylinders' rows yet: "
+                             f"{problem.source or problem.name} has a [hydraulics] section")
     s = export_controller(problem, args.out)
     print(f"recorded run    {s['status']}: {s['updates']} updates, residual swing {s['residual_swing_deg']:.4f} deg, "
           f"min u_s^dyn {s['min_us_dyn']:.4f}")

@@ -253,3 +253,11 @@ def test_the_limiters_safe_manoeuvre_keeps_the_cut_pump(tmp_path):
     assert run.status == "aborted" and ctl.manoeuvre is not None and ctl.manoeuvre.mpc.sm.cylinders is not None
     assert valve_demand(run.result, run.plant.hydraulics).max() / L_MIN <= 250.0 * (1 + PUMP_TOLERANCE)  # 247.1
     assert summarize_run(run.result, problem.t_f)["min_us_dyn"] >= problem.plan.u_min - 0.02  # measured 1.139
+
+
+def test_export_controller_refuses_the_cylinders_it_cannot_generate_yet(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["export-controller", str(PROBLEM), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "[hydraulics]" in err and "export-controller" in err
+    assert not out.exists()
