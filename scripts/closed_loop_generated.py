@@ -4,8 +4,9 @@ Runs: the closed-loop examples (closed_loop_fig5b, closed_loop_heavy), Fig. 7 (p
 bench) and the 16 corners of ``closed_loop_sweep.py --bench real`` (payload and sling +-15 %, tyres +-30 %,
 damping -50 %, 0.2 s servos told 0.15 s, elastic sling, +-300 N gusts, noisy biased sensors, 50 ms delay).
 Each run: the same problem, plan and sensor seed for every controller: the generated one (the default: the
-plan's linearisation on the told machine baked as data), the same with its window's model relinearised about
-the plan on the estimated machine every update (``GeneratedSettings(relinearise=True)``) and the Python one.
+window's model relinearised every update about the rollout from the estimate on the estimated machine, an RTI
+step), the same with the plan's linearisation on the told machine baked as data
+(``GeneratedSettings(rollout=False)``, the estimate to first order) and the Python one.
 
 Writes results/closed_loop/generated.json and generated.md.
 Usage: python scripts/closed_loop_generated.py [--quick]   (--quick: the examples only)
@@ -40,10 +41,10 @@ def side_by_side(problem, label: str, corner: str = "") -> list:
     base = make_controller(problem)
     spec = problem.closed_loop
     delay = spec.sensors.delay if spec is not None else 0.0
-    gen = GeneratedController(base, delay)  # the default: the plan's linearisation baked as data
-    relin = GeneratedController(base, delay, GeneratedSettings(mpc=base.settings.mpc, relinearise=True))
+    gen = GeneratedController(base, delay)  # the default: the RTI rollout on the estimated machine
+    baked = GeneratedController(base, delay, GeneratedSettings(mpc=base.settings.mpc, rollout=False))
     rows = []
-    for which, ctl in (("generated", gen), ("generated, relinearised", relin), ("python", base)):
+    for which, ctl in (("generated", gen), ("generated, baked", baked), ("python", base)):
         t = time.perf_counter()
         s = run_summary(run_closed_loop(problem, controller=ctl))
         rows.append(_row(label, corner, which, s, time.perf_counter() - t))

@@ -35,16 +35,16 @@ def test_the_interior_point_solve_equals_qpoases_on_the_named_qp(fig5b):
     k = 60
     z = ROW.get(g.table[k], "zl").copy()
     z[10] += math.radians(2.0)
-    syms = [ca.MX.sym(n, m) for n, m in (("k", 1), ("z", 15), ("e", 4), ("du0", 3))]
+    syms = [ca.MX.sym(n, m) for n, m in (("k", 1), ("z", 15), ("e", 4), ("du0", 3), ("w", (3, 24)))]
     qp, _ = qb.build(*syms)
     M = qp.matrices()
     F = ca.Function("F", syms, [M[n] for n in ("h", "g", "a", "lba", "uba")])
-    H, grad, A, lba, uba = (np.asarray(v, float) for v in F(k, z, np.zeros(4), np.zeros(3)))
+    H, grad, A, lba, uba = (np.asarray(v, float) for v in F(k, z, np.zeros(4), np.zeros(3), np.zeros((3, 24))))
     solver = ca.conic("oracle", "qpoases", {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*A.shape)},
                       {"printLevel": "none"})
     ref = np.asarray(solver(h=H, g=grad, a=A, lba=lba, uba=uba)["x"]).ravel()
     assert solver.stats()["success"]
-    v = np.asarray(g.info["parts"]["qp"](k, z, np.zeros(4), np.zeros(3))).ravel()
+    v = np.asarray(g.info["parts"]["qp"](k, z, np.zeros(4), np.zeros(3), np.zeros((3, 24)))).ravel()
     assert np.max(np.abs(v - ref)) < 1e-7 * max(1.0, np.max(np.abs(ref)))
     assert np.max(np.abs(v[:-2])) > 1e-3  # it does correct the swing
     # every row is named; the stability rows are where their name says
@@ -52,6 +52,120 @@ def test_the_interior_point_solve_equals_qpoases_on_the_named_qp(fig5b):
     assert {"u_s_floor", "N_A_floor", "N_B_floor", "jerk_0", "safety_slack"} <= set(rows)
     us = rows["u_s_floor"]
     assert np.all(A[us] @ v >= lba.ravel()[us] - 1e-9)
+    assert "task_bounds" in rows  # the task state's bounds are the QP's (the guard alone fought it)
+
+
+@pytest.mark.parametrize("before_end", [12, 6])
+def test_the_ipm_equals_qpoases_in_the_end_phase_and_stays_finite(fig5b, before_end):
+    """The window reaching past t_f (its terminal cost the estimated machine's tail) with a swing and a parameter
+    error: the IPM's 25 steps (and 80: a converged iterate is kept, its next step would be nan) equal qpOASES."""
+    _, base, g = fig5b
+    qb, K = g.info["builder"], base.reference.K
+    k = K - before_end
+    z = ROW.get(g.table[k], "zl").copy()
+    z[10] += math.radians(1.5)
+    e = np.array([0.05, -0.1, 0.2, 0.0])
+    syms = [ca.MX.sym(n, m) for n, m in (("k", 1), ("z", 15), ("e", 4), ("du0", 3))]
+    wm = ca.MX.sym("w", 3, 24)
+    qp, _ = qb.build(*syms, wm)
+    M = qp.matrices()
+    F = ca.Function("F", [*syms, wm], [M[n] for n in ("h", "g", "a", "lba", "uba")]
+                    + [ipm(qp.standard(), IPMSettings(iterations=n))["v"] for n in (25, 80)])
+    out = [np.asarray(v, float) for v in F(k, z, e, np.zeros(3), np.zeros((3, 24)))]
+    H, grad, A, lba, uba = out[:5]
+    solver = ca.conic("oracle", "qpoases", {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*A.shape)},
+                      {"printLevel": "none"})
+    ref = np.asarray(solver(h=H, g=grad, a=A, lba=lba, uba=uba)["x"]).ravel()
+    assert solver.stats()["success"]
+    for v in out[5:]:
+        assert np.all(np.isfinite(v))
+        assert np.max(np.abs(v.ravel() - ref)) < 1e-6 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_the_rollout_model_is_the_baked_one_on_the_told_machine(fig5b):
+    """On the plan, on the told machine, with no corrections planned, the RTI rollout's linearisation is the plan's
+    own: the two builders' QPs are the same (the rollout recomputes in the Function what the table bakes)."""
+    from dataclasses import replace
+
+    from swingfree.control.update import _QPBuilder
+
+    _, base, g = fig5b
+    qb = g.info["builder"]
+    baked = _QPBuilder(qb.tab, qb.ref, base.model, replace(qb.gs, rollout=False), qb.sm)
+    k = 100
+    args = [k, ROW.get(g.table[k], "zl"), np.zeros(4), np.zeros(3), np.zeros((3, 24))]
+    mats = []
+    for b in (qb, baked):
+        syms = [ca.MX.sym(n, m) for n, m in (("k", 1), ("z", 15), ("e", 4), ("du0", 3), ("w", (3, 24)))]
+        M = b.build(*syms)[0].matrices()
+        F = ca.Function("F", syms, [M[n] for n in ("h", "g", "a", "lba")])
+        mats.append([np.asarray(v, float) for v in F(*args)])
+    for x, y in zip(*mats):
+        assert np.max(np.abs(x - y)) <= 1e-6 * max(1.0, np.max(np.abs(y)))
+    assert qb.gs.rollout and np.max(np.abs(mats[0][1])) > 0
+
+
+def test_the_cost_to_go_linear_term_is_the_affine_lq_value_gradient():
+    """``cost_to_go``'s (W, E) against a brute-force least squares of the same affine LQ problem (random stable
+    A, B, drift Pe e per period, the end's rest moved by X e): the value's gradient at r = 0 is 2 E e, its Hessian
+    2 W."""
+    from types import SimpleNamespace
+
+    from swingfree.control.generated import cost_to_go
+
+    rng = np.random.default_rng(3)
+    K, nz = 5, 15
+    ref = SimpleNamespace(K=K, h=0.05, free=(1, 2))
+    gs = GeneratedSettings()
+    A = np.array([np.eye(nz) + 0.1 * rng.standard_normal((nz, nz)) for _ in range(K + 2)])
+    B = rng.standard_normal((K + 2, nz, 3))
+    Pe = rng.standard_normal((K + 2, nz, 4))
+    X = rng.standard_normal((nz, 4))
+    usc = np.array([1.0, 5.0, 1.0])
+    W_tail = np.eye(6) * 1e-6
+    W, E = cost_to_go(A, B, ref, usc, W_tail, gs, Pe, X)
+    e = rng.standard_normal(4)
+    # the same costs (cost_to_go's Q, R, Q_end)
+    T = K * ref.h
+    s = gs.mpc
+    from swingfree.control.mpc import PSI_REF, TASK_REF
+    Q, Q_end = np.zeros((nz, nz)), np.zeros((nz, nz))
+    Q_end[9:, 9:] = s.w_swing / PSI_REF**2 * W_tail
+    for c in ref.free:
+        for off in (0, 3):
+            Q[c + off, c + off] = s.w_task * ref.h / T / TASK_REF[c + off] ** 2
+        for off in (0, 3, 6):
+            Q_end[c + off, c + off] += gs.w_end / TASK_REF[c + off] ** 2
+    R = s.w_jerk * ref.h / T * np.eye(2)
+
+    def value(r0):
+        # the states as affine functions of the stacked jerks u (K * 2): r_j = a_j + M_j u
+        a, Mj = r0.copy(), np.zeros((nz, 2 * K))
+        rows, rhs = [], []
+        for j in range(K):
+            Lq = np.sqrt(Q)  # (Q is diagonal)
+            rows.append(Lq @ Mj)
+            rhs.append(-Lq @ a)
+            Bf = B[j][:, [1, 2]] * usc[[1, 2]]
+            a = A[j] @ a + Pe[j] @ e
+            Mj = A[j] @ Mj
+            Mj[:, 2 * j:2 * j + 2] += Bf
+        Lr = np.sqrt(R[0, 0])
+        rows.append(Lr * np.eye(2 * K))
+        rhs.append(np.zeros(2 * K))
+        lam, V = np.linalg.eigh(Q_end)
+        Lf = (V * np.sqrt(np.maximum(lam, 0))).T
+        rows.append(Lf @ Mj)
+        rhs.append(-Lf @ (a - X @ e))
+        G, b = np.vstack(rows), np.concatenate(rhs)
+        u = np.linalg.lstsq(G, b, rcond=None)[0]
+        return float(np.sum((G @ u - b) ** 2))
+
+    d = 1e-3
+    grad = np.array([(value(d * np.eye(nz)[i]) - value(-d * np.eye(nz)[i])) / (2 * d) for i in range(nz)])
+    assert grad == pytest.approx(2 * E[0] @ e, rel=1e-5, abs=1e-6 * np.max(np.abs(grad)))
+    hess = (value(d * np.eye(nz)[0]) + value(-d * np.eye(nz)[0]) - 2 * value(np.zeros(nz))) / d**2
+    assert hess == pytest.approx(2 * W[0][0, 0], rel=1e-4)
 
 
 def test_the_ipm_solves_a_small_qp_with_an_equality_exactly():
@@ -100,6 +214,10 @@ def test_settings_are_checked_by_name():
         IPMSettings(iterations=0)
     with pytest.raises(SwingfreeError, match="GeneratedSettings.w_end"):
         GeneratedSettings(w_end=-1.0)
+    with pytest.raises(SwingfreeError, match="GeneratedSettings.rollout"):
+        GeneratedSettings(rollout="yes")
+    with pytest.raises(SwingfreeError, match="IPMSettings.mu_floor"):
+        IPMSettings(mu_floor=-1.0)
 
 
 def test_a_sensor_failure_brakes_the_arm_to_rest(fig5b):

@@ -44,7 +44,7 @@ MEASUREMENT_NAMES = ("pitch", "pitch_rate", "swing", "theta2", "theta3", "theta4
 #: one period of the plan's table (the linearisation about the plan)
 ROW = Layout([("zl", NZ), ("A", (NZ, NZ)), ("B", (NZ, NU)), ("Pe", (NZ, NTH)), ("d", NZ), ("y", NY),
               ("C", (NY, NZ)), ("De", (NY, NTH)), ("uref", NU), ("dulo", NU), ("duhi", NU), ("Wf", (NZ, NZ)),
-              ("psi_target", 1), ("active", 1)])
+              ("Ee", (NZ, NTH)), ("psi_target", 1), ("active", 1)])
 #: one command: the task state at its start, its jerk, the set-points' lead [s] and its rate [s/s]
 CMD = Layout([("task", 9), ("jerk", NU), ("lead", 1), ("lead_rate", 1)])
 DIAG = Layout([("lag", 1), ("theta", NTH), ("sigma", NTH), ("bias", 1), ("xp", NXP), ("status", 1), ("slack", 2),
@@ -75,7 +75,16 @@ class GeneratedSettings:
     relinearise: bool = False         #: the window's model relinearised about the plan on the estimated machine
     #: every update (False: the plan's linearisation on the told machine baked as data, the estimate to first
     #: order; measured better and faster on the real bench, docs/generated_controller.md)
+    rollout: bool = True              #: the window's model relinearised every update about the rollout of the
+    #: period model from the estimated state on the estimated machine with the last update's corrections (a
+    #: real-time iteration, as the Python MPC's end phase; False: ``relinearise`` or the baked linearisation)
     speed_rows: bool = False          #: joint-speed rows in the QP (False: the last guard alone keeps them)
+    task_rows: bool = True            #: rows keeping the task state (pose, rate, acceleration of the moving
+    #: coordinates) within its bounds at the row points, soft on the limit slack, as the Python MPC's (False:
+    #: the last guard alone, which then fights the QP where the plan ends on a bound, measured)
+    end_tail: bool = True             #: once the window ends after t_f, its terminal cost is the swing of the
+    #: free motion over ``mpc.tail`` s on the *estimated* machine (its period model's Jacobian at rest, in the
+    #: Function); False: the told machine's, baked in the plan's table
     w_end: float = 1e5                #: weight of the task state off the plan at the window's end / TASK_REF
     mpc: MPCSettings = field(default_factory=MPCSettings)    #: weights and margins (as the Python MPC's)
     ipm: IPMSettings = field(default_factory=IPMSettings)  #: the fixed-iteration QP solver
@@ -96,7 +105,7 @@ class GeneratedSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"GeneratedSettings.{name} = {v!r}: expected a finite number >= 0")
-        for name in ("speed_rows", "relinearise"):
+        for name in ("speed_rows", "relinearise", "end_tail", "task_rows", "rollout"):
             if not isinstance(getattr(self, name), bool):
                 raise SwingfreeError(f"GeneratedSettings.{name} = {getattr(self, name)!r}: expected true or false")
         for name, kind in (("mpc", MPCSettings), ("ipm", IPMSettings)):
@@ -134,7 +143,8 @@ def plan_table(sm: StepModel, model, ref, gs: "GeneratedSettings") -> np.ndarray
     y, C = y.T, C.reshape(NY, n, NZ).transpose(1, 0, 2)
     De = _output_theta_jacobian(sm, zs, theta) * theta
     usc = usc_of(ref)
-    W = cost_to_go(A, B, ref, usc, tail_weight(sm, z_rest, theta, h, gs.mpc.tail)[0], gs)
+    X = np.vstack([np.zeros((9, NTH)), rest_sensitivity(model, ref, theta)])
+    W, E = cost_to_go(A, B, ref, usc, tail_weight(sm, z_rest, theta, h, gs.mpc.tail)[0], gs, P, X)
     rows = []
     for j in range(n):
         active = 1.0 if j < K else 0.0
@@ -143,16 +153,30 @@ def plan_table(sm: StepModel, model, ref, gs: "GeneratedSettings") -> np.ndarray
         rows.append(ROW.pack({"zl": zs[j], "A": A[j], "B": B[j], "Pe": P[j], "d": d[j], "y": y[j], "C": C[j],
                               "De": De[j], "uref": us[j], "dulo": np.minimum(lo / usc, 0.0),
                               "duhi": np.maximum(hi / usc, 0.0), "Wf": _factor(W[j]),
-                              "psi_target": y[j, 6] if active else 0.0, "active": active}, module=np))
+                              "Ee": E[j], "psi_target": y[j, 6] if active else 0.0, "active": active}, module=np))
     return np.vstack(rows)
 
 
-def cost_to_go(A, B, ref, usc, W_tail, gs) -> np.ndarray:
-    """The quadratic cost-to-go (n, 15, 15) of a deviation of the period state at period j: the unconstrained
-    LQ problem of the rest of the motion (backward Riccati on the plan's linearisation) with the window's
-    jerk and task costs per period and, at t_f, the swing after it (``W_tail`` (6, 6), the mean square psi over
-    ``tail`` s) and the task state off the plan's end (``w_end``). For j >= K: the cost at t_f. The window's
-    terminal cost: the rest of the motion can still correct what the window leaves."""
+def rest_sensitivity(model, ref, theta) -> np.ndarray:
+    """d xp_rest / d e (6, 4): the end pose's rest state per relative parameter error (differences)."""
+    qa = np.asarray(model.ik_rates(ref.zs[-1, 0:3], np.zeros(3), np.zeros(3))[0]).ravel()
+    x0 = rest_state(model, qa, theta)
+    out = np.zeros((NXP, NTH))
+    for i in range(NTH):
+        de = 1e-5
+        out[:, i] = (rest_state(model, qa, theta * (1 + de * np.eye(NTH)[i])) - x0) / de
+    return out
+
+
+def cost_to_go(A, B, ref, usc, W_tail, gs, Pe=None, X=None) -> tuple:
+    """The cost-to-go ``r' W_j r + 2 (E_j e)' r`` of a deviation r of the period state from the plan at period j
+    on a machine with the relative parameter errors e: the unconstrained LQ problem of the rest of the motion
+    (backward Riccati on the plan's linearisation, W (n, 15, 15)) with the window's jerk and task costs per
+    period and, at t_f, the swing after it (``W_tail`` (6, 6), the mean square psi over ``tail`` s) and the
+    task state off the plan's end (``w_end``); its linear term E (n, 15, 4) is the affine recursion of the
+    parameters' drift ``Pe`` (n, 15, 4) per period to first order, with the end's rest moved by ``X`` (15, 4)
+    (None: E = 0). For j >= K: the cost at t_f. The window's terminal cost: the rest of the motion can still
+    correct what the window leaves, on the estimated machine (to first order)."""
     s, K, h = gs.mpc, ref.K, ref.h
     T = K * h
     free = list(ref.free)
@@ -167,15 +191,22 @@ def cost_to_go(A, B, ref, usc, W_tail, gs) -> np.ndarray:
             Q[c + off, c + off] = s.w_task * h / T / TASK_REF[c + off] ** 2
     R = s.w_jerk * h / T * np.eye(len(free))
     out = np.zeros((A.shape[0], NZ, NZ))
+    lin = np.zeros((A.shape[0], NZ, NTH))
     out[K:] = Q_end
+    E = -Q_end @ X if X is not None else np.zeros((NZ, NTH))
+    lin[K:] = E
     P = Q_end
     for j in range(K - 1, -1, -1):
         Bf = B[j][:, free] * usc[free]
+        if Pe is not None:  # before P becomes P_j: E_j = A' (I - P B G^-1 B') (P Pe_j + E_{j+1})
+            M = np.eye(NZ) - P @ Bf @ np.linalg.solve(R + Bf.T @ P @ Bf, Bf.T)
+            E = A[j].T @ M @ (P @ Pe[j] + E)
+            lin[j] = E
         AP = A[j].T @ P
         P = Q + AP @ A[j] - AP @ Bf @ np.linalg.solve(R + Bf.T @ P @ Bf, Bf.T @ AP.T)
         P = 0.5 * (P + P.T)
         out[j] = P
-    return out
+    return out, lin
 
 
 def _factor(W) -> np.ndarray:

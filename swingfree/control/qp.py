@@ -118,6 +118,12 @@ class NamedQP:
         self.g += 2 * weight * ca.mtimes(M.T, c)
         self.costs.append(name)
 
+    def add_quadratic(self, name: str, H, g) -> None:
+        """A cost term ``1/2 v' H v + g' v`` given as its Hessian (nv, nv) and gradient (nv,)."""
+        self.H += H
+        self.g += g
+        self.costs.append(name)
+
     def _select(self, var: str) -> ca.DM:
         sl = self.index(var)
         e = ca.DM.zeros(sl.stop - sl.start, self.nv)
@@ -185,6 +191,9 @@ class IPMSettings:
     mehrotra: bool = False  #: Mehrotra's predictor-corrector (False: a fixed centering; measured slower here)
     centering: float = 0.1  #: the barrier's reduction per step without Mehrotra's (sigma)
     to_boundary: float = 0.99  #: fraction of the step to the boundary of s, z >= 0
+    #: the duality measure (scaled) below which the iterate is kept: a converged iterate's z / s overflows and its
+    #: next step is nan (measured: 0 of 4 of a corner's end-phase QPs finite after 25 steps without it)
+    mu_floor: float = 1e-14
 
     def __post_init__(self):
         from ..errors import SwingfreeError
@@ -195,6 +204,8 @@ class IPMSettings:
                                  "[1, 1000]")
         if not isinstance(self.mehrotra, bool):
             raise SwingfreeError(f"IPMSettings.mehrotra = {self.mehrotra!r}: expected true or false")
+        if not (isinstance(self.mu_floor, (int, float)) and 0 <= self.mu_floor < 1):
+            raise SwingfreeError(f"IPMSettings.mu_floor = {self.mu_floor!r}: expected a number in [0, 1)")
         for name in ("centering", "to_boundary"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 < v < 1):
@@ -241,7 +252,13 @@ def _newton_step(sp_H, sp_E, sp_G, settings: IPMSettings) -> ca.Function:
     corr = ds_a * dz_a if settings.mehrotra else 0
     dx, dy, ds, dz, a_max = direction(sigma * mu - s * z - corr)
     a = ca.fmin(1.0, settings.to_boundary * a_max)
-    return ca.Function("sf_ipm_step", [H, g, E, b, G, w, x, y, s, z], [x + a * dx, y + a * dy, s + a * ds, z + a * dz])
+    new = [x + a * dx, y + a * dy, s + a * ds, z + a * dz]
+    # converged (mu at the floor: z / s would overflow to nan in the next step) or not finite: keep the iterate
+    finite = ca.fabs(sum(ca.sum1(ca.fabs(v)) for v in new)) < 1e300  # (false for nan)
+    go = ca.logic_and(mu > settings.mu_floor, finite)
+    old = [x, y, s, z]
+    return ca.Function("sf_ipm_step", [H, g, E, b, G, w, x, y, s, z],
+                       [ca.if_else(go, n, o) for n, o in zip(new, old)])
 
 
 def ipm(qp: dict, settings: IPMSettings) -> dict:

@@ -34,6 +34,7 @@ from .generated import (
     lag_initial,
     lag_observe,
     plan_table,
+    rest_sensitivity,
     usc_of,
 )
 from .limiter import rest_ceiling
@@ -45,17 +46,6 @@ from .stepmodel import NTH, NU, NZ, OUTPUTS, StepModel, rest_state
 LEAD_TOLERANCE = 2e-3
 #: the primal residual (scaled rows) above which a solve counts as inaccurate
 PRIMAL_TOL = 1e-3
-
-
-def _rest_sensitivity(model, ref, theta) -> np.ndarray:
-    """d xp_rest / d e (6, 4): the end pose's rest state per relative parameter error (differences)."""
-    qa = np.asarray(model.ik_rates(ref.zs[-1, 0:3], np.zeros(3), np.zeros(3))[0]).ravel()
-    x0 = rest_state(model, qa, theta)
-    out = np.zeros((NXP, NTH))
-    for i in range(NTH):
-        de = 1e-5
-        out[:, i] = (rest_state(model, qa, theta * (1 + de * np.eye(NTH)[i])) - x0) / de
-    return out
 
 
 class _QPBuilder:
@@ -79,31 +69,57 @@ class _QPBuilder:
             for _ in range(n):
                 self.block_of[i] = b
                 i += 1
-        self.Xe = ca.DM(_rest_sensitivity(model, ref, np.asarray(model.scenario_values, float)))
+        self.Xe = ca.DM(rest_sensitivity(model, ref, np.asarray(model.scenario_values, float)))
+        qa = np.asarray(model.ik_rates(ref.zs[-1, 0:3], np.zeros(3), np.zeros(3))[0]).ravel()
+        self.z_rest = ca.DM(np.r_[ref.zs[-1, :9], rest_state(model, qa, np.asarray(model.scenario_values, float))])
         self.weight = max(model.params.m5 * model.params.g, 1.0)
 
-    def build(self, k, z_k, e, du0):
-        """(NamedQP, {"us": u_s, "N": both supports' normal forces [N]} predicted at the row points as (c, G):
-        y = c + G v)."""
-        gs, ref, s = self.gs, self.ref, self.gs.mpc
-        N, nf = gs.horizon, self.nf
-        qp = NamedQP(self.variables)
-        nv = qp.nv
-        pts = ca.repmat(k, 1, N + 1) + ca.DM(np.arange(N + 1, dtype=float)).T
-        rows = self.tab(pts)
-        col = [rows[:, i] for i in range(N + 1)]
-        E = {}
-        for b in range(len(gs.blocks)):
-            sel = ca.DM.zeros(nf, nv)
-            sl = qp.index(f"jerk_{b}")
-            for i in range(nf):
-                sel[i, sl.start + i] = 1.0
-            E[b] = sel
+    def _end_cost(self, theta, e, dev, S):
+        """The cost at the window's end after t_f as residual rows (M (9 + m, nv), c (9 + m,)): the task state off
+        the plan's end (``w_end``) and the mean square swing of the free motion over ``mpc.tail`` s, linear
+        about the rest state of the estimated machine ``theta`` (its rest to first order in ``e``); ``dev``
+        (15,): the state's deviation from that rest, S (15, nv) its change with the variables."""
+        gs, s, h = self.gs, self.gs.mpc, self.ref.h
+        z_rest = self.z_rest + ca.vertcat(ca.DM.zeros(9), ca.mtimes(self.Xe, e))
+        A = self.sm.step_jac(z_rest, ca.DM.zeros(NU), theta, h)[1][9:, 9:]
+        c6 = self.sm.outputs_jac(z_rest, theta)[1][6, 9:]
+        m = max(1, int(round(s.tail / h)))
+        rows, row = [], c6
+        for _ in range(m):
+            row = ca.mtimes(row, A)
+            rows.append(row)
+        L = ca.vertcat(*rows) * (math.sqrt(s.w_swing / m) / PSI_REF)
+        D = ca.DM.zeros(9, NZ)
+        for c in self.free:
+            for off in (0, 3, 6):
+                D[c + off, c + off] = math.sqrt(gs.w_end) / TASK_REF[c + off]
+        M = ca.vertcat(ca.mtimes(D, S), ca.mtimes(L, S[9:, :]))
+        return M, ca.vertcat(ca.mtimes(D, dev), ca.mtimes(L, dev[9:]))
+
+    def _predict(self, col, z_k, e, theta, du0, du_prev, E, nv) -> tuple:
+        """The window's prediction: per period i = 0 .. horizon, (r_i, S_i) with the deviation from the plan's
+        state r_i + S_i v, and (with ``rollout``) the linearisation's state and the prediction's deviation from it
+        without v; ``col``: the plan's table at the window's periods, ``E``: each block's variable selector."""
+        gs, ref, N = self.gs, self.ref, self.gs.horizon
         r = z_k - ROW.get(col[0], "zl")
         S = ca.MX(NZ, nv)
         states = [(r, S)]
-        theta = self.theta_nominal * (1.0 + e)
+        lins = [(z_k, ca.DM.zeros(NZ))]  # (the rollout's state, the prediction's deviation from it without v)
+        zr, cr = z_k, ca.DM.zeros(NZ)
         for i in range(N):
+            if gs.rollout:  # RTI: about the rollout from the estimate with the last update's corrections
+                active = ROW.get(col[i], "active")
+                dup = du0 if i == 0 else du_prev[:, i] * active
+                zn, A, B, _ = self.sm.step_jac(zr, ROW.get(col[i], "uref") + dup, theta, ref.h)
+                cr = ca.mtimes(A, cr) - (ca.mtimes(B, dup) if i > 0 else 0)
+                Sn = ca.mtimes(A, S)
+                if i > 0:
+                    Sn += ca.mtimes(ca.mtimes(B, self.Fsel) * active, E[self.block_of[i]])
+                zr, S = zn, Sn
+                r = zr + cr - ROW.get(col[i + 1], "zl")
+                states.append((r, S))
+                lins.append((zr, cr))
+                continue
             if gs.relinearise:  # about the plan's states and jerks on the estimated machine
                 zn, A, B, _ = self.sm.step_jac(ROW.get(col[i], "zl"), ROW.get(col[i], "uref"), theta, ref.h)
                 rn = ca.mtimes(A, r) + zn - ROW.get(col[i + 1], "zl")
@@ -118,6 +134,28 @@ class _QPBuilder:
                 Sn += ca.mtimes(Bf, E[self.block_of[i]])
             r, S = rn, Sn
             states.append((r, S))
+        return states, lins
+
+    def build(self, k, z_k, e, du0, du_prev=None):
+        """(NamedQP, {"us": u_s, "N": both supports' normal forces [N]} predicted at the row points as (c, G):
+        y = c + G v). ``du_prev`` (3, horizon): the last update's jerk corrections of periods k .. k + horizon - 1
+        (the linearisation's with ``GeneratedSettings.rollout``)."""
+        gs, ref, s = self.gs, self.ref, self.gs.mpc
+        N, nf = gs.horizon, self.nf
+        qp = NamedQP(self.variables)
+        nv = qp.nv
+        pts = ca.repmat(k, 1, N + 1) + ca.DM(np.arange(N + 1, dtype=float)).T
+        rows = self.tab(pts)
+        col = [rows[:, i] for i in range(N + 1)]
+        E = {}
+        for b in range(len(gs.blocks)):
+            sel = ca.DM.zeros(nf, nv)
+            sl = qp.index(f"jerk_{b}")
+            for i in range(nf):
+                sel[i, sl.start + i] = 1.0
+            E[b] = sel
+        theta = self.theta_nominal * (1.0 + e)
+        states, lins = self._predict(col, z_k, e, theta, du0, du_prev, E, nv)
         e_safe = ca.DM.zeros(1, nv)
         e_safe[0, qp.index("safety_slack").start] = 1.0
         e_lim = ca.DM.zeros(1, nv)
@@ -128,9 +166,16 @@ class _QPBuilder:
         speed = {f"{OUTPUTS[i]}_{side}": ([], []) for i in (3, 4, 5) for side in ("max", "min")}
         task = [c + off for c in self.free for off in (0, 3)]
         path_M, path_c, task_M, task_c = [], [], [], []
+        bound_rows = [c + off for c in self.free for off in (0, 3, 6)]
+        spans = {j: (max(ref.hi[j] - ref.lo[j], 1e-9) if np.isfinite(ref.hi[j] - ref.lo[j]) else 1.0)
+                 for j in bound_rows}
+        limit = ([], [])  # rows G v + c <= 0: the task state's bounds, relative to their span
         for i in points:
             r, S = states[i]
-            if gs.relinearise:
+            if gs.rollout:
+                y, C = self.sm.outputs_jac(lins[i][0], theta)
+                oc = y + ca.mtimes(C, lins[i][1])
+            elif gs.relinearise:
                 y, C = self.sm.outputs_jac(ROW.get(col[i], "zl"), theta)
                 oc = y + ca.mtimes(C, r)
             else:
@@ -147,6 +192,16 @@ class _QPBuilder:
                 speed[f"{OUTPUTS[j]}_max"][1].append(oc[j])
                 speed[f"{OUTPUTS[j]}_min"][0].append(oG[j, :] + e_lim)
                 speed[f"{OUTPUTS[j]}_min"][1].append(oc[j])
+            if gs.task_rows:  # the task state within its bounds (soft, on the limit slack), as the Python MPC
+                zt = ROW.get(col[i], "zl") + r
+                for j in bound_rows:
+                    span = spans[j]
+                    if np.isfinite(ref.hi[j]):
+                        limit[0].append((S[j, :] - e_lim) / span)
+                        limit[1].append((zt[j] - ref.hi[j]) / span)
+                    if np.isfinite(ref.lo[j]):
+                        limit[0].append((-S[j, :] - e_lim) / span)
+                        limit[1].append((ref.lo[j] - zt[j]) / span)
             path_M.append(oG[6, :])
             path_c.append(oc[6] - ROW.get(col[i], "psi_target"))
             tref = ca.DM(TASK_REF[task])
@@ -160,10 +215,22 @@ class _QPBuilder:
         for name, (Gs, cs) in (speed.items() if gs.speed_rows else ()):
             lo, hi = (-BIG, lim) if name.endswith("max") else (-lim, BIG)
             qp.add_rows(name, ca.vertcat(*Gs), ca.vertcat(*cs), lo, hi)
+        if limit[0]:
+            qp.add_rows("task_bounds", ca.vertcat(*limit[0]), ca.vertcat(*limit[1]), -BIG, 0.0)
         r, S = states[N]
         Wf = ROW.get(col[N], "Wf")
         shift = ca.vertcat(ca.DM.zeros(9), ca.mtimes(self.Xe, e))  # the estimated machine's rest, to first order
-        qp.add_cost("cost_to_go", 1.0, ca.mtimes(Wf.T, S), ca.mtimes(Wf.T, r - shift))
+        M_go, c_go = ca.mtimes(Wf.T, S), ca.mtimes(Wf.T, r)
+        g_drift = 2 * ca.mtimes(S.T, ca.mtimes(ROW.get(col[N], "Ee"), e))  # the parameters' drift after the window
+        if gs.end_tail:  # the window's end after t_f: the tail's swing on the estimated machine
+            M_end, c_end = self._end_cost(theta, e, r - shift, S)
+            pad = M_end.shape[0] - NZ
+            past = k + N >= ref.K
+            M_go = ca.if_else(past, M_end, ca.vertcat(M_go, ca.MX(pad, nv)))
+            g_drift = ca.if_else(past, ca.MX(nv, 1), g_drift)
+            c_go = ca.if_else(past, c_end, ca.vertcat(c_go, ca.MX(pad, 1)))
+        qp.add_cost("cost_to_go", 1.0, M_go, c_go)
+        qp.add_quadratic("cost_to_go_drift", ca.MX(nv, nv), g_drift)
         qp.add_cost("swing_path", gs.w_path / PSI_REF**2 / len(points), ca.vertcat(*path_M), ca.vertcat(*path_c))
         qp.add_cost("task", s.w_task * gs.row_every * ref.h / T, ca.vertcat(*task_M), ca.vertcat(*task_c))
         start = 1
@@ -322,10 +389,12 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     command = _command_function(base)
     # --- the QP's size, then the memory
     km, zm, em, dm = ca.MX.sym("k"), ca.MX.sym("z", NZ), ca.MX.sym("e", NE), ca.MX.sym("du0", NU)
-    qp0, _ = qb.build(km, zm, em, dm)
+    wm = ca.MX.sym("du_prev", NU, gs.horizon)
+    qp0, _ = qb.build(km, zm, em, dm, wm)
     nv, nc = qp0.nv, sum(r.G.shape[0] for r in qp0.rows)
     MEM = Layout([("x", NS), ("P", (NS, NS)), ("c0", CMD.size), ("c1", CMD.size), ("c2", CMD.size),
-                  ("du_plan", (NU, 3)), ("lag", LAG.size), ("since", 1), ("stopped", 1), ("failed", 1)])
+                  ("du_plan", (NU, 3)), ("du_window", (NU, gs.horizon)), ("lag", LAG.size), ("since", 1),
+                  ("stopped", 1), ("failed", 1)])
     # --- the update (MX)
     k, meas, mem = ca.MX.sym("k"), ca.MX.sym("measurement", 6), ca.MX.sym("memory", MEM.size)
     c = [MEM.get(mem, f"c{i}") for i in range(3)]
@@ -337,9 +406,13 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     row_k = tab(k)
     z_k = ca.vertcat(CMD.get(c[2], "task"), xp_k)
     du0 = CMD.get(c[2], "jerk") - ROW.get(row_k, "uref")
-    qp, pred = qb.build(k, z_k, e, du0)
+    qp, pred = qb.build(k, z_k, e, du0, MEM.get(mem, "du_window"))
     sol = ipm(qp.standard(), gs.ipm)
     v = sol["v"]
+    # the corrections of periods k + 1 .. k + horizon (the next update's linearisation with ``rollout``)
+    window = [ca.mtimes(qb.Fsel, v[qp.index(f"jerk_{qb.block_of[i]}")]) * ROW.get(tab(k + i), "active")
+              for i in range(1, gs.horizon)]
+    window = ca.horzcat(*window, ca.DM.zeros(NU, 1))
     us_min = ca.mmin(pred["us"][0] + ca.mtimes(pred["us"][1], v))
     n_min = ca.mmin(pred["N"][0] + ca.mtimes(pred["N"][1], v))
     plan = ca.horzcat(*[ca.mtimes(qb.Fsel, v[qp.index(f"jerk_{b}")]) for b in range(3)])  # periods k+1..k+3
@@ -363,15 +436,16 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
                       "slack": slack, "primal": sol["primal"], "us_min": us_min, "n_min": n_min,
                       "ceiling": monitor["ceiling"], "stop": monitor["stopped"], "reasons": monitor["reasons"],
                       "guarded": guarded, "learn": learn, "gust": gust, "tracking": tracking})
-    mem_out = MEM.pack({"x": x, "P": P, "c0": c[1], "c1": c[2], "c2": cmd, "du_plan": plan, "lag": lag_out,
-                        "since": monitor["since"], "stopped": monitor["stopped"], "failed": failed})
+    mem_out = MEM.pack({"x": x, "P": P, "c0": c[1], "c1": c[2], "c2": cmd, "du_plan": plan, "du_window": window,
+                        "lag": lag_out, "since": monitor["since"], "stopped": monitor["stopped"], "failed": failed})
     fn = ca.Function("sf_controller_update", [k, meas, mem], [cmd, mem_out, diag],
                      ["k", "measurement", "memory"], ["command", "memory_out", "diagnostics"])
     c0 = CMD.pack({"task": ref.zs[0, :9], "jerk": ref.us[0], "lead": float(lag.prior), "lead_rate": 0.0},
                   module=np)
     mem0 = MEM.pack({"x": np.zeros(NS), "P": filt.P0, "c0": c0, "c1": c0, "c2": c0, "du_plan": np.zeros((NU, 3)),
-                     "lag": lag_initial(lag), "since": -1.0, "stopped": 0.0, "failed": 0.0}, module=np)
-    solve = ca.Function("sf_qp", [km, zm, em, dm], [ipm(qp0.standard(), gs.ipm)["v"]])
+                     "du_window": np.zeros((NU, gs.horizon)), "lag": lag_initial(lag), "since": -1.0, "stopped": 0.0,
+                     "failed": 0.0}, module=np)
+    solve = ca.Function("sf_qp", [km, zm, em, dm, wm], [ipm(qp0.standard(), gs.ipm)["v"]])
     return fn, MEM, mem0, table, {"nv": nv, "nc": nc, "rows": qp.row_slices(), "costs": qp.costs,
                                   "status": STATUS, "builder": qb, "parts": {"estimate": estimate, "command": command,
                                                               "qp": solve}}
