@@ -256,3 +256,32 @@ def test_the_closed_loop_meets_the_targets_on_the_real_bench(fig5b):
     assert s["estimates"]["actuator_lag_s"] == pytest.approx(0.2, abs=0.005)
     assert s["estimates"]["sensor_bias_deg"] == pytest.approx(0.3, abs=0.05)
     assert s["qp_failures"] == 0
+
+
+def test_the_monitor_warns_on_the_ceilings_lower_bound(fig5b):
+    """The monitor's warn level: the ceiling's lower bound is the estimate less ``confidence`` standard deviations
+    (its gradient by central differences of the ceiling, the covariance of the errors), and it warns when that
+    bound (or the predicted min u_s) comes within ``warn_margin`` of u_min, after the grace, without stopping."""
+    from swingfree.control.update import _ceiling_function, _monitor
+
+    _, base, _ = fig5b
+    ls, u_min = base.settings.limiter, base.reference.u_min
+    ceiling = _ceiling_function(base)
+    k, e, cov, us = ca.MX.sym("k"), ca.MX.sym("e", 4), ca.MX.sym("cov", 4, 4), ca.MX.sym("us")
+    m = _monitor(base, ceiling, k, e, cov, us, ca.MX(1e5), ca.MX(0), ca.MX(-1.0), ca.MX(0))
+    f = ca.Function("f", [k, e, cov, us], [m["ceiling"], m["ceiling_low"], m["warn"], m["stopped"]])
+    e0 = np.array([0.12, 0.05, -0.1, 0.0])  # (the mass error mid-cell of the ceiling's grid)
+    cov0 = np.diag([0.05, 0.02, 0.1, 0.2]) ** 2
+    c, low, _, _ = (float(v) for v in f(40, e0, cov0, 2.0))
+    d = 1e-5
+    grad = np.array([(float(ceiling(e0 + d * np.eye(4)[i])[0]) - float(ceiling(e0 - d * np.eye(4)[i])[0])) / (2 * d)
+                     for i in range(4)])
+    assert low == pytest.approx(c - ls.confidence * math.sqrt(grad @ cov0 @ grad), rel=1e-6)
+    assert low < c
+    # a covariance that brings the lower bound within the margin warns (after the grace), and stops nothing
+    wide = np.diag([1.0, 0.0, 0.0, 0.0]) * ((c - u_min - 0.5 * ls.warn_margin) / (ls.confidence * abs(grad[0]))) ** 2
+    assert float(f(40, e0, wide, 2.0)[1]) < u_min + ls.warn_margin
+    assert float(f(40, e0, wide, 2.0)[2]) == 1.0 and float(f(40, e0, wide, 2.0)[3]) == 0.0
+    assert float(f(40, e0, cov0, 2.0)[2]) == (1.0 if low < u_min + ls.warn_margin else 0.0)
+    assert float(f(40, e0, 0 * cov0, u_min + 0.5 * ls.warn_margin)[2]) == 1.0  # the predicted min u_s
+    assert float(f(0, e0, wide, 2.0)[2]) == 0.0  # within the grace: nothing

@@ -48,7 +48,8 @@ ROW = Layout([("zl", NZ), ("A", (NZ, NZ)), ("B", (NZ, NU)), ("Pe", (NZ, NTH)), (
 #: one command: the task state at its start, its jerk, the set-points' lead [s] and its rate [s/s]
 CMD = Layout([("task", 9), ("jerk", NU), ("lead", 1), ("lead_rate", 1)])
 DIAG = Layout([("lag", 1), ("theta", NTH), ("sigma", NTH), ("bias", 1), ("xp", NXP), ("status", 1), ("slack", 2),
-               ("primal", 1), ("us_min", 1), ("n_min", 1), ("ceiling", 1), ("stop", 1), ("reasons", 1),
+               ("primal", 1), ("us_min", 1), ("n_min", 1), ("ceiling", 1), ("ceiling_low", 1), ("warn", 1),
+               ("stop", 1), ("reasons", 1),
                ("guarded", 1), ("learn", 1), ("gust", 1), ("tracking", 1)])
 #: the diagnostics' status codes
 STATUS = ("solved", "inaccurate", "soft", "frozen", "failed")

@@ -88,11 +88,16 @@ class GeneratedController:
         return bool(self.history) and self.history[-1]["stop"]
 
     def limiter_report(self) -> dict:
-        """The limiter's record in ``Controller.limiter_report``'s keys (no warning level, no manoeuvre: a stop
+        """The limiter's record in ``Controller.limiter_report``'s keys (warn: the ceiling's lower bound at
+        ``confidence`` standard deviations or the predicted min u_s within ``warn_margin``; no manoeuvre: a stop
         brakes the arm to rest where it is)."""
-        levels = ["stop" if h["stop"] else "ok" for h in self.history]
+        levels = [h["limiter"] for h in self.history]
         first = next((h for h in self.history if h["stop"]), None)
-        judged = [h["ceiling"] for h in self.history if h["t"] >= self.settings.limiter.grace - 1e-9]
+        warned = next((h for h in self.history if h["limiter"] == "warn"), None)
+        grace = self.settings.limiter.grace - 1e-9
+        judged = [h["ceiling"] for h in self.history if h["t"] >= grace]
+        lows = [h["ceiling_low"] for h in self.history if h["t"] >= grace]
+        episodes = sum(1 for i, lv in enumerate(levels) if lv == "warn" and (i == 0 or levels[i - 1] != "warn"))
         reason = ""
         if first is not None:
             u_min, mass = self.reference.u_min, first["theta"][0]
@@ -101,10 +106,12 @@ class GeneratedController:
                     2: f"{REASONS[2]} {first['n_min']:.0f} N", 3: REASONS[3]}
             reason = "; ".join(said[i] for i in range(4) if bits & (1 << i)) + \
                 f" (u_min {u_min:g} + {self.settings.limiter.stop_margin:g}) with payload {mass:.0f} kg"
-        return {"level": levels[-1] if levels else "ok", "first_warn_t": None,
-                "first_stop_t": first["t"] if first is not None else None, "reason": reason, "warn_count": 0,
-                "warn_episodes": 0, "min_ceiling_estimate": min(judged, default=None),
-                "min_ceiling_lower_bound": None, "levels": levels, "aborted": self.aborted, "manoeuvre": None,
+        return {"level": levels[-1] if levels else "ok", "first_warn_t": warned["t"] if warned is not None else None,
+                "first_stop_t": first["t"] if first is not None else None, "reason": reason,
+                "warn_count": levels.count("warn"), "warn_episodes": episodes,
+                "min_ceiling_estimate": min(judged, default=None),
+                "min_ceiling_lower_bound": min(lows, default=None), "levels": levels, "aborted": self.aborted,
+                "manoeuvre": None,
                 "soft_qps": int(self.mpc.soft)}
 
     def step(self, k: int, values) -> tuple:
@@ -136,7 +143,7 @@ class GeneratedController:
         entry = {name: (DIAG.get(diag, name).copy() if DIAG.fields[name][2] > 1 else float(DIAG.get(diag, name)[0]))
                  for name in DIAG.names()}
         entry.update(t=k * h, status=status, stop=entry["stop"] > 0.5, learn=entry["learn"] > 0.5,
-                     gust=entry["gust"] > 0.5, slack=float(entry["slack"][0]), limiter="stop" if entry["stop"] > 0.5
-                     else "ok")
+                     gust=entry["gust"] > 0.5, slack=float(entry["slack"][0]),
+                     limiter="stop" if entry["stop"] > 0.5 else ("warn" if entry["warn"] > 0.5 else "ok"))
         self.history.append(entry)
         return command

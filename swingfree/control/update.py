@@ -332,7 +332,8 @@ REASONS = ("predicted min u_s", "estimated ceiling", "a support's predicted load
 
 def _ceiling_function(base) -> ca.Function:
     """u_s at rest in the end pose as a function of the relative parameter errors e (4,): exact in the mass
-    error on a grid (linear interpolant, -0.8 .. 2), first order in the others (``limiter.rest_ceiling``)."""
+    error on a grid (linear interpolant, -0.8 .. 2), first order in the others (``limiter.rest_ceiling``), and its
+    gradient (1, 4)."""
     model, sm, ref = base.model, base.step_model, base.reference
     theta = np.asarray(model.scenario_values, float)
     pose = ref.zs[-1, 0:3]
@@ -342,19 +343,21 @@ def _ceiling_function(base) -> ca.Function:
     grad = [(rest_ceiling(model, sm, pose, theta * (1 + 1e-4 * np.eye(NTH)[i])) - c0) / 1e-4 for i in (1, 2, 3)]
     tab = ca.interpolant("sf_ceiling", "linear", [grid], values)
     e = ca.MX.sym("e", NTH)
-    return ca.Function("sf_ceiling_of", [e], [tab(e[0]) + ca.dot(ca.DM(grad), e[1:])])
+    value = tab(e[0]) + ca.dot(ca.DM(grad), e[1:])
+    return ca.Function("sf_ceiling_of", [e], [value, ca.jacobian(value, e)])
 
 
-def _monitor(base, ceiling, k, e, sigma_mass, us_min, n_min, soft, since, stopped) -> dict:
+def _monitor(base, ceiling, k, e, cov, us_min, n_min, soft, since, stopped) -> dict:
     """The stability limiter's stop (``limiter.StabilityMonitor.assess`` without its lower bounds and warnings):
     after the grace, the estimate of the window's predicted min u_s or of the end pose's ceiling below
     u_min + stop_margin, a support's predicted load at the tyre floor, or the QP unable to keep u_s, for
     ``persistence`` s on end; a stop stays (the command brakes to rest)."""
     ls, ref, h = base.settings.limiter, base.reference, base.period
     t = k * h
-    settled = ca.logic_and(t >= ls.settled_grace - 1e-9, sigma_mass < ls.settled)
+    settled = ca.logic_and(t >= ls.settled_grace - 1e-9, ca.sqrt(cov[0, 0]) < ls.settled)
     judged = ca.logic_or(t >= ls.grace - 1e-9, settled)
-    ceil = ceiling(e)
+    ceil, grad = ceiling(e)  # (its lower bound at ``confidence`` standard deviations, first order)
+    ceil_low = ceil - ls.confidence * ca.sqrt(ca.fmax(ca.mtimes([grad, cov, grad.T]), 0.0))
     floor = ref.u_min + ls.stop_margin
     bits = [us_min < floor, ceil < floor, n_min <= ls.tyre_floor, soft]
     reasons = sum(ca.if_else(b, 2.0**i, 0.0) for i, b in enumerate(bits))
@@ -362,7 +365,11 @@ def _monitor(base, ceiling, k, e, sigma_mass, us_min, n_min, soft, since, stoppe
     since = ca.if_else(lasting, ca.if_else(since < 0, t, since), -1.0)
     now = ca.logic_and(lasting, t - since >= ls.persistence - 1e-9)
     stopped = ca.logic_or(stopped, ca.logic_and(now, float(ls.act)))
-    return {"stopped": stopped, "since": since, "ceiling": ceil, "reasons": ca.if_else(judged, reasons, 0.0)}
+    # warn: the ceiling's lower bound, or the window's predicted min u_s (its estimate), within warn_margin
+    near = ca.logic_or(ceil_low < ref.u_min + ls.warn_margin, us_min < ref.u_min + ls.warn_margin)
+    warn = ca.logic_and(ca.logic_and(judged, ca.logic_not(stopped)), ca.logic_or(near, lasting))
+    return {"stopped": stopped, "since": since, "ceiling": ceil, "ceiling_low": ceil_low, "warn": warn,
+            "reasons": ca.if_else(judged, reasons, 0.0)}
 
 
 def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) -> tuple:
@@ -425,7 +432,8 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     slack = ca.vertcat(v[qp.index("safety_slack")], v[qp.index("limit_slack")])
     cap = gs.mpc.us_margin - gs.mpc.hard_margin
     sigma = ca.sqrt(ca.diag(P)[NXP:NXP + NE])
-    monitor = _monitor(base, ceiling, k, e, sigma[0], us_min, n_min, slack[0] > cap + 1e-6, MEM.get(mem, "since"),
+    cov = P[NXP:NXP + NE, NXP:NXP + NE]  # the relative parameter errors' covariance
+    monitor = _monitor(base, ceiling, k, e, cov, us_min, n_min, slack[0] > cap + 1e-6, MEM.get(mem, "since"),
                        MEM.get(mem, "stopped"))
     cmd, guarded = command(k, c[2], du1, uref1, ca.logic_or(failed, monitor["stopped"]), tau)
     status = ca.if_else(failed, 4, ca.if_else(k + 1 >= ref.K - 3, 3, ca.if_else(slack[0] > cap + 1e-6, 2,
@@ -434,7 +442,8 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     theta = filt.thn * (1.0 + e)
     diag = DIAG.pack({"lag": tau, "theta": theta, "sigma": sigma, "bias": x[NS - 1], "xp": xp_k, "status": status,
                       "slack": slack, "primal": sol["primal"], "us_min": us_min, "n_min": n_min,
-                      "ceiling": monitor["ceiling"], "stop": monitor["stopped"], "reasons": monitor["reasons"],
+                      "ceiling": monitor["ceiling"], "ceiling_low": monitor["ceiling_low"], "warn": monitor["warn"],
+                      "stop": monitor["stopped"], "reasons": monitor["reasons"],
                       "guarded": guarded, "learn": learn, "gust": gust, "tracking": tracking})
     mem_out = MEM.pack({"x": x, "P": P, "c0": c[1], "c1": c[2], "c2": cmd, "du_plan": plan, "du_window": window,
                         "lag": lag_out, "since": monitor["since"], "stopped": monitor["stopped"], "failed": failed})
