@@ -4,15 +4,20 @@ Runs: the closed-loop examples (closed_loop_fig5b, closed_loop_heavy), Fig. 7 (p
 bench) and the 16 corners of ``closed_loop_sweep.py --bench real`` (payload and sling +-15 %, tyres +-30 %,
 damping -50 %, 0.2 s servos told 0.15 s, elastic sling, +-300 N gusts, noisy biased sensors, 50 ms delay).
 Each run: the same problem, plan and sensor seed for every controller: the generated one (the default: the
-window's model relinearised every update about the rollout from the estimate on the estimated machine, an RTI
-step), the same with the plan's linearisation on the told machine baked as data
-(``GeneratedSettings(rollout=False)``, the estimate to first order) and the Python one.
+plan's linearisation on the told machine baked as data, the estimate to first order), the same with its window's
+model relinearised every update about the rollout from the estimate on the estimated machine (an RTI step,
+``GeneratedSettings(rollout=True)``) and the Python one.
+
+``--factors``: instead, one mismatch at a time on Fig. 5b's real bench (the first corner's bench with the true
+payload mass, sling, tyre stiffness or damping alone off the told one), to find which error the generated
+controller does not meet (results/closed_loop/generated_factors.json and .md).
 
 Writes results/closed_loop/generated.json and generated.md.
-Usage: python scripts/closed_loop_generated.py [--quick]   (--quick: the examples only)
+Usage: python scripts/closed_loop_generated.py [--quick | --factors]   (--quick: the examples only)
 """
 
 import argparse
+import copy
 import json
 import time
 import tomllib
@@ -41,10 +46,10 @@ def side_by_side(problem, label: str, corner: str = "") -> list:
     base = make_controller(problem)
     spec = problem.closed_loop
     delay = spec.sensors.delay if spec is not None else 0.0
-    gen = GeneratedController(base, delay)  # the default: the RTI rollout on the estimated machine
-    baked = GeneratedController(base, delay, GeneratedSettings(mpc=base.settings.mpc, rollout=False))
+    gen = GeneratedController(base, delay)  # the default: the plan's linearisation baked as data
+    rti = GeneratedController(base, delay, GeneratedSettings(mpc=base.settings.mpc, rollout=True))
     rows = []
-    for which, ctl in (("generated", gen), ("generated, baked", baked), ("python", base)):
+    for which, ctl in (("generated", gen), ("generated, RTI rollout", rti), ("python", base)):
         t = time.perf_counter()
         s = run_summary(run_closed_loop(problem, controller=ctl))
         rows.append(_row(label, corner, which, s, time.perf_counter() - t))
@@ -54,27 +59,53 @@ def side_by_side(problem, label: str, corner: str = "") -> list:
     return rows
 
 
+#: one mismatch at a time (relative payload mass, sling length, tyre stiffness; damping factor)
+FACTORS = ((0, 0, 0, 1), (0.15, 0, 0, 1), (-0.15, 0, 0, 1), (0, 0.15, 0, 1), (0, -0.15, 0, 1), (0, 0, -0.3, 1),
+           (0, 0, 0.3, 1), (0, 0, 0, 0.5))
+
+
+def factor_rows(base: str = "closed_loop_fig5b") -> list:
+    """``side_by_side`` on the real bench with one of the plant's parameters off the told one (``FACTORS``)."""
+    data = tomllib.loads((ROOT / "problems" / f"{base}.toml").read_text())
+    bench = next(iter(variants(data, "real")))[1]
+    told = (data["payload"]["mass"], data["payload"]["sling_length"], data["supports"]["stiffness"],
+            data["supports"]["damping"])
+    rows = []
+    for dm, dl, dk, db in FACTORS:
+        d = copy.deepcopy(bench)
+        d["plant"].update(mass=told[0] * (1 + dm), sling_length=told[1] * (1 + dl), stiffness=told[2] * (1 + dk),
+                          damping=told[3] * db)
+        label = f"m{dm:+.0%} L{dl:+.0%} k{dk:+.0%} b x{db:g}"
+        rows += side_by_side(problem_from_dict(d, source=f"{base} {label}"), base, label)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the examples only")
+    ap.add_argument("--factors", action="store_true", help="one mismatch at a time on Fig. 5b's real bench")
     args = ap.parse_args()
     rows = []
-    for name in ("closed_loop_fig5b", "closed_loop_heavy", "paper_fig7"):
+    if args.factors:
+        rows = factor_rows()
+    for name in () if args.factors else ("closed_loop_fig5b", "closed_loop_heavy", "paper_fig7"):
         rows += side_by_side(load_problem(ROOT / "problems" / f"{name}.toml"), name)
-    if not args.quick:
+    if not (args.quick or args.factors):
         for base in BASES:
             data = tomllib.loads((ROOT / "problems" / f"{base}.toml").read_text())
             for (dm, dl, dk), d in variants(data, "real"):
                 corner = f"m{dm:+.0%} L{dl:+.0%} k{dk:+.0%}"
                 rows += side_by_side(problem_from_dict(d, source=f"{base} {corner}"), base, corner)
     out = ROOT / "results" / "closed_loop"
-    write_json(out / "generated.json", {"rows": rows})
+    stem = "generated_factors" if args.factors else "generated"
+    write_json(out / f"{stem}.json", {"rows": rows})
     fmt = {"residual_swing_deg": ".4f", "min_us_dyn": ".4f", "update_ms_median": ".2f", "update_ms_p99": ".2f",
            "update_ms_max": ".2f", "sling_length": ".4f", "mass": ".0f", "lag": ".3f"}
     cols = [(c, c, fmt.get(c, "")) for c in ("run", "corner", "controller", *KEYS, "sling_length", "mass", "lag")]
     table = markdown_table(rows, cols)
-    write_atomic(out / "generated.md", "# The generated controller against the Python one (same runs)\n\n"
-                 "`python3 scripts/closed_loop_generated.py`\n\n" + table + "\n")
+    command = "python3 scripts/closed_loop_generated.py" + (" --factors" if args.factors else "")
+    write_atomic(out / f"{stem}.md", "# The generated controller against the Python one (same runs)\n\n"
+                 f"`{command}`\n\n" + table + "\n")
     print(json.dumps({"runs": len(rows)}))
 
 

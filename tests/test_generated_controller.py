@@ -91,18 +91,18 @@ def test_the_rollout_model_is_the_baked_one_on_the_told_machine(fig5b):
 
     _, base, g = fig5b
     qb = g.info["builder"]
-    baked = _QPBuilder(qb.tab, qb.ref, base.model, replace(qb.gs, rollout=False), qb.sm)
+    rti = _QPBuilder(qb.tab, qb.ref, base.model, replace(qb.gs, rollout=True), qb.sm)
     k = 100
     args = [k, ROW.get(g.table[k], "zl"), np.zeros(4), np.zeros(3), np.zeros((3, 24))]
     mats = []
-    for b in (qb, baked):
+    for b in (rti, qb):
         syms = [ca.MX.sym(n, m) for n, m in (("k", 1), ("z", 15), ("e", 4), ("du0", 3), ("w", (3, 24)))]
         M = b.build(*syms)[0].matrices()
         F = ca.Function("F", syms, [M[n] for n in ("h", "g", "a", "lba")])
         mats.append([np.asarray(v, float) for v in F(*args)])
     for x, y in zip(*mats):
         assert np.max(np.abs(x - y)) <= 1e-6 * max(1.0, np.max(np.abs(y)))
-    assert qb.gs.rollout and np.max(np.abs(mats[0][1])) > 0
+    assert rti.gs.rollout and not qb.gs.rollout and np.max(np.abs(mats[0][1])) > 0
 
 
 def test_the_cost_to_go_linear_term_is_the_affine_lq_value_gradient():
@@ -285,3 +285,33 @@ def test_the_monitor_warns_on_the_ceilings_lower_bound(fig5b):
     assert float(f(40, e0, cov0, 2.0)[2]) == (1.0 if low < u_min + ls.warn_margin else 0.0)
     assert float(f(40, e0, 0 * cov0, u_min + 0.5 * ls.warn_margin)[2]) == 1.0  # the predicted min u_s
     assert float(f(0, e0, wide, 2.0)[2]) == 0.0  # within the grace: nothing
+
+
+def test_the_ipm_stays_finite_on_the_heavy_lifts_end_phase_qps():
+    """The heavy lift's window in its last 2 s, 30 random swings (+-3 deg, +-5 deg/s) and parameter errors
+    (+-15 %): every IPM solve is finite and qpOASES' minimiser. (Measured before the fix, the same draws with
+    300 trials: 95 nan solves, which the C's fmin/fmax turned into jerks at their limits.)"""
+    problem = load_problem(ROOT / "problems" / "closed_loop_heavy.toml")
+    base = make_controller(problem)
+    g = GeneratedController(base, problem.closed_loop.sensors.delay, compiled=False)
+    qb, K = g.info["builder"], base.reference.K
+    syms = [ca.MX.sym(n, m) for n, m in (("k", 1), ("z", 15), ("e", 4), ("du0", 3), ("w", (3, 24)))]
+    qp, _ = qb.build(*syms)
+    M = qp.matrices()
+    F = ca.Function("F", syms, [M[n] for n in ("h", "g", "a", "lba", "uba")] + [ipm(qp.standard(), IPMSettings())["v"]])
+    solver = ca.conic("oracle", "qpoases", {"h": ca.Sparsity.dense(qb.nf * 8 + 2, qb.nf * 8 + 2),
+                                            "a": ca.Sparsity.dense(M["a"].shape[0], qb.nf * 8 + 2)},
+                      {"printLevel": "none"})
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        k = int(rng.integers(K - 40, K - 3))
+        z = ROW.get(g.table[k], "zl").copy()
+        z[10] += math.radians(rng.uniform(-3, 3))
+        z[13] += math.radians(rng.uniform(-5, 5))
+        z[9] += rng.uniform(-1e-3, 1e-3)
+        e = np.r_[rng.uniform(-0.15, 0.15, 3), 0.0]
+        H, grad, A, lba, uba, v = (np.asarray(x, float) for x in F(k, z, e, np.zeros(3), np.zeros((3, 24))))
+        assert np.all(np.isfinite(v))
+        ref = np.asarray(solver(h=H, g=grad, a=A, lba=lba, uba=uba)["x"]).ravel()
+        assert solver.stats()["success"]
+        assert np.max(np.abs(v.ravel() - ref)) < 1e-5 * max(1.0, np.max(np.abs(ref)))

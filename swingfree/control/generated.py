@@ -76,9 +76,10 @@ class GeneratedSettings:
     relinearise: bool = False         #: the window's model relinearised about the plan on the estimated machine
     #: every update (False: the plan's linearisation on the told machine baked as data, the estimate to first
     #: order; measured better and faster on the real bench, docs/generated_controller.md)
-    rollout: bool = True              #: the window's model relinearised every update about the rollout of the
+    rollout: bool = False             #: the window's model relinearised every update about the rollout of the
     #: period model from the estimated state on the estimated machine with the last update's corrections (a
-    #: real-time iteration, as the Python MPC's end phase; False: ``relinearise`` or the baked linearisation)
+    #: real-time iteration, as the Python MPC's; measured not better on the real bench's corners and 1.3x slower,
+    #: docs/generated_controller.md; False: ``relinearise`` or the baked linearisation)
     speed_rows: bool = False          #: joint-speed rows in the QP (False: the last guard alone keeps them)
     task_rows: bool = True            #: rows keeping the task state (pose, rate, acceleration of the moving
     #: coordinates) within its bounds at the row points, soft on the limit slack, as the Python MPC's (False:
