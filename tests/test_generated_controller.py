@@ -315,3 +315,30 @@ def test_the_ipm_stays_finite_on_the_heavy_lifts_end_phase_qps():
         ref = np.asarray(solver(h=H, g=grad, a=A, lba=lba, uba=uba)["x"]).ravel()
         assert solver.stats()["success"]
         assert np.max(np.abs(v.ravel() - ref)) < 1e-5 * max(1.0, np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("after", [0, 5, 16, 19, 25])
+def test_the_landing_is_the_python_controllers(fig5b, after):
+    """After t_f the command lands the task state at the plan's end at rest by K + LANDING (at least 3 periods),
+    re-planned each period: ``command.land_jerk`` with the Python controller's period count (where its jerks are
+    within the limits), not a 3-period dead-beat (measured: -64 and +117 m/s^3 for a 0.03 m/s rate left at t_f,
+    24x the jerk limit, a kick that swung the payload)."""
+    from swingfree.control.command import land_jerk
+    from swingfree.control.controller import LANDING
+    from swingfree.control.generated import LANDING_PERIODS, _cubic
+
+    _, base, g = fig5b
+    ref, h = base.reference, base.period
+    assert LANDING_PERIODS == LANDING
+    k = ref.K - 1 + after
+    end = ref.zs[-1, :9]
+    scale = 1.0 if after < 10 else 0.01  # (near K + LANDING only a small deviation lands in 3 periods)
+    task = end + scale * np.r_[0.0, 0.004, -0.001, 0.0, 0.03, 0.004, 0.0, -0.1, 0.02]
+    c2 = CMD.pack({"task": task, "jerk": np.zeros(3), "lead": 0.2, "lead_rate": 0.0}, module=np)
+    cmd, _ = g.info["parts"]["command"](k, c2, np.zeros(3), np.zeros(3), 0, 0.2)
+    x0 = np.asarray(ca.evalf(_cubic(ca.DM(task), ca.DM.zeros(3), h))).ravel()
+    want = land_jerk(x0, end, h, ref.ulo, ref.uhi, ref.K + LANDING - (k + 1))
+    periods = max(3, ref.K + LANDING - (k + 1))
+    plain = land_jerk(x0, end, h, np.full(3, -np.inf), np.full(3, np.inf), periods)
+    assert want == pytest.approx(plain, abs=1e-12)  # within the limits: the Python one takes no more periods
+    assert np.asarray(CMD.get(np.asarray(cmd).ravel(), "jerk")) == pytest.approx(want, abs=1e-9)

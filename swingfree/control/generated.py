@@ -58,6 +58,9 @@ ARM_SUBSTEP = 0.01  #: the Python filter's piece of a lagging arm [s]: its proce
 #: correction does nothing; the QP solver needs finite bounds of a moderate size)
 FAR = 1e3
 BRAKE_PERIODS = 6   #: the brake of a failed sensor: dead-beat over this many periods, clipped to the limits
+#: the landing after t_f: dead-beat to the plan's end at rest by period K + this (at least 3 periods), re-planned
+#: every period and clipped to the jerk limits (``controller.LANDING``, the Python controller's)
+LANDING_PERIODS = 20
 
 
 def _pos_int(owner, name, v):
@@ -306,13 +309,13 @@ class _Filter:
 
 
 # ---------------------------------------------------------------------- the guard, landing and brake
-def _jerk_maps(h: float) -> list:
-    """Rows g_n (3,) with jerk = g_n . (pos, rate, acc) deviation of a dead-beat landing over n = 1, 2, 3
+def _jerk_maps(h: float, most: int = 3) -> list:
+    """Rows g_n (3,) with jerk = g_n . (pos, rate, acc) deviation of a dead-beat landing over n = 1 .. ``most``
     periods (``command.land_jerk``)."""
     phi = np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
     gamma = np.array([h**3 / 6, h * h / 2, h])
     land = []
-    for n in (1, 2, 3):
+    for n in range(1, most + 1):
         M = np.column_stack([np.linalg.matrix_power(phi, n - 1 - i) @ gamma for i in range(n)])
         land.append(-(np.linalg.pinv(M) @ np.linalg.matrix_power(phi, n))[0])
     return land

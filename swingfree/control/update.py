@@ -23,6 +23,7 @@ from .generated import (
     CMD,
     DIAG,
     LAG,
+    LANDING_PERIODS,
     ROW,
     STATUS,
     GeneratedSettings,
@@ -309,12 +310,15 @@ def _command_function(base) -> ca.Function:
     failed = ca.SX.sym("failed")
     x0 = _cubic(tk2, uk2, h)
     jerk, guarded = _guard(x0, uref1, du1, ref, h, model, base.limits)
-    land = _jerk_maps(h)
+    land = _jerk_maps(h, LANDING_PERIODS)
     dev = x0 - ca.DM(ref.zs[-1, :9])
-    steps = ref.K + 3 - (ks + 1)
-    landing = [ca.vertcat(*[ca.dot(ca.DM(g), dev[[c, c + 3, c + 6]]) for c in range(3)]) for g in land]
-    u_land = ca.if_else(steps >= 3, landing[2], ca.if_else(steps == 2, landing[1],
-                                                             ca.if_else(steps == 1, landing[0], ca.DM.zeros(3))))
+    steps = ca.fmax(ref.K + LANDING_PERIODS - (ks + 1), 3)  # (as command.land_jerk's periods, at least 3)
+    u_land = ca.DM.zeros(3)
+    for n in range(3, LANDING_PERIODS + 1):
+        jerk_n = ca.vertcat(*[ca.dot(ca.DM(land[n - 1]), dev[[c, c + 3, c + 6]]) for c in range(3)])
+        u_land = ca.if_else(steps == n, jerk_n, u_land)
+    ulo, uhi = np.where(np.isfinite(ref.ulo), ref.ulo, -BIG), np.where(np.isfinite(ref.uhi), ref.uhi, BIG)
+    u_land = ca.fmin(ca.fmax(u_land, ulo), uhi)
     u_brake = brake_expression(x0, h, ref.ulo, ref.uhi)
     motion = ks + 1 < ref.K
     jerk = ca.if_else(failed, u_brake, ca.if_else(motion, jerk, u_land))
