@@ -214,6 +214,8 @@ def test_settings_are_checked_by_name():
         IPMSettings(iterations=0)
     with pytest.raises(SwingfreeError, match="GeneratedSettings.w_end"):
         GeneratedSettings(w_end=-1.0)
+    with pytest.raises(SwingfreeError, match="GeneratedSettings.task_every"):
+        GeneratedSettings(task_every=6)
     with pytest.raises(SwingfreeError, match="GeneratedSettings.rollout"):
         GeneratedSettings(rollout="yes")
     with pytest.raises(SwingfreeError, match="IPMSettings.mu_floor"):

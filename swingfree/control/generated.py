@@ -87,6 +87,7 @@ class GeneratedSettings:
     task_rows: bool = True            #: rows keeping the task state (pose, rate, acceleration of the moving
     #: coordinates) within its bounds at the row points, soft on the limit slack, as the Python MPC's (False:
     #: the last guard alone, which then fights the QP where the plan ends on a bound, measured)
+    task_every: int = 8               #: ... at every this many periods of the window (a multiple of row_every)
     end_tail: bool = True             #: once the window ends after t_f, its terminal cost is the swing of the
     #: free motion over ``mpc.tail`` s on the *estimated* machine (its period model's Jacobian at rest, in the
     #: Function); False: the told machine's, baked in the plan's table
@@ -106,6 +107,10 @@ class GeneratedSettings:
         if self.horizon % self.row_every:
             raise SwingfreeError(f"GeneratedSettings.row_every = {self.row_every}: expected a divisor of "
                                  f"horizon = {self.horizon}")
+        _pos_int("GeneratedSettings", "task_every", self.task_every)
+        if self.task_every % self.row_every or self.horizon % self.task_every:
+            raise SwingfreeError(f"GeneratedSettings.task_every = {self.task_every}: expected a multiple of "
+                                 f"row_every = {self.row_every} that divides horizon = {self.horizon}")
         for name in ("w_path", "w_end"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):

@@ -193,7 +193,8 @@ class _QPBuilder:
                 speed[f"{OUTPUTS[j]}_max"][1].append(oc[j])
                 speed[f"{OUTPUTS[j]}_min"][0].append(oG[j, :] + e_lim)
                 speed[f"{OUTPUTS[j]}_min"][1].append(oc[j])
-            if gs.task_rows:  # the task state within its bounds (soft, on the limit slack), as the Python MPC
+            if gs.task_rows and i % gs.task_every == 0:  # the task state within its bounds (soft, on the limit
+                # slack), as the Python MPC's
                 zt = ROW.get(col[i], "zl") + r
                 for j in bound_rows:
                     span = spans[j]
