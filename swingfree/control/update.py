@@ -2,11 +2,14 @@
 
 The QP is declared by name (``qp.NamedQP``): the variables ``jerk_b`` (one block of jerk corrections per
 entry of ``GeneratedSettings.blocks``, in units of the jerk limits), ``safety_slack`` and ``limit_slack``;
-the rows ``u_s_floor``, ``N_A_floor``, ``N_B_floor``, ``theta{2,3,4}_d_max``/``_min`` at every row point of
-the window and the box rows of each block; the costs ``cost_to_go`` (at the window's end: the unconstrained
-LQ cost of the rest of the motion, with the swing after t_f and the task state off the plan's end at rest as a
-heavy penalty, not an equality, so that the QP is always feasible), ``swing_path``, ``jerk_b``, ``task``,
-``safety_slack``, ``limit_slack``.
+the rows ``u_s_floor``, ``N_A_floor``, ``N_B_floor`` (and ``theta{2,3,4}_d_max``/``_min`` with
+``speed_rows``) at every row point of the window, ``task_bounds`` at every ``task_every``-th period and the
+box rows of each block; the costs ``cost_to_go`` (at the window's end: the unconstrained LQ cost of the rest
+of the motion, with the swing after t_f and the task state off the plan's end at rest as a heavy penalty, not
+an equality, so that the QP is always feasible; past t_f the swing of the free motion on the estimated
+machine), ``cost_to_go_drift`` (its linear term in the estimated parameter errors), ``swing_path``,
+``jerk_b``, ``task``, ``safety_slack``, ``limit_slack``. The window's model: the plan's table (default), or
+relinearised every update (``relinearise``; ``rollout``: about the rollout from the estimate, an RTI step).
 """
 
 from __future__ import annotations
