@@ -344,3 +344,24 @@ def test_the_landing_is_the_python_controllers(fig5b, after):
     plain = land_jerk(x0, end, h, np.full(3, -np.inf), np.full(3, np.inf), periods)
     assert want == pytest.approx(plain, abs=1e-12)  # within the limits: the Python one takes no more periods
     assert np.asarray(CMD.get(np.asarray(cmd).ravel(), "jerk")) == pytest.approx(want, abs=1e-9)
+
+
+def test_the_monitor_judges_the_windows_predictions_only_while_it_plans(fig5b):
+    """A predicted min u_s below the stop floor, a support at the tyre floor or a soft QP count while the QP plans
+    the motion; once fewer than three periods are left (the solution frozen, then the landing) they do not, as
+    the Python MPC gives no prediction then (measured: two false stops at 11.85 and 12.55 s, both from the
+    window's prediction in the landing); the ceiling still counts."""
+    from swingfree.control.update import _ceiling_function, _monitor
+
+    _, base, _ = fig5b
+    ls, ref = base.settings.limiter, base.reference
+    ceiling = _ceiling_function(base)
+    k, us, n, soft, e = ca.MX.sym("k"), ca.MX.sym("us"), ca.MX.sym("n"), ca.MX.sym("soft"), ca.MX.sym("e", 4)
+    m = _monitor(base, ceiling, k, e, ca.MX(4, 4), us, n, soft, ca.MX(-1.0), ca.MX(0))
+    f = ca.Function("f", [k, us, n, soft, e], [m["reasons"]])
+    low = ref.u_min + 0.5 * ls.stop_margin
+    for bit, args in ((1, (low, 1e5, 0)), (4, (2.0, 0.0, 0)), (8, (2.0, 1e5, 1))):
+        assert int(float(f(ref.K - 4, *args, np.zeros(4)))) == bit  # planning
+        assert int(float(f(ref.K - 3, *args, np.zeros(4)))) == 0    # frozen
+        assert int(float(f(ref.K + 5, *args, np.zeros(4)))) == 0    # landing
+    assert int(float(f(ref.K + 5, 2.0, 1e5, 0, np.array([5.0, 0, 0, 0])))) == 2  # the ceiling (a heavy payload)

@@ -367,7 +367,12 @@ def _monitor(base, ceiling, k, e, cov, us_min, n_min, soft, since, stopped) -> d
     ceil, grad = ceiling(e)  # (its lower bound at ``confidence`` standard deviations, first order)
     ceil_low = ceil - ls.confidence * ca.sqrt(ca.fmax(ca.mtimes([grad, cov, grad.T]), 0.0))
     floor = ref.u_min + ls.stop_margin
-    bits = [us_min < floor, ceil < floor, n_min <= ls.tyre_floor, soft]
+    # the window's predictions count while its QP plans the motion (as the Python MPC's: none once fewer than
+    # three periods are left, ``frozen``, nor in the landing after t_f, where the solution is not used)
+    planning = k + 1 <= ref.K - 3
+    us_min = ca.if_else(planning, us_min, BIG)
+    bits = [us_min < floor, ceil < floor, ca.logic_and(planning, n_min <= ls.tyre_floor),
+            ca.logic_and(planning, soft)]
     reasons = sum(ca.if_else(b, 2.0**i, 0.0) for i, b in enumerate(bits))
     lasting = ca.logic_and(judged, reasons > 0)
     since = ca.if_else(lasting, ca.if_else(since < 0, t, since), -1.0)
