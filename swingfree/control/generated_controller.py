@@ -102,10 +102,11 @@ class GeneratedController:
         if first is not None:
             u_min, mass = self.reference.u_min, first["theta"][0]
             bits = int(round(first["reasons"]))
-            said = {0: f"{REASONS[0]} {first['us_min']:.3f}", 1: f"{REASONS[1]} {first['ceiling']:.3f}",
+            ls = self.settings.limiter
+            said = {0: f"{REASONS[0]} {first['us_min']:.3f} < u_min {u_min:g} + {ls.stop_margin:g}",
+                    1: f"{REASONS[1]} {first['ceiling']:.3f} < u_min {u_min:g} + {ls.ceiling_margin:g}",
                     2: f"{REASONS[2]} {first['n_min']:.0f} N", 3: REASONS[3]}
-            reason = "; ".join(said[i] for i in range(4) if bits & (1 << i)) + \
-                f" (u_min {u_min:g} + {self.settings.limiter.stop_margin:g}) with payload {mass:.0f} kg"
+            reason = "; ".join(said[i] for i in range(4) if bits & (1 << i)) + f" with payload {mass:.0f} kg"
         return {"level": levels[-1] if levels else "ok", "first_warn_t": warned["t"] if warned is not None else None,
                 "first_stop_t": first["t"] if first is not None else None, "reason": reason,
                 "warn_count": levels.count("warn"), "warn_episodes": episodes,

@@ -357,9 +357,9 @@ def _ceiling_function(base) -> ca.Function:
 
 def _monitor(base, ceiling, k, e, cov, us_min, n_min, soft, since, stopped) -> dict:
     """The stability limiter's stop (``limiter.StabilityMonitor.assess`` without its lower bounds and warnings):
-    after the grace, the estimate of the window's predicted min u_s or of the end pose's ceiling below
-    u_min + stop_margin, a support's predicted load at the tyre floor, or the QP unable to keep u_s, for
-    ``persistence`` s on end; a stop stays (the command brakes to rest)."""
+    after the grace, the estimate of the window's predicted min u_s below u_min + stop_margin or of the end
+    pose's ceiling below u_min + ceiling_margin, a support's predicted load at the tyre floor, or the QP unable
+    to keep u_s, for ``persistence`` s on end; a stop stays (the command brakes to rest)."""
     ls, ref, h = base.settings.limiter, base.reference, base.period
     t = k * h
     settled = ca.logic_and(t >= ls.settled_grace - 1e-9, ca.sqrt(cov[0, 0]) < ls.settled)
@@ -371,7 +371,7 @@ def _monitor(base, ceiling, k, e, cov, us_min, n_min, soft, since, stopped) -> d
     # three periods are left, ``frozen``, nor in the landing after t_f, where the solution is not used)
     planning = k + 1 <= ref.K - 3
     us_min = ca.if_else(planning, us_min, BIG)
-    bits = [us_min < floor, ceil < floor, ca.logic_and(planning, n_min <= ls.tyre_floor),
+    bits = [us_min < floor, ceil < ref.u_min + ls.ceiling_margin, ca.logic_and(planning, n_min <= ls.tyre_floor),
             ca.logic_and(planning, soft)]
     reasons = sum(ca.if_else(b, 2.0**i, 0.0) for i, b in enumerate(bits))
     lasting = ca.logic_and(judged, reasons > 0)
