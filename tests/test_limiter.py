@@ -304,6 +304,6 @@ def test_the_end_margin_is_the_rows_robust_part_in_the_last_seconds_only(ctl):
         mpc.solve(k, ref.zs[k], du, theta)
         shift = mpc._condense(k, ref.zs[k], du, blocks(k, ref.K, mpc.s, ref.h))[1]["robust_shift"]
         assert (np.max(shift) > 0) == in_end
-    assert mpc.prediction.ks[-1] > ref.K and mpc.prediction.K == ref.K  # the end phase predicts past t_f
+    assert mpc.prediction.ks[-1] > ref.K  # the end phase predicts past t_f
     with pytest.raises(SwingfreeError, match="MPCSettings.end_margin"):
         MPCSettings(end_margin=-0.1)

@@ -12,6 +12,7 @@ import numpy as np
 from ..errors import SwingfreeError
 from .command import Command
 from .generated import CMD, DIAG, STATUS, GeneratedSettings
+from .limiter import warn_episodes
 from .update import REASONS, build_update
 
 
@@ -97,7 +98,6 @@ class GeneratedController:
         grace = self.settings.limiter.grace - 1e-9
         judged = [h["ceiling"] for h in self.history if h["t"] >= grace]
         lows = [h["ceiling_low"] for h in self.history if h["t"] >= grace]
-        episodes = sum(1 for i, lv in enumerate(levels) if lv == "warn" and (i == 0 or levels[i - 1] != "warn"))
         reason = ""
         if first is not None:
             u_min, mass = self.reference.u_min, first["theta"][0]
@@ -109,7 +109,7 @@ class GeneratedController:
             reason = "; ".join(said[i] for i in range(4) if bits & (1 << i)) + f" with payload {mass:.0f} kg"
         return {"level": levels[-1] if levels else "ok", "first_warn_t": warned["t"] if warned is not None else None,
                 "first_stop_t": first["t"] if first is not None else None, "reason": reason,
-                "warn_count": levels.count("warn"), "warn_episodes": episodes,
+                "warn_count": levels.count("warn"), "warn_episodes": warn_episodes(levels),
                 "min_ceiling_estimate": min(judged, default=None),
                 "min_ceiling_lower_bound": min(lows, default=None), "levels": levels, "aborted": self.aborted,
                 "manoeuvre": None,

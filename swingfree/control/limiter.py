@@ -250,14 +250,18 @@ class StabilityMonitor:
         """The limiter's record: first warn and stop times [s], the reason, the warn count and the levels."""
         levels = [a.level for a in self.assessments]
         first = {lv: next((a.t for a in self.assessments if a.level == lv), None) for lv in ("warn", "stop")}
-        episodes = sum(1 for i, lv in enumerate(levels) if lv == "warn" and (i == 0 or levels[i - 1] != "warn"))
         finite = [a for a in self.assessments if math.isfinite(a.ceiling) and a.t >= self.s.grace - 1e-9]
         return {"level": levels[-1] if levels else "ok", "first_warn_t": first["warn"], "first_stop_t": first["stop"],
                 "reason": self.stop_reason or next((a.reason for a in self.assessments if a.reason), ""),
-                "warn_count": levels.count("warn"), "warn_episodes": episodes,
+                "warn_count": levels.count("warn"), "warn_episodes": warn_episodes(levels),
                 "min_ceiling_estimate": min((a.ceiling for a in finite), default=None),
                 "min_ceiling_lower_bound": min((a.ceiling_low for a in finite), default=None),
                 "levels": levels}
+
+
+def warn_episodes(levels) -> int:
+    """How many runs of consecutive ``warn`` levels a sequence of levels has."""
+    return sum(1 for i, lv in enumerate(levels) if lv == "warn" and (i == 0 or levels[i - 1] != "warn"))
 
 
 def rest_ceiling(model, step_model: StepModel, pose, theta) -> float:

@@ -100,7 +100,8 @@ class MPCSettings:
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise SwingfreeError(f"MPCSettings.{name} = {v!r}: expected a whole number >= 1")
         if self.coarse_block % self.block:
-            raise SwingfreeError(f"MPCSettings.coarse_block = {self.coarse_block}: expected a multiple of block")
+            raise SwingfreeError(f"MPCSettings.coarse_block = {self.coarse_block}: expected a multiple of "
+                                 f"block = {self.block}")
         for name in ("fine_horizon", "w_swing", "w_jerk", "w_task", "slack_weight", "tail", "relinearise_every",
                      "near_margin", "qp_time_limit", "relinearise_end", "relinearise_theta"):
             v = getattr(self, name)
@@ -161,7 +162,6 @@ class Prediction:
     lin: "Linearisation | None" = None  #: the linearisation it was made on ...
     rows: np.ndarray | None = None      #: ... and the points' indices in it (m,)
     Ye: np.ndarray | None = None        #: sensitivities to theta (m, 3, 4) if given (else from lin, by the limiter)
-    K: int | None = None                #: the motion's periods (points at ks > K: the free motion after t_f)
 
 
 class TrackingMPC:
@@ -419,7 +419,8 @@ class TrackingMPC:
         ep = r[n, 9:] + lin.zs[o + n, 9:] - lin.xp_rest
         # (only in the motion's last relinearise_end seconds: the free motion is linear about the rest state, and
         # an end state far from it, early in a lift, is no prediction of what follows t_f)
-        T = lin.tail_T if n * ref.h <= s.relinearise_end + 1e-9 else lin.tail_T[:0]
+        end_phase = n * ref.h <= s.relinearise_end + 1e-9
+        T = lin.tail_T if end_phase else lin.tail_T[:0]
         ys = np.vstack([y[:, 0:3], lin.tail_y + T @ ep])
         Gs = np.concatenate([G[:, 0:3, :], np.einsum("mij,jc->mic", T, S[n, 9:])])
         low = ys.copy()  # the rows' values: the estimate, or its lower bound (robust rows)
@@ -427,8 +428,7 @@ class TrackingMPC:
             points = np.r_[o + sel, np.full(T.shape[0], o + n)]  # after t_f: the sensitivity at t_f
             low -= s.confidence * sigma(lin.sens[points] * self.model.scenario_values, self._cov)
         weight = max(self.model.params.m5 * self.model.params.g, 1.0)
-        if T.shape[0]:  # the model under-predicts the base's rocking at and after t_f (its damping estimate runs
-            # high); the robust part of the rows, dropped where infeasible
+        if end_phase:  # (the model under-predicts the rocking at and after t_f; the rows' robust part: droppable)
             low -= s.end_margin * np.array([1.0, weight, weight])
         robust = ys - low
         blocks_ = []   # (rows, lo, hi, margin, raised): rows use slack column -2 (safety) or -1 (limits)
@@ -475,7 +475,7 @@ def _prediction(lin: Linearisation, k: int, K: int, row_every: int, info: dict, 
     if v is not None:
         y[1:] += np.einsum("mic,c->mi", info["safety_G"], v)
     # (the sensitivities after t_f are taken as those at t_f: the free motion's own are not propagated)
-    return Prediction(k + sel, y, lin.theta.copy(), lin, o + np.minimum(sel, n), K=K)
+    return Prediction(k + sel, y, lin.theta.copy(), lin, o + np.minimum(sel, n))
 
 
 def _finite(qp: dict) -> bool:
