@@ -32,6 +32,7 @@ from swingfree.control import (
 from swingfree.control.command import land_jerk, landed
 from swingfree.control.controller import _guard
 from swingfree.control.estimate import BIAS, NE, NS, NXP
+from swingfree.errors import SwingfreeError
 from swingfree.problem import problem_from_dict
 
 from .test_closed_loop import LIFT
@@ -92,7 +93,8 @@ def test_the_estimator_recovers_bias_and_parameters_with_consistent_covariance(n
     _, ctl = nominal
     # the filter's model as the truth's: a constant bias (no gust to forget), no gust or outlier rules
     settings = EstimatorSettings(swing_noise=math.radians(0.2), pitch_noise=math.radians(0.02),
-                                 pitch_rate_noise=math.radians(0.1), state_only=100.0, gate=100.0, bias_drift=1e-9)
+                                 pitch_rate_noise=math.radians(0.1), state_only=100.0, gate=100.0, bias_drift=1e-9,
+                                 consider=())  # every parameter estimated
     # (at errors twice these the linearisation makes the filter overconfident in the sling length: mean NEES
     # 16.1 over the same seeds against the bound 14.8, measured)
     e_true = np.array([0.05, 0.05, -0.1, -0.2])
@@ -111,6 +113,64 @@ def test_the_estimator_recovers_bias_and_parameters_with_consistent_covariance(n
     lo, hi = scipy.stats.chi2.ppf([0.005, 0.995], NS * seeds) / seeds
     assert lo <= mean <= hi, (mean, lo, hi)
     assert NS == NXP + NE + 1 and BIAS == NS - 1
+
+
+def test_a_considered_damping_keeps_its_value_and_the_filter_stays_consistent(nominal):
+    """A filter that considers the damping holds the damping at the told value (a Schmidt-Kalman "consider" parameter): on data
+    from its own model whose damping error is drawn from the filter's prior, the damping estimate never moves, its
+    variance stays the prior's (plus the random walk), the others are still learnt, and the NEES of the whole
+    state is within its chi-square bounds (the covariance accounts for the damping it does not learn)."""
+    _, ctl = nominal
+    settings = EstimatorSettings(swing_noise=math.radians(0.2), pitch_noise=math.radians(0.02),
+                                 pitch_rate_noise=math.radians(0.1), state_only=100.0, gate=100.0, bias_drift=1e-9,
+                                 sigma_damping=0.2, consider=("damping",))
+    nees, seeds = [], 12
+    for seed in range(seeds):
+        rng = np.random.default_rng(100 + seed)
+        e_true = np.array([0.05, 0.05, -0.1, rng.normal(0.0, settings.sigma_damping)])
+        truth, ys = _synthetic(ctl, e_true, math.radians(0.3), settings, rng)
+        x0 = ctl.reference.zs[0, 9:].copy()
+        x0[1] = ys[0][2]
+        est, xs = _filter(ctl, ys, settings, x0)
+        assert np.all(xs[:, NXP + 3] == 0.0)  # never learnt
+        assert est.sigma[3] ** 2 == pytest.approx(settings.sigma_damping**2 + settings.drift**2 * ctl.period * len(ys),
+                                                  rel=1e-9)
+        assert abs(est.x[NXP + 1] - truth[-1, NXP + 1]) < 0.02  # the sling length still within 2 %
+        nees.append(est.nees(truth[-1]))
+    lo, hi = scipy.stats.chi2.ppf([0.005, 0.995], NS * seeds) / seeds
+    assert lo <= np.mean(nees) <= hi, (np.mean(nees), lo, hi)
+
+
+def test_the_damping_estimate_never_exceeds_its_ceiling(nominal):
+    """On data from the filter's own model with 30 % more damping than told (and the other errors), the default
+    filter's damping stays at most the told value (``damping_max`` = 1) while the sling is learnt; with the
+    ceiling raised the same data take the damping above the told value (so the ceiling is what holds it)."""
+    _, ctl = nominal
+    settings = EstimatorSettings(swing_noise=math.radians(0.2), pitch_noise=math.radians(0.02),
+                                 pitch_rate_noise=math.radians(0.1), state_only=100.0, gate=100.0, bias_drift=1e-9)
+    assert settings.damping_max == 1.0
+    truth, ys = _synthetic(ctl, np.array([0.05, 0.05, -0.1, 0.3]), math.radians(0.3), settings,
+                           np.random.default_rng(7))
+    x0 = ctl.reference.zs[0, 9:].copy()
+    x0[1] = ys[0][2]
+    est, xs = _filter(ctl, ys, settings, x0)
+    assert np.max(xs[:, NXP + 3]) <= 0.0 and est.theta[3] <= ctl.theta_nominal[3]
+    assert abs(est.x[NXP + 1] - truth[-1, NXP + 1]) < 0.02
+    _, free = _filter(ctl, ys, dataclasses.replace(settings, damping_max=3.0), x0)
+    assert np.max(free[:, NXP + 3]) > 0.05
+
+
+@pytest.mark.parametrize("bad", [("colour",), ["damping"], ("damping", "damping"), "damping"])
+def test_bad_considered_parameters_are_named(bad):
+    with pytest.raises(SwingfreeError, match=r"EstimatorSettings.consider = .*expected a tuple of distinct names "
+                                             r"from \['mass', 'sling', 'stiffness', 'damping'\]"):
+        EstimatorSettings(consider=bad)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "1"])
+def test_a_bad_damping_ceiling_is_named(bad):
+    with pytest.raises(SwingfreeError, match=r"EstimatorSettings.damping_max = .*expected a finite number > 0"):
+        EstimatorSettings(damping_max=bad)
 
 
 def test_the_estimator_learns_nothing_when_told_not_to(nominal):

@@ -23,7 +23,14 @@ What makes each unknown observable:
   acceleration drives it);
 - the payload mass and the tyre stiffness together: the base's static pitch and its
   response to the arm's motion and to the swing;
-- the damping: the decay of the base's pitch oscillation (weakly).
+- the damping: the decay of the base's pitch oscillation, weakly. With the real bench's noisy pitch and
+  sling-angle sensors together the filter's damping ran 40-90 % high (within 1 % with ideal sensors, +7 % with
+  either noise alone; the mechanism is not shown), so the model predicted the base's rocking to die out too
+  fast and tyres lifted after t_f. So the estimate is held at most ``damping_max`` times the told value (1: never
+  more damping than told, the side on which a prediction errs towards more rocking); an estimate below the told
+  value (a machine with worn dampers) is used as it is. ``consider`` instead holds a parameter at the told value
+  with its uncertainty kept in the covariance (a Schmidt-Kalman filter): measured worse on machines whose
+  damping is half the told one.
 
 A gust (a jump of the sling's rate) is not a parameter change: when the swing-angle
 innovation exceeds ``gate`` standard deviations (and ``gust_floor``) the prior variance of
@@ -51,6 +58,8 @@ MODEL_ERROR = np.array([5e-5, 5e-4, 5e-4])
 LOAD_ERROR = 500.0
 #: measured entries of the filter state: theta1, theta1_d and theta5 (+ the bias)
 MEASURED = (0, 3, 1)
+#: the names of the relative parameter errors e, in their order
+PARAMETER_NAMES = ("mass", "sling", "stiffness", "damping")
 
 
 def _positive(owner: str, obj, names) -> None:
@@ -82,19 +91,31 @@ class EstimatorSettings:
     gate: float = 4.0                #: swing-angle innovation [standard deviations] above which it counts as a gust
     gust_floor: float = 0.005        #: ... and at least this large [rad]
     state_only: float = 2.0          #: above this many standard deviations the update corrects the state only
+    consider: tuple = ()             #: parameters (``PARAMETER_NAMES``) held at the told value with their
+    #: uncertainty kept in the covariance (a Schmidt-Kalman filter)
+    damping_max: float = 1.0         #: the damping estimate at most this times the told value (see the docstring)
 
     def __post_init__(self):
         _positive("EstimatorSettings", self, ("sigma_mass", "sigma_sling", "sigma_stiffness", "sigma_damping",
                                               "sigma_bias", "sigma_heave", "sigma_swing_rate", "drift", "bias_drift",
                                               "swing_noise", "pitch_noise", "pitch_rate_noise", "state_noise",
-                                              "swing_state_noise", "gate", "gust_floor", "state_only"))
+                                              "swing_state_noise", "gate", "gust_floor", "state_only", "damping_max"))
         if self.load_noise is not None:
             _positive("EstimatorSettings", self, ("load_noise",))
+        if not (isinstance(self.consider, tuple) and set(self.consider) <= set(PARAMETER_NAMES)
+                and len(set(self.consider)) == len(self.consider)):
+            raise SwingfreeError(f"EstimatorSettings.consider = {self.consider!r}: expected a tuple of distinct "
+                                 f"names from {list(PARAMETER_NAMES)}")
 
     @property
     def sigmas(self) -> np.ndarray:
         """Initial standard deviations of e (m5, L6x, k, b)."""
         return np.array([self.sigma_mass, self.sigma_sling, self.sigma_stiffness, self.sigma_damping])
+
+    @property
+    def error_max(self) -> np.ndarray:
+        """Upper bounds (4,) of the relative errors e (m5, L6x, k, b)."""
+        return np.array([2.0, 2.0, 2.0, min(2.0, self.damping_max - 1.0)])
 
     @property
     def noise(self) -> np.ndarray:
@@ -213,11 +234,14 @@ class ParameterEstimator:
     def _correct(self, gain, H, R, innov) -> None:
         """x += gain innov and the covariance by the Joseph form (right for any gain, e.g. a state-only one);
         gain (NS, m), H (m, NS), R (m, m), innov (m,)."""
+        gain = gain.copy()
+        for name in self.settings.consider:  # a considered parameter keeps its value; the covariance knows it
+            gain[NXP + PARAMETER_NAMES.index(name)] = 0.0
         self.x = self.x + gain @ innov
         IKH = np.eye(NS) - gain @ H
         self.P = IKH @ self.P @ IKH.T + gain @ R @ gain.T
         self.P = 0.5 * (self.P + self.P.T)
-        self.x[NXP:NXP + NE] = np.clip(self.x[NXP:NXP + NE], -0.8, 2.0)
+        self.x[NXP:NXP + NE] = np.clip(self.x[NXP:NXP + NE], -0.8, self.settings.error_max)
 
     def _reopen_state(self) -> None:
         """The passive state's covariance widened by its prior, uncorrelated with the unknowns."""
