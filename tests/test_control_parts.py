@@ -116,8 +116,8 @@ def test_the_estimator_recovers_bias_and_parameters_with_consistent_covariance(n
 
 
 def test_a_considered_damping_keeps_its_value_and_the_filter_stays_consistent(nominal):
-    """A filter that considers the damping holds the damping at the told value (a Schmidt-Kalman "consider" parameter): on data
-    from its own model whose damping error is drawn from the filter's prior, the damping estimate never moves, its
+    """A filter that considers the damping holds it at the told value (a Schmidt-Kalman "consider" parameter): on
+    data from its own model whose damping error is drawn from the filter's prior, the damping estimate never moves, its
     variance stays the prior's (plus the random walk), the others are still learnt, and the NEES of the whole
     state is within its chi-square bounds (the covariance accounts for the damping it does not learn)."""
     _, ctl = nominal
