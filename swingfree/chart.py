@@ -1,61 +1,50 @@
 """Load chart: rated loads over a grid of lift points, static and dynamic (``swingfree load-chart``).
 
-The machine, sling and supports are the problem's; the grid and the motion into
-each cell are its ``[chart]`` section (radii, heights, phi_deg, drop, duration,
-swing_deg). A cell is a position of the lifting point P (the sling's top):
-``radius`` is its horizontal distance from the base frame origin C1 and
-``height`` its height above the ground (the supports' level y_B), with the
-bucket at angle phi; the cutting edge H (what the kinematics and the planner
-use) follows from P and phi (``kinematics.cutting_edge_for_lift_point``).
+The machine, sling and supports are the problem's; the grid and the motion into each cell are its ``[chart]``
+section (radii, heights, phi_deg, drop, duration, swing_deg). A cell is a position of the lifting point P (the
+sling's top): ``radius`` is its horizontal distance from the base frame origin C1 and ``height`` its height above
+the ground (the supports' level y_B), with the bucket at angle phi; the cutting edge H (what the kinematics and the
+planner use) follows from P and phi (``kinematics.cutting_edge_for_lift_point``).
 
 Per cell, in that pose:
 
 tipping load
-    the payload at which the static coefficient u_s^st (base undeformed,
-    payload hanging, at rest) is 1. Every body moment about B is independent
-    of the payload except the payload's own, which is linear in it, so
-    M_res(m) and M_ov(m) are straight lines and the load is where they cross.
+    the payload at which the static coefficient u_s^st (base undeformed, payload hanging, at rest) is 1. Every body
+    moment about B is independent of the payload except the payload's own, which is linear in it, so M_res(m) and
+    M_ov(m) are straight lines and the load is where they cross.
 hydraulic capacity
-    the payload at which the static holding force of a cylinder reaches its relief
-    (``hydraulics``: F_j = tau_j / (dL_j/dtheta_j), within -p A_rod pulling and p A_cap
-    pushing, p the problem's [hydraulics] relief or the data file's); the torques (17),
-    and so the forces, are linear in the payload too. ``hydraulic_cylinder`` names the
+    the payload at which the static holding force of a cylinder reaches its relief (``hydraulics``: F_j = tau_j /
+    (dL_j/dtheta_j), within -p A_rod pulling and p A_cap pushing, p the problem's [hydraulics] relief or the data
+    file's); the torques (17), and so the forces, are linear in the payload too. ``hydraulic_cylinder`` names the
     cylinder that limits it (boom, stick or bucket).
 static rated load
-    min(0.75 tipping, 0.87 hydraulic), ``limited_by`` the branch that sets it
-    (tipping or hydraulics), and ``us_static_at_rated``, the u_s^st it leaves in the cell.
+    min(0.75 tipping, 0.87 hydraulic), ``limited_by`` the branch that sets it (tipping or hydraulics), and
+    ``us_static_at_rated``, the u_s^st it leaves in the cell.
 dynamic rated loads (quintic, planned)
-    the largest payload for which the motion into the cell -- H lowered by
-    ``drop`` along its vertical line in ``duration`` seconds, starting with
-    ``swing_deg`` of swing, by the paper's quintic or by the planner's plan in
-    line mode (``PathMode.LINE``) -- re-simulated on the full model until
-    ``REST`` seconds after the motion keeps min u_s^dyn >= us_static_at_rated,
-    every cylinder force within 0.87 of its relief force, and both supports down (no lift-off).
+    the largest payload for which the motion into the cell -- H lowered by ``drop`` along its vertical line in
+    ``duration`` seconds, starting with ``swing_deg`` of swing, by the paper's quintic or by the planner's plan in
+    line mode (``PathMode.LINE``) -- re-simulated on the full model until ``REST`` seconds after the motion keeps
+    min u_s^dyn >= us_static_at_rated, every cylinder force within 0.87 of its relief force, and both supports down
+    (no lift-off).
 
-The search for a dynamic rating is a bisection over the payload on
-re-simulated runs, bracketed by the static rating: if the static rated load
-passes, it is the dynamic one; otherwise the bracket [lower end, static
-rating] is halved until it is narrower than ``kg_tol`` (default 25 kg) and
-its lower end, the heaviest payload seen to pass, is the rating (so it is at
-most ``kg_tol`` below the boundary). The lower end is ``kg_tol``, or for the
-planned rating the quintic's rating when the plan passes there (it usually
-does: a narrower bracket, fewer plans). None passes:
-the cell is left empty with the reason. (The lower end is not an empty hook:
-the planner does not solve with the 1 g that stands for one.) It assumes that
-a payload lighter than one that passes also passes
-(monotone in the payload); the planner re-plans for every payload. So a
-dynamic rating is never above the static one. A plan that fails (any status
-but success) counts as not passing.
+The search for a dynamic rating is a bisection over the payload on re-simulated runs, bracketed by the static
+rating: if the static rated load passes, it is the dynamic one; otherwise the bracket [lower end, static rating]
+is halved until it is narrower than ``kg_tol`` (default 25 kg) and its lower end, the heaviest payload seen to
+pass, is the rating (so it is at most ``kg_tol`` below the boundary). The lower end is ``kg_tol``, or for the
+planned rating the quintic's rating when the plan passes there (it usually does: a narrower bracket, fewer
+plans). None passes: the cell is left empty with the reason. (The lower end is not an empty hook: the planner
+does not solve with the 1 g that stands for one.) It assumes that a payload lighter than one that passes also
+passes (monotone in the payload); the planner re-plans for every payload. So a dynamic rating is never above the
+static one. A plan that fails (any status but success) counts as not passing.
 
 A ``[chart] slew_deg`` angle > 0 adds a row per cell rated on the 3-D machine: statically over the support
 polygon's weakest edge (``slewing.rating``), dynamically by the same bisection on the quintic's and the slewing
 OCP's motion into the cell at that slew angle, re-simulated in 3-D (``slewing.dynrating``: the criteria above with
 no two tyres off the ground at once for "supports down").
 
-A chart problem needs no [motion]: its cells are its motions.
-A cell whose start or end pose is out of reach, or whose lift point gives no
-tipping load (P not beyond the tipping point B), is left empty with the
-reason in ``note``; a grid with no reachable cell is an error.
+A chart problem needs no [motion]: its cells are its motions. A cell whose start or end pose is out of reach, or
+whose lift point gives no tipping load (P not beyond the tipping point B), is left empty with the reason in
+``note``; a grid with no reachable cell is an error.
 """
 
 from __future__ import annotations
@@ -87,6 +76,7 @@ HYDRAULIC_SHARE = 0.87  #: ... or of the hydraulic capacity, whichever is lower
 FORCE_SHARE = 0.87      #: dynamic ratings: every cylinder force within this share of its relief force
 REST = 3.0              #: re-simulated time after the motion [s]
 KG_TOL = 25.0           #: width of the bisection bracket at which a dynamic rating is reported [kg]
+SLEWED_COST = 3.0       #: a slewed row's expected cost relative to an over-front one's (3-D runs; a rough guess)
 
 
 def _sp(model: Excavator, mass: float) -> np.ndarray:
@@ -201,13 +191,11 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
     t0, cpu0 = time.perf_counter(), time.process_time()
     problem = _problem(str(problem_path))
     c, model, p = problem.chart, problem.model, problem.model.params
-    x_p, y_p = radius, height + p.yB
-    x_h, y_h = (float(v) for v in kin.cutting_edge_for_lift_point(p, x_p, y_p, c["phi"]))
+    x_h, y_h = (float(v) for v in kin.cutting_edge_for_lift_point(p, radius, height + p.yB, c["phi"]))
     row = {**dict.fromkeys(COLUMNS), "radius_m": radius, "height_m": height, "x_H": x_h, "y_H": y_h,
            "phi_deg": math.degrees(c["phi"]), "note": "", "runs": 0, "plans": 0, "slew_deg": math.degrees(slew)}
     try:
-        qa = model.inverse_kinematics(x_h, y_h, c["phi"])
-        model.inverse_kinematics(x_h, y_h + c["drop"], c["phi"])
+        qa = _reach(problem, x_h, y_h)
     except SwingfreeError as exc:
         return {**row, "note": f"out of reach: {exc}", **_times(t0, cpu0)}
     hydraulics = machine_hydraulics(problem)
@@ -227,6 +215,28 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
     row["note"] = _dynamic(row, {"quintic": _quintic_run, "planned": _planned_run}, problem, (x_h, y_h), rated,
                            lambda result: passes(result, us_target, hydraulics), kg_tol)
     return {**row, **_times(t0, cpu0)}
+
+
+def expected_cost(problem, radius: float, height: float, kg_tol: float = KG_TOL, slew: float = 0.0) -> float:
+    """A cell's expected cost for ``sweep.run``'s scheduling (the static part only, ms): 0 unrated or out of reach,
+    else the bisection's steps log2(static rating / kg_tol) + 1, times ``SLEWED_COST`` for a slewed row
+    (problems/load_chart.toml: 7.6-7.9 steps at 4 m took 4.8-7.6 s of CPU, 6.2-6.5 at 7 m 4.2-4.7 s)."""
+    p = problem.model.params
+    x_h, y_h = (float(v) for v in kin.cutting_edge_for_lift_point(p, radius, height + p.yB, problem.chart["phi"]))
+    try:
+        qa = _reach(problem, x_h, y_h)
+    except SwingfreeError:
+        return 0.0
+    hyd, _ = hydraulic_capacity(problem.model, qa, machine_hydraulics(problem))
+    rated = min(TIPPING_SHARE * tipping_load(problem.model, qa), HYDRAULIC_SHARE * hyd)
+    return (math.log2(rated / kg_tol) + 1.0) * (SLEWED_COST if slew else 1.0) if kg_tol < rated < math.inf else 0.0
+
+
+def _reach(problem, x_h: float, y_h: float) -> np.ndarray:
+    """The cell's arm angles (``SwingfreeError`` if its pose or the motion's start is out of reach)."""
+    qa = problem.model.inverse_kinematics(x_h, y_h, problem.chart["phi"])
+    problem.model.inverse_kinematics(x_h, y_h + problem.chart["drop"], problem.chart["phi"])
+    return qa
 
 
 def _dynamic(row: dict, runs: dict, problem, cell_h, rated: float, check, kg_tol: float) -> str:
@@ -345,7 +355,8 @@ def build_chart(problem_path, settings: sweep.SweepSettings | None = None, kg_to
         raise ProblemError(f"{path}: [chart] slew_deg must include 0 (the over-front rows the others compare with)")
     tasks = [(path, r, h, kg_tol, s) for r in c["radii"] for h in c["heights"] for s in c.get("slews", (0.0,))]
     t0 = time.perf_counter()
-    rows = sweep.run(cell, tasks, settings, label="load chart cells")
+    costs = [expected_cost(problem, r, h, kg_tol, s) for _, r, h, _, s in tasks]
+    rows = sweep.run(cell, tasks, settings, label="load chart cells", costs=costs)
     if all(r.get("rated_static_kg") is None for r in rows):
         raise ProblemError(f"{path}: [chart] no cell of the grid can be rated; first cell: {rows[0]['note']}")
     return {"rows": rows, "problem": problem, "wall_s": time.perf_counter() - t0}

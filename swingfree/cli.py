@@ -257,7 +257,8 @@ def _cmd_robustness(args) -> int:
 
     problem = load_problem(args.problem)
     _refuse_slewing(problem, "robustness")
-    result = study(problem, args.samples, SweepSettings(workers=args.workers, scheduler=args.scheduler))
+    result = study(problem, args.samples, SweepSettings(workers=args.workers, scheduler=args.scheduler),
+                   controller=args.controller)
     u_min = problem.plan.u_min if problem.plan.u_min is not None else 1.0
     print(f"planner             P(lift-off)  P(u_s < {u_min:g})  5% min u_s  median / 95% residual swing [deg]")
     for s in summarize(result["rows"], u_min):
@@ -271,13 +272,14 @@ def _cmd_robustness(args) -> int:
 
 
 def _cmd_closed_loop(args) -> int:
-    from .closedloop import STATUSES
+    from .closedloop import STATUSES, choose_controller
     from .loopstudy import closed_loop_study
     from .problem import load_problem
 
     problem = load_problem(args.problem)
     _refuse_slewing(problem, "closed-loop")
-    s = closed_loop_study(problem, args.out, seed=args.seed, robust_plan=not args.no_robust)
+    controller = choose_controller(problem, args.controller)
+    s = closed_loop_study(problem, args.out, controller, seed=args.seed, robust_plan=not args.no_robust)
     print(f"status          {s['status']}" + (f": {s['message']}" if s["message"] else ""))
     print(f"min u_s^dyn     {s['min_us_dyn']:.4f} at t = {s['t_min_us_dyn']:.2f} s")
     print(f"residual swing  {s['residual_swing_deg']:.4f} deg")
@@ -318,6 +320,13 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _controller_option(p) -> None:
+    """--controller of a command that runs the closed loop (``closedloop.CONTROLLERS``)."""
+    p.add_argument("--controller", choices=("python", "generated"), default="python",
+                   help="the closed loop's controller: python (default) or generated (its update one compiled "
+                        "CasADi Function; no load sensor, [hydraulics] or slewing machine)")
 
 
 def _cluster_options(p) -> None:
@@ -393,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=cliargs.whole(1, 100000), required=True, help="machines to draw")
     p.add_argument("--out", required=True, type=cliargs.folder, help="folder for samples.csv, summary.md and the plot")
     _cluster_options(p)
+    _controller_option(p)
     p.set_defaults(func=_cmd_robustness)
     p = sub.add_parser("closed-loop", help="run the controller on the problem's [plant] and compare it with the "
                                           "open-loop motions")
@@ -405,6 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=cliargs.whole(0, 2**32 - 1), default=None,
                    help="seed of the sensor noise (default: the [sensors] seed)")
     p.add_argument("--no-robust", action="store_true", help="skip the robust plan's row of the table (it is slow)")
+    _controller_option(p)
     p.set_defaults(func=_cmd_closed_loop)
 
     p = sub.add_parser("export-controller", help="the closed-loop controller as generated C: sources, header, a loop "

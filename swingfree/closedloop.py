@@ -40,7 +40,7 @@ import numpy as np
 
 from . import metrics
 from .control import Command, Controller, ControllerSettings, LagSettings, Measurement
-from .errors import SimulationError
+from .errors import SimulationError, SwingfreeError
 from .model import Excavator
 from .plan.registry import with_hydraulics
 from .plan.request import PlanRequest
@@ -212,6 +212,42 @@ def make_controller(problem, settings: ControllerSettings | None = None) -> Cont
         lag, planner = replace(lag, identify=False, prior=0.0), with_hydraulics(PlannerSettings(), problem)
     return Controller(problem.model, PlanRequest.from_problem(problem),
                       replace(base, period=sensors.period, estimator=est, lag=lag), planner)
+
+
+#: the controllers a study can run (``--controller``): the Python one, or its whole update as one generated Function
+CONTROLLERS = ("python", "generated")
+
+
+def generated_refusal(problem) -> str | None:
+    """Why the generated controller (``control.generated_controller``) cannot run ``problem`` (None: it can)."""
+    spec, name = _spec(problem), problem.source or problem.name
+    if problem.machine == "slewing":
+        return f"{name} has [machine] model = 'slewing' (the generated update is the planar machine's)"
+    if problem.hydraulics is not None:
+        return f"{name} has a [hydraulics] section (the generated QP has no cylinder rows yet)"
+    if spec.sensors.boom_torque_noise is not None:
+        return f"{name} has a load sensor ([sensors] boom_torque_noise_kNm; the generated filter takes no load)"
+    if spec.sensors.delay > spec.sensors.period + 1e-12:
+        return (f"{name} has [sensors] delay_s = {spec.sensors.delay} s, more than one control period "
+                f"({spec.sensors.period} s)")
+    return None
+
+
+def choose_controller(problem, kind: str = "python", compiled: bool = True, base: Controller | None = None):
+    """The controller of ``kind`` (``CONTROLLERS``) for ``problem``: ``make_controller``'s, or the generated one
+    built on it (``compiled`` False: CasADi's virtual machine instead of C). ``base``: that Python controller,
+    if already made. Raises ``SwingfreeError`` for an unknown kind or a problem the generated one cannot run."""
+    if kind not in CONTROLLERS:
+        raise SwingfreeError(f"controller = {kind!r}: expected one of {', '.join(CONTROLLERS)}")
+    why = generated_refusal(problem) if kind == "generated" else None
+    if why is not None:
+        raise SwingfreeError(f"the generated controller cannot run this problem: {why}; use --controller python")
+    base = base or make_controller(problem)
+    if kind == "python":
+        return base
+    from .control.generated_controller import GeneratedController
+
+    return GeneratedController(base, _spec(problem).sensors.delay, compiled=compiled)
 
 
 def _executed(latency: str, ctl: Controller, commands: list, ready: list, k: int) -> Command:

@@ -81,7 +81,8 @@ def open_loop_rows(problem, run: ClosedLoopRun, robust_plan: bool = True) -> tup
     if not robust_plan:
         rows.append({"planner": "robust_plan", "status": "skipped", "note": note})
         return {k: v for k, v in runs.items() if v is not None}, rows
-    robust_settings = with_hydraulics(PlannerSettings(transcription=ctl.plan_settings.transcription,
+    plan_settings = getattr(ctl, "plan_settings", None) or ctl.base.plan_settings  # (the generated one's base)
+    robust_settings = with_hydraulics(PlannerSettings(transcription=plan_settings.transcription,
                                                       robust_sling=sling, robust_mass=mass), problem)
     robust = planner_for(problem.model, robust_settings).plan(ctl.request, model=problem.model)
     if robust.success:
@@ -119,10 +120,15 @@ def closed_loop_study(problem, out_dir, controller: Controller | None = None, se
     summary = run_summary(run)
     runs, rows = open_loop_rows(problem, run, robust_plan)
     ctl = run.controller
-    ceiling = ctl.mpc.ceiling
+    ceiling = getattr(ctl.mpc, "ceiling", None)  # the generated controller reports it per update
+    if ceiling is None:
+        ceiling = ctl.history[-1]["ceiling"] if ctl.history else float("nan")
     warn = f"; the estimated ceiling {ceiling:.4f} is below u_min" if ceiling < ctl.reference.u_min else ""
     est = summary["estimates"]
-    rows.append({**_row("closed_loop", run.result, ctl.reference.K * ctl.period,
+    from .control.generated_controller import GeneratedController
+
+    label = "closed_loop_generated" if isinstance(ctl, GeneratedController) else "closed_loop"
+    rows.append({**_row(label, run.result, ctl.reference.K * ctl.period,
                         f"estimates: L = {est['sling_length']:.4f} m, m5 = {est['mass']:.1f} kg, "
                         f"bias {est['sensor_bias_deg']:.3f} deg, lag {est['actuator_lag_s']:.3f} s{warn}"
                         + (f"; {run.message}" if run.message else ""), status=run.status),

@@ -9,11 +9,20 @@ nominal value: payload mass, sling length, tyre stiffness and damping
 (relative), and the initial swing (absolute, added). The draws are made here,
 from per-sample seeds of ``sweep.task_seeds(seed, samples)``, so a run gives
 the same numbers serially and on any cluster; the simulations are tasks of
-``sweep.run``.
+``sweep.run``, the closed loops and the open-loop runs on one cluster, the
+costliest first (``TASK_COST``).
+
+The closed loop runs the Python controller (``controller="python"``, rows
+``closed_loop``) or the generated one (``"generated"``, rows
+``closed_loop_generated``; ``closedloop.generated_refusal`` says which problems it
+cannot run). Every sample's controller is the same (it knows only the told
+machine): each worker builds it once (``_template``) and gives each sample a
+fresh one (``fresh_controller``), whose rows equal those of one built afresh.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import math
@@ -22,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics, report, sweep
-from .closedloop import run_closed_loop, simulate_on_plant, summarize_run
+from .closedloop import choose_controller, generated_refusal, run_closed_loop, simulate_on_plant, summarize_run
+from .control import Controller
 from .errors import ProblemError
 from .model import EMPTY_HOOK_MASS, Excavator
 from .plan.registry import PLANNERS, run_all
@@ -134,15 +144,56 @@ def run_sample(problem_path: str, spec: tuple, values: dict) -> dict:
                                                                "liftoff_time")}}
 
 
-def run_closed_loop_sample(problem_path: str, values: dict, seed: int) -> dict:
+#: the planner label of the closed loop's rows per controller (``closedloop.CONTROLLERS``)
+LABELS = {"python": "closed_loop", "generated": "closed_loop_generated"}
+
+
+@functools.lru_cache(maxsize=4)
+def _template(problem_path: str, controller: str, compiled: bool):
+    """The study's controller, built once per worker process (nominal plan, step model, generated Function):
+    every drawn machine gets the same one, since the controller knows only the told machine."""
+    return choose_controller(sweep._problem(problem_path), controller, compiled)
+
+
+def fresh_controller(problem_path: str, controller: str = "python", compiled: bool = True, cached: bool = True):
+    """A controller for one sample in the state before its first update, as ``choose_controller`` builds it.
+
+    ``cached``: from this process's ``_template`` - the Python controller rebuilt on the template's nominal plan
+    (its estimator, lag identifier, MPC with its QP solver and limiter new), the generated one a copy of the
+    template ``reset`` (sharing its compiled Function); False: built afresh (the plan solved again).
+    """
+    if not cached:
+        return choose_controller(sweep._problem(str(problem_path)), controller, compiled)
+    template = _template(str(problem_path), controller, compiled)
+    if controller == "python":
+        return Controller(template.model, template.request, template.settings, template.plan_settings,
+                          plan=template.plan)
+    ctl = copy.copy(template)
+    ctl.reset()
+    return ctl
+
+
+def run_closed_loop_sample(problem_path: str, values: dict, seed: int, controller: str = "python",
+                           compiled: bool = True, cached: bool = True) -> dict:
     """A sweep task: the closed loop (``closedloop.run_closed_loop``) on one drawn machine, with the
-    problem's disturbance, sensors and [plant] actuators; the controller knows only the nominal machine and the
-    told initial swing (the drawn one is the plant's)."""
+    problem's disturbance, sensors and [plant] actuators; the controller (``fresh_controller``) knows only the
+    nominal machine and the told initial swing (the drawn one is the plant's)."""
     problem = sweep._problem(str(problem_path))
-    run = run_closed_loop(drawn_problem(problem, values), seed=seed)
+    ctl = fresh_controller(problem_path, controller, compiled, cached)
+    run = run_closed_loop(drawn_problem(problem, values), controller=ctl, seed=seed)
     s = summarize_run(run.result, run.result.t_motion)
     return {"status": run.status, **{k: s[k] for k in ("min_us_dyn", "residual_swing_deg", "max_dy_A",
                                                         "liftoff_time")}}
+
+
+#: expected CPU seconds of a task on this machine (``sweep.run``'s costs: the closed loops first, then the runs)
+TASK_COST = {"python": 4.5, "generated": 0.6, "samples": 0.2, "open": 0.1}
+
+
+def run_task(kind: str, *args) -> dict:
+    """A sweep task of the study: ``run_sample(*args)`` (kind "open") or ``run_closed_loop_sample(*args)``
+    ("closed"), so that both kinds share one cluster."""
+    return run_closed_loop_sample(*args) if kind == "closed" else run_sample(*args)
 
 
 def _motion(traj) -> tuple:
@@ -152,32 +203,42 @@ def _motion(traj) -> tuple:
 
 
 def study(problem, samples: int, settings: sweep.SweepSettings | None = None, planner_settings=None,
-          names=None) -> dict:
-    """Plan with every planner (or those in ``names``), run every motion on every drawn machine.
+          names=None, controller: str = "python", compiled: bool = True) -> dict:
+    """Plan with every planner (or those in ``names``; "closed_loop" or "closed_loop_generated" for the closed
+    loop), run every motion and the closed loop with ``controller`` (``closedloop.CONTROLLERS``; ``compiled``
+    False: the generated one on CasADi's virtual machine) on every drawn machine, all on one cluster (the closed
+    loops, the costliest tasks, first).
 
     Returns ``{"rows", "motions", "failed", "draws"}``: one row per (sample, planner) with the columns
-    ``COLUMNS``, each planner's motion, and the planners that made none (with their message).
+    ``COLUMNS`` (the closed loop's planner is ``LABELS[controller]``), each planner's motion, and the planners
+    that made none (with their message).
     """
     if not (isinstance(samples, int) and samples >= 1):
         raise ProblemError(f"--samples must be a whole number >= 1, got {samples!r}")
     drawn = draws(problem, samples)
+    closed = names is None or any(label in names for label in LABELS.values())
+    if controller not in LABELS:
+        raise ProblemError(f"controller = {controller!r}: expected one of {', '.join(LABELS)}")
+    if closed and controller == "generated" and generated_refusal(problem) is not None:
+        raise ProblemError(f"the generated controller cannot run this problem: {generated_refusal(problem)}; "
+                           "use --controller python")
     motions, specs, failed = {}, {}, {}
-    closed = names is None or "closed_loop" in names
-    open_names = None if names is None else tuple(n for n in names if n != "closed_loop")
+    open_names = None if names is None else tuple(n for n in names if n not in LABELS.values())
     for outcome in run_all(problem, planner_settings, open_names) if open_names != () else ():
         if outcome.success:
             motions[outcome.planner] = _motion(outcome.trajectory)
             specs[outcome.planner] = motion_spec(outcome)
         else:
             failed[outcome.planner] = outcome.message
-    tasks = [(problem.source, specs[name], values) for name in specs for values in drawn]
-    results = sweep.run(run_sample, tasks, settings, label="Monte Carlo runs")
+    tasks = [("open", problem.source, specs[name], values) for name in specs for values in drawn]
+    costs = [TASK_COST["samples" if specs[name][0] == "samples" else "open"] for name in specs for _ in drawn]
     labels = [name for name in specs for _ in drawn]
     if closed:  # the closed loop on every drawn machine, with its own reproducible sensor noise
         seeds = sweep.task_seeds(problem.uncertainty["seed"] + 1, samples)
-        results += sweep.run(run_closed_loop_sample, [(problem.source, v, s) for v, s in zip(drawn, seeds)],
-                             settings, label="Monte Carlo closed loops")
-        labels += ["closed_loop"] * samples
+        tasks += [("closed", problem.source, v, s, controller, compiled) for v, s in zip(drawn, seeds)]
+        costs += [TASK_COST[controller]] * samples
+        labels += [LABELS[controller]] * samples
+    results = sweep.run(run_task, tasks, settings, label="Monte Carlo runs", costs=costs)
     rows = []
     for k, (name, res) in enumerate(zip(labels, results)):
         values = drawn[k % samples]

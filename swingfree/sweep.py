@@ -26,6 +26,14 @@ Small tasks go in *batches*: one dask task runs several consecutive calls
 gets about ``BATCHES_PER_WORKER`` batches), so the scheduler's per-task cost
 and the pickling of arguments shared by many tasks (pickle stores an object
 that recurs in one batch once) are paid per batch, not per task.
+
+Tasks of unequal size: ``run(..., costs=...)`` takes each task's expected cost
+(e.g. seconds; only the ratios matter). The tasks then go largest first
+(longest-processing-time-first list scheduling: no long task starts last while
+the other workers idle), in batches of about equal cost that shrink towards the
+end (each about the remaining cost / (``BATCHES_PER_WORKER`` x workers)), so the
+last batches are small and the workers finish together. The results are in task
+order as always; a serial run ignores ``costs``.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -109,7 +118,7 @@ def _bar(total: int, label: str, enabled: bool):
     return tqdm(total=total, desc=label, unit="task", disable=not enabled, leave=False)
 
 
-def run(fn, tasks, settings: SweepSettings | None = None, label: str = "tasks") -> list:
+def run(fn, tasks, settings: SweepSettings | None = None, label: str = "tasks", costs=None) -> list:
     """``[fn(*args) for args in tasks]``, on dask.distributed unless ``settings`` says serial.
 
     Parameters
@@ -121,6 +130,9 @@ def run(fn, tasks, settings: SweepSettings | None = None, label: str = "tasks") 
     settings : SweepSettings
     label : str
         Text of the progress bar.
+    costs : sequence of float, optional
+        Each task's expected cost (>= 0, any unit): on a cluster the tasks run largest first in batches of about
+        equal cost (``cost_batches``). None: in task order, in batches of ``SweepSettings.batch_size``.
 
     Returns
     -------
@@ -130,6 +142,10 @@ def run(fn, tasks, settings: SweepSettings | None = None, label: str = "tasks") 
     """
     settings = settings or SweepSettings()
     tasks = [tuple(a) for a in tasks]
+    if costs is not None:
+        costs = [float(c) for c in costs]
+        if len(costs) != len(tasks) or not all(c >= 0.0 and math.isfinite(c) for c in costs):
+            raise SwingfreeError(f"costs: expected one finite cost >= 0 per task ({len(tasks)}), got {len(costs)}")
     if settings.is_serial:
         out = []
         with _bar(len(tasks), label, settings.progress) as bar:
@@ -138,7 +154,7 @@ def run(fn, tasks, settings: SweepSettings | None = None, label: str = "tasks") 
                 bar.update()
         return out
     with _client(settings) as client:
-        return _gather(client, fn, tasks, settings, label)
+        return _gather(client, fn, tasks, settings, label, costs)
 
 
 def run_batch(fn, batch: list) -> list:
@@ -146,25 +162,57 @@ def run_batch(fn, batch: list) -> list:
     return [fn(*args) for args in batch]
 
 
-def _gather(client, fn, tasks, settings: SweepSettings, label: str) -> list:
+def cost_batches(costs, n_workers: int, batch: int | None = None) -> list[list[int]]:
+    """Task indices in batches, largest expected cost first (``costs``: one per task).
+
+    With ``batch``, batches of that many tasks in that order; otherwise each batch collects tasks until it holds
+    about the remaining cost / (``BATCHES_PER_WORKER`` x ``n_workers``): a task costlier than that is a batch of
+    its own, and the batches shrink towards the end (the last ones are the cheapest tasks, a few at a time).
+    """
+    order = sorted(range(len(costs)), key=lambda i: (-costs[i], i))
+    if batch is not None:
+        return [order[i:i + batch] for i in range(0, len(order), batch)]
+    share = BATCHES_PER_WORKER * max(1, n_workers)
+    remaining = float(sum(costs))
+    batches, current, held = [], [], 0.0
+    target = remaining / share
+    for i in order:
+        current.append(i)
+        held += costs[i]
+        if held > 0.0 and held >= target:  # (tasks of no cost go together into the last batch)
+            batches.append(current)
+            remaining -= held
+            current, held, target = [], 0.0, remaining / share
+    if current:
+        batches.append(current)
+    return batches
+
+
+def _gather(client, fn, tasks, settings: SweepSettings, label: str, costs=None) -> list:
     from distributed import as_completed
 
     n_workers = len(client.scheduler_info().get("workers", {})) or settings.n_workers()
-    size = settings.batch_size(len(tasks), n_workers)
-    batches = [tasks[i:i + size] for i in range(0, len(tasks), size)]
-    futures = [client.submit(run_batch, fn, b, pure=False) for b in batches]
-    index = {f.key: i for i, f in enumerate(futures)}
-    results = [None] * len(batches)
+    if costs is None:
+        size = settings.batch_size(len(tasks), n_workers)
+        groups = [list(range(i, min(i + size, len(tasks)))) for i in range(0, len(tasks), size)]
+    else:
+        groups = cost_batches(costs, n_workers, settings.batch)
+    # earlier batches first (dask runs higher priorities first): the largest tasks when ``costs`` are given
+    futures = [client.submit(run_batch, fn, [tasks[i] for i in g], pure=False, priority=len(groups) - j)
+               for j, g in enumerate(groups)]
+    index = {f.key: j for j, f in enumerate(futures)}
+    results = [None] * len(tasks)
     try:
         with _bar(len(tasks), label, settings.progress) as bar:
             for future in as_completed(futures):
-                i = index[future.key]
-                results[i] = future.result()  # raises the task's exception
-                bar.update(len(batches[i]))
+                j = index[future.key]
+                for i, r in zip(groups[j], future.result()):  # raises the task's exception
+                    results[i] = r
+                bar.update(len(groups[j]))
     except BaseException:
         client.cancel(futures)
         raise
-    return [r for batch in results for r in batch]
+    return results
 
 
 class _client:

@@ -49,16 +49,21 @@ class GeneratedController:
         self.generated_settings = settings or GeneratedSettings(mpc=base.settings.mpc)
         fn, self.layout, self.memory0, self.table, self.info = build_update(base, delay, self.generated_settings)
         self.function = fn
-        self.memory = self.memory0.copy()
         lib = compiled_functions([fn], compiled, what="the generated controller", prefix="controller")[0]
         self._update = DirectBuffer(lib)
-        self.commands = [base.first_command]
+        self.theta_nominal = np.asarray(self.model.scenario_values, float)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the state before the first update (memory, commands, history, counts): a lift from the start,
+        with the same compiled Function (a study's samples reuse one controller per worker)."""
+        self.memory = self.memory0.copy()
+        self.commands = [self.base.first_command]
         self.history = []     #: one dict per update: t, theta, sigma, bias, xp, status, slack, ...
         self.guarded = 0      #: commands changed by the last guard
         self.failure: str | None = None
-        self.lag = _Count(tau=float(base.settings.lag.prior))
+        self.lag = _Count(tau=float(self.base.settings.lag.prior))
         self.mpc = _Count(failures=0, soft=0)
-        self.theta_nominal = np.asarray(self.model.scenario_values, float)
 
     @property
     def period(self) -> float:
