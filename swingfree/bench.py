@@ -199,53 +199,83 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
     }
 
 
-def bench_sweeps(problem_path, workers: int = 2, out_dir=None) -> dict:
-    """Wall time of the problem's load chart on ``workers`` dask worker processes and serially.
+def _chart_in_task_order(problem_path, settings) -> dict:
+    """``chart.build_chart``'s cells in task order without costs (the schedule before #19): the same rows."""
+    from .chart import KG_TOL, _checked, cell
+    from .sweep import run
 
-    The parallel run goes first (the serial one then pays the same one-off builds in this
-    process as each worker did in its own); the machine's load average is recorded around
-    each run, since the machine may be shared. Per-cell wall times are those the cells
-    measured themselves. With ``out_dir``, the chart of the parallel run is written there.
+    problem = _checked(load_problem(problem_path))
+    c = problem.chart
+    tasks = [(str(problem_path), r, h, KG_TOL, s) for r in c["radii"] for h in c["heights"]
+             for s in c.get("slews", (0.0,))]
+    t0 = time.perf_counter()
+    rows = run(cell, tasks, settings, label="load chart cells")
+    return {"rows": rows, "problem": problem, "wall_s": time.perf_counter() - t0}
+
+
+def bench_sweeps(problem_path, workers: int = 2, out_dir=None, task_order: bool = True) -> dict:
+    """Wall and CPU time of the problem's load chart on ``workers`` dask worker processes and serially.
+
+    Runs, one after the other: the chart on ``workers`` workers (its cells largest expected cost first,
+    ``chart.expected_cost``), with ``task_order`` the same cells in task order (the schedule before #19), and
+    serially in this process. The machine's load average is recorded around each run, since the machine may be
+    shared. Per-cell wall and CPU times are those the cells measured themselves; ``idle_s_per_worker`` is the
+    run's wall time less the cells' wall times on that worker (its start-up and the idle tail). With
+    ``out_dir``, the chart of the parallel run is written there.
     """
     from .chart import build_chart, write_chart
     from .sweep import SweepSettings
 
-    runs = {}
-    charts = {}
-    for n in (workers, 1):
-        load0 = os.getloadavg()
-        chart = build_chart(problem_path, SweepSettings(workers=n, progress=False))
-        charts[n] = chart
-        runs[n] = {"workers": n, "wall_s": chart["wall_s"], "load_average_before": load0,
-                   "load_average_after": os.getloadavg(),
-                   "cell_wall_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_wall_s"]
-                                   for r in chart["rows"]},
-                   "cell_cpu_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_cpu_s"] for r in chart["rows"]},
-                   "sum_of_cell_wall_s": sum(r["cell_wall_s"] for r in chart["rows"]),
-                   "sum_of_cell_cpu_s": sum(r["cell_cpu_s"] for r in chart["rows"]),
-                   "cpu_s_per_worker": _per_worker(chart["rows"])}
+    runs, charts = {}, {}
+    labels = ["largest_first", *(["task_order"] if task_order else []), "serial"]
+    for label in labels:
+        n = 1 if label == "serial" else workers
+        load0, cpu0 = os.getloadavg(), time.process_time()
+        settings = SweepSettings(workers=n, progress=False)
+        chart = _chart_in_task_order(problem_path, settings) if label == "task_order" else \
+            build_chart(problem_path, settings)
+        charts[label] = chart
+        rows = chart["rows"]
+        walls: dict = {}
+        for r in rows:
+            walls[str(r["worker_pid"])] = walls.get(str(r["worker_pid"]), 0.0) + r["cell_wall_s"]
+        runs[label] = {"workers": n, "wall_s": chart["wall_s"], "cpu_s_this_process": time.process_time() - cpu0,
+                       "load_average_before": load0, "load_average_after": os.getloadavg(),
+                       "cell_wall_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_wall_s"] for r in rows},
+                       "cell_cpu_s": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["cell_cpu_s"] for r in rows},
+                       "cell_worker": {f"{r['radius_m']:g} m, {r['height_m']:g} m": r["worker_pid"] for r in rows},
+                       "sum_of_cell_wall_s": sum(r["cell_wall_s"] for r in rows),
+                       "sum_of_cell_cpu_s": sum(r["cell_cpu_s"] for r in rows),
+                       "cpu_s_per_worker": _per_worker(rows),
+                       "idle_s_per_worker": {pid: chart["wall_s"] - w for pid, w in walls.items()}}
+        print(label, {k: v for k, v in runs[label].items() if not k.startswith("cell_")}, flush=True)
     keys = ("rated_static_kg", "rated_quintic_kg", "rated_planned_kg", "tipping_kg", "hydraulic_kg", "note")
-    same = all(a.get(k) == b.get(k) for a, b in zip(charts[workers]["rows"], charts[1]["rows"]) for k in keys)
+    same = all(a.get(k) == b.get(k) for label in labels[:-1]
+               for a, b in zip(charts[label]["rows"], charts["serial"]["rows"]) for k in keys)
     if out_dir is not None:
-        write_chart(charts[workers], out_dir)
-    rows = charts[1]["rows"]
+        write_chart(charts["largest_first"], out_dir)
+    rows, serial = charts["serial"]["rows"], runs["serial"]
+    speed = {label: {"speedup": serial["wall_s"] / runs[label]["wall_s"],
+                     "cpu_bound_speedup": serial["sum_of_cell_cpu_s"] / max(runs[label]["cpu_s_per_worker"].values()),
+                     "cpu_inflation": runs[label]["sum_of_cell_cpu_s"] / serial["sum_of_cell_cpu_s"]}
+             for label in labels[:-1]}
     return {
-        "problem": charts[1]["problem"].name, "cells": len(rows),
+        "problem": charts["serial"]["problem"].name, "cells": len(rows),
         "rated_cells": sum(1 for r in rows if r["rated_static_kg"] is not None),
         "plans": sum(r["plans"] for r in rows), "simulations": sum(r["runs"] for r in rows),
-        "serial_wall_s": runs[1]["wall_s"], "parallel_wall_s": runs[workers]["wall_s"], "workers": workers,
-        "speedup": runs[1]["wall_s"] / runs[workers]["wall_s"], "target_speedup": 1.7,
+        "serial_wall_s": serial["wall_s"], "parallel_wall_s": runs["largest_first"]["wall_s"], "workers": workers,
+        "speedup": speed["largest_first"]["speedup"], "target_speedup": 1.8, "by_schedule": speed,
         "same_ratings_serial_and_parallel": same,
-        "median_cell_wall_s_serial": statistics.median(runs[1]["cell_wall_s"].values()),
-        "median_cell_wall_s_parallel": statistics.median(runs[workers]["cell_wall_s"].values()),
-        "sum_of_cell_cpu_s_serial": runs[1]["sum_of_cell_cpu_s"],
-        "sum_of_cell_cpu_s_parallel": runs[workers]["sum_of_cell_cpu_s"],
-        "cpu_bound_speedup": runs[1]["sum_of_cell_cpu_s"] / max(runs[workers]["cpu_s_per_worker"].values()),
-        "runs": [runs[workers], runs[1]], "kg_tol": _kg_tol(), "note": (
-            "the machine is shared: compare the load averages and wall with CPU times; cpu_bound_speedup is "
+        "median_cell_wall_s_serial": statistics.median(serial["cell_wall_s"].values()),
+        "median_cell_wall_s_parallel": statistics.median(runs["largest_first"]["cell_wall_s"].values()),
+        "sum_of_cell_cpu_s_serial": serial["sum_of_cell_cpu_s"],
+        "sum_of_cell_cpu_s_parallel": runs["largest_first"]["sum_of_cell_cpu_s"],
+        "cpu_bound_speedup": speed["largest_first"]["cpu_bound_speedup"],
+        "runs": runs, "kg_tol": _kg_tol(), "note": (
+            "the machine may be shared: compare the load averages and wall with CPU times; cpu_bound_speedup is "
             "the serial cells' CPU time over the busiest worker's (what 2 free cores would give, before the "
-            "cluster's start-up); cells on a worker pay its one-off builds (CVODES compile, planner library) "
-            "in its first cell"),
+            "cluster's start-up); cpu_inflation: the parallel cells' CPU time over the serial ones' (the same "
+            "work); idle_s_per_worker: the run's wall time less that worker's cells' (start-up and idle tail)"),
         **machine(),
     }
 

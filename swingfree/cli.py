@@ -260,12 +260,14 @@ def _cmd_robustness(args) -> int:
     result = study(problem, args.samples, SweepSettings(workers=args.workers, scheduler=args.scheduler),
                    controller=args.controller)
     u_min = problem.plan.u_min if problem.plan.u_min is not None else 1.0
-    print(f"planner             P(lift-off)  P(u_s < {u_min:g})  5% min u_s  median / 95% residual swing [deg]")
-    for s in summarize(result["rows"], u_min):
-        print(f"{s['planner']:18s}  {s['p_liftoff']:11.2f}  {s['p_below_u_min']:13.2f}  {s['us_p5']:10.4f}  "
+    table = summarize(result["rows"], u_min)
+    w = max([18, *(len(s["planner"]) for s in table), *(len(n) for n in result["failed"])])
+    print(f"{'planner':{w}s}  P(lift-off)  P(u_s < {u_min:g})  5% min u_s  median / 95% residual swing [deg]")
+    for s in table:
+        print(f"{s['planner']:{w}s}  {s['p_liftoff']:11.2f}  {s['p_below_u_min']:13.2f}  {s['us_p5']:10.4f}  "
               f"{s['swing_median_deg']:.3f} / {s['swing_p95_deg']:.3f}")
     for name, message in result["failed"].items():
-        print(f"{name:18s}  made no motion: {message}")
+        print(f"{name:{w}s}  made no motion: {message}")
     write(result, problem, args.out)
     print(f"written to {args.out}/samples.csv, summary.md, robustness.png")
     return 0

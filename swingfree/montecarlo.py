@@ -186,8 +186,11 @@ def run_closed_loop_sample(problem_path: str, values: dict, seed: int, controlle
                                                         "liftoff_time")}}
 
 
-#: expected CPU seconds of a task on this machine (``sweep.run``'s costs: the closed loops first, then the runs)
-TASK_COST = {"python": 4.5, "generated": 0.6, "samples": 0.2, "open": 0.1}
+#: expected CPU seconds of a task (``sweep.run``'s costs: the closed loops first), measured on this machine at load
+#: ~6: a closed loop per controller, and an open-loop run on the average of the planners (15 ms the quintic to
+#: 146 ms the OCP's plan, plus a drawn machine's model, 39 ms, built once for its runs: ``study`` orders them by
+#: machine so that consecutive runs share it)
+TASK_COST = {"python": 3.8, "generated": 0.62, "open": 0.07}
 
 
 def run_task(kind: str, *args) -> dict:
@@ -230,15 +233,19 @@ def study(problem, samples: int, settings: sweep.SweepSettings | None = None, pl
             specs[outcome.planner] = motion_spec(outcome)
         else:
             failed[outcome.planner] = outcome.message
-    tasks = [("open", problem.source, specs[name], values) for name in specs for values in drawn]
-    costs = [TASK_COST["samples" if specs[name][0] == "samples" else "open"] for name in specs for _ in drawn]
-    labels = [name for name in specs for _ in drawn]
+    # the runs machine by machine (a drawn machine's model is built once for all its planners' runs; the
+    # model cache holds 32), equal costs keep that order; the rows planner by planner
+    runs = [(name, k) for k in range(samples) for name in specs]
+    tasks = [("open", problem.source, specs[name], drawn[k]) for name, k in runs]
+    costs = [TASK_COST["open"]] * len(runs)
     if closed:  # the closed loop on every drawn machine, with its own reproducible sensor noise
         seeds = sweep.task_seeds(problem.uncertainty["seed"] + 1, samples)
         tasks += [("closed", problem.source, v, s, controller, compiled) for v, s in zip(drawn, seeds)]
         costs += [TASK_COST[controller]] * samples
-        labels += [LABELS[controller]] * samples
-    results = sweep.run(run_task, tasks, settings, label="Monte Carlo runs", costs=costs)
+    done = sweep.run(run_task, tasks, settings, label="Monte Carlo runs", costs=costs)
+    by_run = dict(zip(runs, done))
+    results = [by_run[(name, k)] for name in specs for k in range(samples)] + done[len(runs):]
+    labels = [name for name in specs for _ in drawn] + ([LABELS[controller]] * samples if closed else [])
     rows = []
     for k, (name, res) in enumerate(zip(labels, results)):
         values = drawn[k % samples]
