@@ -33,7 +33,8 @@ Tasks of unequal size: ``run(..., costs=...)`` takes each task's expected cost
 the other workers idle), in batches of about equal cost that shrink towards the
 end (each about the remaining cost / (``BATCHES_PER_WORKER`` x workers)), so the
 last batches are small and the workers finish together. The results are in task
-order as always; a serial run ignores ``costs``.
+order as always; a serial run ignores ``costs``. A local cluster's scheduler gives
+each worker one batch at a time (``WORKER_SATURATION``): list scheduling in that order.
 """
 
 from __future__ import annotations
@@ -55,6 +56,9 @@ from .problem import load_problem
 from .simulate import simulate
 
 BATCHES_PER_WORKER = 8  #: automatic batching: about this many batches per worker (load balance vs overhead)
+#: the local cluster's scheduler sends a worker its next batch only when it is free (dask's default, 1.1, gives a
+#: one-thread worker two: at the end one worker can idle while the other still holds a batch it has not begun)
+WORKER_SATURATION = 1.0
 
 
 @dataclass(frozen=True)
@@ -231,8 +235,12 @@ class _client:
             if s.scheduler is not None:
                 self.client = Client(s.scheduler, timeout=s.connect_timeout)
             else:
-                self.cluster = LocalCluster(n_workers=s.n_workers(), threads_per_worker=1, processes=True,
-                                            dashboard_address=None, host="127.0.0.1", silence_logs=logging.ERROR)
+                import dask
+
+                with dask.config.set({"distributed.scheduler.worker-saturation": WORKER_SATURATION}):
+                    self.cluster = LocalCluster(n_workers=s.n_workers(), threads_per_worker=1, processes=True,
+                                                dashboard_address=None, host="127.0.0.1",
+                                                silence_logs=logging.ERROR)
                 self.client = Client(self.cluster, timeout=s.connect_timeout)
                 self.client.wait_for_workers(s.n_workers(), timeout=s.connect_timeout)
         except (OSError, TimeoutError) as exc:

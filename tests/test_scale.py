@@ -149,3 +149,12 @@ def test_a_cells_expected_cost_follows_its_bisection():
     assert far == pytest.approx(math.log2(rated / chart.KG_TOL) + 1.0, rel=1e-12)
     assert near > far > 1.0
     assert chart.expected_cost(p, 7.0, -1.0, slew=math.pi / 2) == pytest.approx(chart.SLEWED_COST * far)
+
+
+def test_the_local_cluster_gives_each_worker_one_batch_at_a_time():
+    """dask's default saturation (1.1) hands a one-thread worker two tasks: the one it runs and one it holds."""
+    from swingfree.sweep import WORKER_SATURATION, _client
+
+    with _client(SweepSettings(workers=2, progress=False)) as client:
+        assert client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.WORKER_SATURATION) == 1.0
+    assert WORKER_SATURATION == 1.0
