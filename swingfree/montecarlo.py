@@ -25,6 +25,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import hashlib
 import math
 from pathlib import Path
 
@@ -94,15 +95,18 @@ def trajectory_of(problem, problem_path: str, spec: tuple):
         return _rebuilt(str(problem_path), spec[1])
     if spec[0] == "plan":
         return PlanTrajectory(spec[1], spec[2], spec[3], spec[4], problem.model.ik_rates)
-    key = id(spec)  # the tasks of one batch share the unpickled spec: one trajectory (and integrators) per batch
-    if key not in _SAMPLED or _SAMPLED[key][0] is not spec:
-        if len(_SAMPLED) >= 4:
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in spec[1:]]
+    # by content: every batch unpickles its own copy of a motion, and building one (spline, integrators) costs
+    # 0.14 s of CPU, two runs' worth: one trajectory per motion and process
+    key = hashlib.sha1(b"".join(a.tobytes() + str(a.shape).encode() for a in arrays)).hexdigest()
+    if key not in _SAMPLED:
+        if len(_SAMPLED) >= 8:
             _SAMPLED.pop(next(iter(_SAMPLED)))
-        _SAMPLED[key] = (spec, SampledTrajectory(*(np.asarray(a) for a in spec[1:])))
-    return _SAMPLED[key][1]
+        _SAMPLED[key] = SampledTrajectory(*arrays)
+    return _SAMPLED[key]
 
 
-_SAMPLED: dict = {}  #: id(spec) -> (spec, SampledTrajectory) of the last few sampled motions of this process
+_SAMPLED: dict = {}  #: content hash -> SampledTrajectory of the last few sampled motions of this process
 
 
 def drawn_problem(problem, values: dict):

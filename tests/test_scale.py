@@ -158,3 +158,17 @@ def test_the_local_cluster_gives_each_worker_one_batch_at_a_time():
     with _client(SweepSettings(workers=2, progress=False)) as client:
         assert client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.WORKER_SATURATION) == 1.0
     assert WORKER_SATURATION == 1.0
+
+
+def test_a_sampled_motion_is_built_once_per_process_whatever_copy_a_batch_brings(problem):
+    """Each batch unpickles its own copy of a planner's samples: the worker keys its trajectory by content."""
+    from swingfree.montecarlo import trajectory_of
+
+    ts = np.linspace(0.0, 2.0, 401)
+    q = np.column_stack([0.1 * ts ** 3, 0.05 * ts ** 3, -0.02 * ts ** 3])
+    spec = ("samples", ts, q, 3 * q / np.maximum(ts, 1e-9)[:, None], 6 * q / np.maximum(ts, 1e-9)[:, None] ** 2)
+    copy = tuple(np.array(a) if isinstance(a, np.ndarray) else a for a in spec)
+    a, b = trajectory_of(problem, PROBLEM, spec), trajectory_of(problem, PROBLEM, copy)
+    assert a is b
+    other = ("samples", ts, 2 * q, *spec[3:])
+    assert trajectory_of(problem, PROBLEM, other) is not a
