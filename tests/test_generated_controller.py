@@ -207,7 +207,9 @@ def test_the_filter_as_expressions_equals_the_python_filter(fig5b):
 
 def test_settings_are_checked_by_name():
     with pytest.raises(SwingfreeError, match="GeneratedSettings.blocks"):
-        GeneratedSettings(horizon=24, blocks=(2, 2, 19))
+        GeneratedSettings(horizon=24, blocks=(2, 2, 18))
+    with pytest.raises(SwingfreeError, match="GeneratedSettings.ctg_jerk"):
+        GeneratedSettings(ctg_jerk=0.0)
     with pytest.raises(SwingfreeError, match="GeneratedSettings.row_every"):
         GeneratedSettings(row_every=5)
     with pytest.raises(SwingfreeError, match="IPMSettings.iterations"):
@@ -365,3 +367,28 @@ def test_the_monitor_judges_the_windows_predictions_only_while_it_plans(fig5b):
         assert int(float(f(ref.K - 3, *args, np.zeros(4)))) == 0    # frozen
         assert int(float(f(ref.K + 5, *args, np.zeros(4)))) == 0    # landing
     assert int(float(f(ref.K + 5, 2.0, 1e5, 0, np.array([5.0, 0, 0, 0])))) == 2  # the ceiling (a heavy payload)
+
+
+def test_the_tails_rest_is_the_estimated_machines_exact_rest(fig5b):
+    """The rest state the window's tail swing is measured from (``_QPBuilder.rest``) against ``stepmodel.rest_state``
+    (scipy's root on the same potential) on machines 15 % / 30 % off the told one: exact with ``exact_rest``; the
+    first-order estimate it replaced is a tenth of a degree off in pitch when the tyres are 30 % softer."""
+    from swingfree.control.stepmodel import rest_state
+    from swingfree.control.update import _QPBuilder
+
+    _, base, g = fig5b
+    ref, model = base.reference, base.model
+    theta = np.asarray(model.scenario_values, float)
+    qa = np.asarray(model.ik_rates(ref.zs[-1, 0:3], np.zeros(3), np.zeros(3))[0]).ravel()
+    e = ca.MX.sym("e", 4)
+    qb = g.info["builder"]
+    first = _QPBuilder(None, ref, model, GeneratedSettings(exact_rest=False), qb.sm)
+    exact_fn = ca.Function("exact", [e], [qb.rest(e)])
+    first_fn = ca.Function("first", [e], [first.rest(e)])
+    for err in ([0.0, 0.0, -0.3, 0.0], [0.15, -0.15, 0.3, -0.5], [-0.15, 0.15, -0.3, 0.0]):
+        truth = rest_state(model, qa, theta * (1 + np.array(err)))
+        got = np.asarray(exact_fn(err)).ravel()
+        assert np.max(np.abs(got[9:] - truth)) < 1e-10
+        assert np.allclose(got[:9], ref.zs[-1, :9])
+    off = np.asarray(first_fn([0.0, 0.0, -0.3, 0.0])).ravel()[9] - rest_state(model, qa, theta * [1, 1, 0.7, 1])[0]
+    assert abs(math.degrees(off)) > 0.05

@@ -92,6 +92,13 @@ class GeneratedSettings:
     #: free motion over ``mpc.tail`` s on the *estimated* machine (its period model's Jacobian at rest, in the
     #: Function); False: the told machine's, baked in the plan's table
     w_end: float = 1e5                #: weight of the task state off the plan at the window's end / TASK_REF
+    exact_rest: bool = True           #: the tail's swing measured from the estimated machine's rest state solved
+    #: in the Function (Newton steps); False: its first-order estimate (a tyre stiffness 30 % low puts that 0.1
+    #: deg of pitch off, which the tail's cost took for a swing it could not damp, measured)
+    #: the jerk weight of the cost-to-go's future corrections, in units of the window's (``mpc.w_jerk``): above 1
+    #: the rest of the motion is assumed to correct less (the LQ cost-to-go knows no jerk limits, the last
+    #: second's corrections need them), so the window corrects earlier
+    ctg_jerk: float = 1.0
     mpc: MPCSettings = field(default_factory=MPCSettings)    #: weights and margins (as the Python MPC's)
     ipm: IPMSettings = field(default_factory=IPMSettings)  #: the fixed-iteration QP solver
 
@@ -101,9 +108,9 @@ class GeneratedSettings:
         if not (isinstance(self.blocks, tuple) and self.blocks and all(isinstance(b, int) and b >= 1
                                                                         for b in self.blocks)):
             raise SwingfreeError(f"GeneratedSettings.blocks = {self.blocks!r}: expected a tuple of whole numbers >= 1")
-        if sum(self.blocks) != self.horizon - 1 or self.blocks[:3] != (1, 1, 1):
-            raise SwingfreeError(f"GeneratedSettings.blocks = {self.blocks!r}: expected three single periods first "
-                                 f"and a sum of horizon - 1 = {self.horizon - 1}")
+        if sum(self.blocks) != self.horizon - 1 or self.horizon < 4:
+            raise SwingfreeError(f"GeneratedSettings.blocks = {self.blocks!r}: expected a sum of horizon - 1 = "
+                                 f"{self.horizon - 1} (horizon >= 4)")
         if self.horizon % self.row_every:
             raise SwingfreeError(f"GeneratedSettings.row_every = {self.row_every}: expected a divisor of "
                                  f"horizon = {self.horizon}")
@@ -115,7 +122,9 @@ class GeneratedSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SwingfreeError(f"GeneratedSettings.{name} = {v!r}: expected a finite number >= 0")
-        for name in ("speed_rows", "relinearise", "end_tail", "task_rows", "rollout"):
+        if not (isinstance(self.ctg_jerk, (int, float)) and math.isfinite(self.ctg_jerk) and self.ctg_jerk > 0):
+            raise SwingfreeError(f"GeneratedSettings.ctg_jerk = {self.ctg_jerk!r}: expected a finite number > 0")
+        for name in ("speed_rows", "relinearise", "end_tail", "task_rows", "rollout", "exact_rest"):
             if not isinstance(getattr(self, name), bool):
                 raise SwingfreeError(f"GeneratedSettings.{name} = {getattr(self, name)!r}: expected true or false")
         for name, kind in (("mpc", MPCSettings), ("ipm", IPMSettings)):
@@ -199,7 +208,7 @@ def cost_to_go(A, B, ref, usc, W_tail, gs, Pe=None, X=None) -> tuple:
     for c in free:
         for off in (0, 3):
             Q[c + off, c + off] = s.w_task * h / T / TASK_REF[c + off] ** 2
-    R = s.w_jerk * h / T * np.eye(len(free))
+    R = gs.ctg_jerk * s.w_jerk * h / T * np.eye(len(free))
     out = np.zeros((A.shape[0], NZ, NZ))
     lin = np.zeros((A.shape[0], NZ, NTH))
     out[K:] = Q_end

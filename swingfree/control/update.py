@@ -50,6 +50,10 @@ from .stepmodel import NTH, NU, NZ, OUTPUTS, StepModel, rest_state
 LEAD_TOLERANCE = 2e-3
 #: the primal residual (scaled rows) above which a solve counts as inaccurate
 PRIMAL_TOL = 1e-3
+#: Newton steps of the estimated machine's rest state at the end pose (``_QPBuilder.rest``; from the first-order
+#: estimate: measured within 1e-13 deg of ``stepmodel.rest_state`` after three
+#: at k -30 %, where the first-order estimate is 0.12 deg off in theta1 and theta5)
+REST_NEWTON = 3
 
 
 class _QPBuilder:
@@ -76,7 +80,24 @@ class _QPBuilder:
         self.Xe = ca.DM(rest_sensitivity(model, ref, np.asarray(model.scenario_values, float)))
         qa = np.asarray(model.ik_rates(ref.zs[-1, 0:3], np.zeros(3), np.zeros(3))[0]).ravel()
         self.z_rest = ca.DM(np.r_[ref.zs[-1, :9], rest_state(model, qa, np.asarray(model.scenario_values, float))])
+        self.qa_end = ca.DM(qa)
+        self.equilibrium = model.parametric["equilibrium"]
         self.weight = max(model.params.m5 * model.params.g, 1.0)
+
+    def rest(self, e):
+        """The end pose's rest state (15,) on the estimated machine (relative parameter errors ``e`` (4,)):
+        ``REST_NEWTON`` Newton steps on the potential's gradient (``model.parametric["equilibrium"]``, as
+        ``stepmodel.rest_state``) from the first-order estimate (``Xe e``); with ``GeneratedSettings.exact_rest``
+        False, the first-order estimate itself."""
+        xp = self.z_rest[9:] + ca.mtimes(self.Xe, e)
+        if self.gs.exact_rest:
+            theta = self.theta_nominal * (1.0 + e)
+            x = xp[0:3]
+            for _ in range(REST_NEWTON):
+                g, J = self.equilibrium(x, self.qa_end, theta)
+                x = x - ca.solve(J, g)
+            xp = ca.vertcat(x, ca.DM.zeros(3))
+        return ca.vertcat(self.z_rest[:9], xp)
 
     def _end_cost(self, theta, e, dev, S):
         """The cost at the window's end after t_f as residual rows (M (9 + m, nv), c (9 + m,)): the task state off
@@ -84,7 +105,7 @@ class _QPBuilder:
         about the rest state of the estimated machine ``theta`` (its rest to first order in ``e``); ``dev``
         (15,): the state's deviation from that rest, S (15, nv) its change with the variables."""
         gs, s, h = self.gs, self.gs.mpc, self.ref.h
-        z_rest = self.z_rest + ca.vertcat(ca.DM.zeros(9), ca.mtimes(self.Xe, e))
+        z_rest = self.rest(e)
         A = self.sm.step_jac(z_rest, ca.DM.zeros(NU), theta, h)[1][9:, 9:]
         c6 = self.sm.outputs_jac(z_rest, theta)[1][6, 9:]
         m = max(1, int(round(s.tail / h)))
@@ -224,7 +245,7 @@ class _QPBuilder:
             qp.add_rows("task_bounds", ca.vertcat(*limit[0]), ca.vertcat(*limit[1]), -BIG, 0.0)
         r, S = states[N]
         Wf = ROW.get(col[N], "Wf")
-        shift = ca.vertcat(ca.DM.zeros(9), ca.mtimes(self.Xe, e))  # the estimated machine's rest, to first order
+        shift = self.rest(e) - self.z_rest  # the estimated machine's rest (``rest``) off the told one's
         M_go, c_go = ca.mtimes(Wf.T, S), ca.mtimes(Wf.T, r)
         g_drift = 2 * ca.mtimes(S.T, ca.mtimes(ROW.get(col[N], "Ee"), e))  # the parameters' drift after the window
         if gs.end_tail:  # the window's end after t_f: the tail's swing on the estimated machine
@@ -435,7 +456,8 @@ def build_update(base, delay: float = 0.0, gs: GeneratedSettings | None = None) 
     window = ca.horzcat(*window, ca.DM.zeros(NU, 1))
     us_min = ca.mmin(pred["us"][0] + ca.mtimes(pred["us"][1], v))
     n_min = ca.mmin(pred["N"][0] + ca.mtimes(pred["N"][1], v))
-    plan = ca.horzcat(*[ca.mtimes(qb.Fsel, v[qp.index(f"jerk_{b}")]) for b in range(3)])  # periods k+1..k+3
+    plan = ca.horzcat(*[ca.mtimes(qb.Fsel, v[qp.index(f"jerk_{qb.block_of[i]}")])
+                        for i in (1, 2, 3)])  # periods k+1..k+3
     kept = MEM.get(mem, "du_plan")
     kept = ca.horzcat(kept[:, 1:], ca.DM.zeros(NU, 1))
     frozen = k + 1 > ref.K - 3  # fewer than three periods left: the last solve's corrections (as the MPC)
