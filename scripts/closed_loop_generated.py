@@ -12,8 +12,12 @@ model relinearised every update about the rollout from the estimate on the estim
 payload mass, sling, tyre stiffness or damping alone off the told one), to find which error the generated
 controller does not meet (results/closed_loop/generated_factors.json and .md).
 
+``--variant JSON``: instead, the generated controller alone with ``GeneratedSettings`` changed by the JSON object
+(lists become tuples, e.g. '{"blocks": [1, 1, 1, 2, 2, 4, 4, 8], "exact_rest": false}': session 6's window) on the
+real bench's feasible corners (their true ceiling holds u_min), one JSON line per corner on stdout, no files.
+
 Writes results/closed_loop/generated.json and generated.md.
-Usage: python scripts/closed_loop_generated.py [--quick | --factors]   (--quick: the examples only)
+Usage: python scripts/closed_loop_generated.py [--quick | --factors | --variant JSON]   (--quick: the examples only)
 """
 
 import argparse
@@ -23,7 +27,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from closed_loop_sweep import BASES, variants
+from closed_loop_sweep import BASES, ceiling, variants
 
 from swingfree.closedloop import make_controller, run_closed_loop, run_summary
 from swingfree.control.generated import GeneratedSettings
@@ -80,11 +84,36 @@ def factor_rows(base: str = "closed_loop_fig5b") -> list:
     return rows
 
 
+def variant_rows(changes: dict) -> list:
+    """The generated controller with ``GeneratedSettings`` changed by ``changes`` on the feasible real corners."""
+    rows = []
+    for base in BASES:
+        data = tomllib.loads((ROOT / "problems" / f"{base}.toml").read_text())
+        for (dm, dl, dk), d in variants(data, "real"):
+            problem = problem_from_dict(d, source=f"{base} {dm} {dl} {dk}")
+            if ceiling(problem) < problem.plan.u_min:
+                continue
+            ctl = make_controller(problem)
+            gs = GeneratedSettings(mpc=ctl.settings.mpc, **changes)
+            gen = GeneratedController(ctl, problem.closed_loop.sensors.delay, gs)
+            t = time.perf_counter()
+            s = run_summary(run_closed_loop(problem, controller=gen))
+            row = _row(base, f"m{dm:+.0%} L{dl:+.0%} k{dk:+.0%}", json.dumps(changes), s, time.perf_counter() - t)
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the examples only")
     ap.add_argument("--factors", action="store_true", help="one mismatch at a time on Fig. 5b's real bench")
+    ap.add_argument("--variant", metavar="JSON", help="GeneratedSettings changes: the feasible corners only, stdout")
     args = ap.parse_args()
+    if args.variant is not None:
+        changes = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(args.variant).items()}
+        variant_rows(changes)
+        return
     rows = []
     if args.factors:
         rows = factor_rows()

@@ -303,8 +303,8 @@ def test_the_ipm_stays_finite_on_the_heavy_lifts_end_phase_qps():
     qp, _ = qb.build(*syms)
     M = qp.matrices()
     F = ca.Function("F", syms, [M[n] for n in ("h", "g", "a", "lba", "uba")] + [ipm(qp.standard(), IPMSettings())["v"]])
-    solver = ca.conic("oracle", "qpoases", {"h": ca.Sparsity.dense(qb.nf * 8 + 2, qb.nf * 8 + 2),
-                                            "a": ca.Sparsity.dense(M["a"].shape[0], qb.nf * 8 + 2)},
+    solver = ca.conic("oracle", "qpoases", {"h": ca.Sparsity.dense(qp.nv, qp.nv),
+                                            "a": ca.Sparsity.dense(M["a"].shape[0], qp.nv)},
                       {"printLevel": "none"})
     rng = np.random.default_rng(0)
     for _ in range(30):
@@ -392,3 +392,30 @@ def test_the_tails_rest_is_the_estimated_machines_exact_rest(fig5b):
         assert np.allclose(got[:9], ref.zs[-1, :9])
     off = np.asarray(first_fn([0.0, 0.0, -0.3, 0.0])).ravel()[9] - rest_state(model, qa, theta * [1, 1, 0.7, 1])[0]
     assert abs(math.degrees(off)) > 0.05
+
+
+
+def test_a_soft_tyre_corner_of_the_real_bench_keeps_its_swing_down():
+    """Fig. 5b's real-bench corner m -15 %, L -15 %, k -30 % (as ``scripts/closed_loop_sweep.py``'s ``variants``),
+    the worst of session 6's window (1,1,1,2,2,4,4,8 blocks, the first-order rest: 0.92 deg,
+    scripts/closed_loop_generated.py --variant): ok, above u_min and under 0.7 deg with this session's blocks of
+    4 periods and the exact rest (measured 0.56)."""
+    import tomllib
+
+    from swingfree.problem import problem_from_dict
+
+    d = tomllib.loads((ROOT / "problems" / "closed_loop_fig5b.toml").read_text())
+    told = d["payload"]["mass"], d["payload"]["sling_length"], d["supports"]["stiffness"], d["supports"]["damping"]
+    d["plant"] = {"mass": told[0] * 0.85, "sling_length": told[1] * 0.85, "stiffness": told[2] * 0.7,
+                  "damping": 0.5 * told[3], "actuator_time_constant_s": 0.2, "sling_stiffness": 2.0e6}
+    d["actuators"] = {"time_constant_s": 0.15}
+    d["disturbance"] = {"time": 4.0, "force_N": -300.0, "duration_s": 1.5}
+    d["sensors"] = {"rate_hz": 20.0, "delay_s": 0.05, "swing_noise_deg": 0.2, "swing_bias_deg": 0.3,
+                    "pitch_noise_deg": 0.02, "pitch_rate_noise_deg_s": 0.1, "joint_noise_deg": 0.05}
+    problem = problem_from_dict(d, source="corner m-15% L-15% k-30%")
+    base = make_controller(problem)
+    g = GeneratedController(base, problem.closed_loop.sensors.delay, compiled=False)
+    s = run_summary(run_closed_loop(problem, controller=g))
+    assert s["status"] == "ok", s["message"]
+    assert s["min_us_dyn"] >= base.reference.u_min
+    assert s["residual_swing_deg"] < 0.7

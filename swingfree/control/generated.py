@@ -73,7 +73,9 @@ class GeneratedSettings:
     """The generated controller's window, QP and solver (the MPC's weights and margins come from ``mpc``)."""
 
     horizon: int = 24                 #: periods of the receding window (24 at 20 Hz: 1.2 s)
-    blocks: tuple = (1, 1, 1, 2, 2, 4, 4, 8)  #: periods per jerk block from period k + 1 (sum horizon - 1)
+    #: periods per jerk block from period k + 1 (sum horizon - 1; (1, 1, 1, 2, 2, 4, 4, 8) until session 7: its single
+    #: periods bang-banged between the jerk limits in the last second, measured worse on the corners)
+    blocks: tuple = (4, 4, 4, 4, 4, 3)
     row_every: int = 4                #: constraint and cost rows every this many periods of the window
     w_path: float = 0.0               #: weight of the mean square swing deviation from the plan's, in 1 mrad
     relinearise: bool = False         #: the window's model relinearised about the plan on the estimated machine
