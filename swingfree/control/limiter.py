@@ -77,7 +77,8 @@ class LimiterSettings:
     settled_grace: float = 0.25       #: deviation is below ``settled`` (a load sensor gives that in 0.25 s) [s]
     persistence: float = 0.25         #: an estimate's stop condition must hold this long [s] (sensor/guard: at once)
     hold_margin: float = 0.02         #: the hold pose's ceiling (lower bound) holds u_min + this
-    manoeuvre_duration: float = 4.0   #: duration of the move to the hold pose [s] (lengthened if the jerk needs it)
+    manoeuvre_duration: float = 6.0   #: duration of the move to the hold pose [s] (lengthened if the jerk needs it;
+    #: in 4 s a +25 % payload on soft tyres bounced on its elastic sling until it went slack and a tyre lifted)
     settle_swing: float = 0.002       #: at the hold pose a swing amplitude above this [rad] gets a new move there
     settle_duration: float = 4.5      #: ... of this duration [s] (two pendulum periods of a 1.3 m sling)
     guard: bool = True                #: the last guard refuses commands whose predicted u_s or support force breaks
