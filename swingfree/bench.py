@@ -199,9 +199,10 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
     }
 
 
-def _chart_in_task_order(problem_path, settings) -> dict:
-    """``chart.build_chart``'s cells in task order without costs (the schedule before #19): the same rows."""
-    from .chart import KG_TOL, _checked, cell
+def _chart_largest_first(problem_path, settings) -> dict:
+    """``chart.build_chart``'s cells scheduled largest expected cost first (``chart.expected_cost``) instead of
+    in task order: the same rows."""
+    from .chart import KG_TOL, _checked, cell, expected_cost
     from .sweep import run
 
     problem = _checked(load_problem(problem_path))
@@ -209,16 +210,17 @@ def _chart_in_task_order(problem_path, settings) -> dict:
     tasks = [(str(problem_path), r, h, KG_TOL, s) for r in c["radii"] for h in c["heights"]
              for s in c.get("slews", (0.0,))]
     t0 = time.perf_counter()
-    rows = run(cell, tasks, settings, label="load chart cells")
+    costs = [expected_cost(problem, r, h, KG_TOL, s) for _, r, h, _, s in tasks]
+    rows = run(cell, tasks, settings, label="load chart cells", costs=costs)
     return {"rows": rows, "problem": problem, "wall_s": time.perf_counter() - t0}
 
 
-def bench_sweeps(problem_path, workers: int = 2, out_dir=None, task_order: bool = True) -> dict:
+def bench_sweeps(problem_path, workers: int = 2, out_dir=None, largest_first: bool = True) -> dict:
     """Wall and CPU time of the problem's load chart on ``workers`` dask worker processes and serially.
 
-    Runs, one after the other: the chart on ``workers`` workers (its cells largest expected cost first,
-    ``chart.expected_cost``), with ``task_order`` the same cells in task order (the schedule before #19), and
-    serially in this process. The machine's load average is recorded around each run, since the machine may be
+    Runs, one after the other: the chart on ``workers`` workers (its cells in task order, as ``build_chart``
+    runs them), with ``largest_first`` the same cells largest expected cost first (``chart.expected_cost``),
+    and serially in this process. The machine's load average is recorded around each run, since the machine may be
     shared. Per-cell wall and CPU times are those the cells measured themselves; ``idle_s_per_worker`` is the
     run's wall time less the cells' wall times on that worker (its start-up and the idle tail). With
     ``out_dir``, the chart of the parallel run is written there.
@@ -227,12 +229,12 @@ def bench_sweeps(problem_path, workers: int = 2, out_dir=None, task_order: bool 
     from .sweep import SweepSettings
 
     runs, charts = {}, {}
-    labels = ["largest_first", *(["task_order"] if task_order else []), "serial"]
+    labels = ["task_order", *(["largest_first"] if largest_first else []), "serial"]
     for label in labels:
         n = 1 if label == "serial" else workers
         load0, cpu0 = os.getloadavg(), time.process_time()
         settings = SweepSettings(workers=n, progress=False)
-        chart = _chart_in_task_order(problem_path, settings) if label == "task_order" else \
+        chart = _chart_largest_first(problem_path, settings) if label == "largest_first" else \
             build_chart(problem_path, settings)
         charts[label] = chart
         rows = chart["rows"]
@@ -253,7 +255,7 @@ def bench_sweeps(problem_path, workers: int = 2, out_dir=None, task_order: bool 
     same = all(a.get(k) == b.get(k) for label in labels[:-1]
                for a, b in zip(charts[label]["rows"], charts["serial"]["rows"]) for k in keys)
     if out_dir is not None:
-        write_chart(charts["largest_first"], out_dir)
+        write_chart(charts["task_order"], out_dir)
     rows, serial = charts["serial"]["rows"], runs["serial"]
     speed = {label: {"speedup": serial["wall_s"] / runs[label]["wall_s"],
                      "cpu_bound_speedup": serial["sum_of_cell_cpu_s"] / max(runs[label]["cpu_s_per_worker"].values()),
@@ -263,14 +265,14 @@ def bench_sweeps(problem_path, workers: int = 2, out_dir=None, task_order: bool 
         "problem": charts["serial"]["problem"].name, "cells": len(rows),
         "rated_cells": sum(1 for r in rows if r["rated_static_kg"] is not None),
         "plans": sum(r["plans"] for r in rows), "simulations": sum(r["runs"] for r in rows),
-        "serial_wall_s": serial["wall_s"], "parallel_wall_s": runs["largest_first"]["wall_s"], "workers": workers,
-        "speedup": speed["largest_first"]["speedup"], "target_speedup": 1.8, "by_schedule": speed,
+        "serial_wall_s": serial["wall_s"], "parallel_wall_s": runs["task_order"]["wall_s"], "workers": workers,
+        "speedup": speed["task_order"]["speedup"], "target_speedup": 1.8, "by_schedule": speed,
         "same_ratings_serial_and_parallel": same,
         "median_cell_wall_s_serial": statistics.median(serial["cell_wall_s"].values()),
-        "median_cell_wall_s_parallel": statistics.median(runs["largest_first"]["cell_wall_s"].values()),
+        "median_cell_wall_s_parallel": statistics.median(runs["task_order"]["cell_wall_s"].values()),
         "sum_of_cell_cpu_s_serial": serial["sum_of_cell_cpu_s"],
-        "sum_of_cell_cpu_s_parallel": runs["largest_first"]["sum_of_cell_cpu_s"],
-        "cpu_bound_speedup": speed["largest_first"]["cpu_bound_speedup"],
+        "sum_of_cell_cpu_s_parallel": runs["task_order"]["sum_of_cell_cpu_s"],
+        "cpu_bound_speedup": speed["task_order"]["cpu_bound_speedup"],
         "runs": runs, "kg_tol": _kg_tol(), "note": (
             "the machine may be shared: compare the load averages and wall with CPU times; cpu_bound_speedup is "
             "the serial cells' CPU time over the busiest worker's (what 2 free cores would give, before the "
