@@ -199,27 +199,11 @@ def bench_ocp(problem_path, repeat: int = 5) -> dict:
     }
 
 
-def _chart_largest_first(problem_path, settings) -> dict:
-    """``chart.build_chart``'s cells scheduled largest expected cost first (``chart.expected_cost``) instead of
-    in task order: the same rows."""
-    from .chart import KG_TOL, _checked, cell, expected_cost
-    from .sweep import run
-
-    problem = _checked(load_problem(problem_path))
-    c = problem.chart
-    tasks = [(str(problem_path), r, h, KG_TOL, s) for r in c["radii"] for h in c["heights"]
-             for s in c.get("slews", (0.0,))]
-    t0 = time.perf_counter()
-    costs = [expected_cost(problem, r, h, KG_TOL, s) for _, r, h, _, s in tasks]
-    rows = run(cell, tasks, settings, label="load chart cells", costs=costs)
-    return {"rows": rows, "problem": problem, "wall_s": time.perf_counter() - t0}
-
-
 def bench_sweeps(problem_path, workers: int = 2, out_dir=None, largest_first: bool = True) -> dict:
     """Wall and CPU time of the problem's load chart on ``workers`` dask worker processes and serially.
 
     Runs, one after the other: the chart on ``workers`` workers (its cells in task order, as ``build_chart``
-    runs them), with ``largest_first`` the same cells largest expected cost first (``chart.expected_cost``),
+    runs them), with ``largest_first`` the same cells largest expected cost first (``build_chart``'s option),
     and serially in this process. The machine's load average is recorded around each run, since the machine may be
     shared. Per-cell wall and CPU times are those the cells measured themselves; ``idle_s_per_worker`` is the
     run's wall time less the cells' wall times on that worker (its start-up and the idle tail). With
@@ -234,8 +218,7 @@ def bench_sweeps(problem_path, workers: int = 2, out_dir=None, largest_first: bo
         n = 1 if label == "serial" else workers
         load0, cpu0 = os.getloadavg(), time.process_time()
         settings = SweepSettings(workers=n, progress=False)
-        chart = _chart_largest_first(problem_path, settings) if label == "largest_first" else \
-            build_chart(problem_path, settings)
+        chart = build_chart(problem_path, settings, largest_first=label == "largest_first")
         charts[label] = chart
         rows = chart["rows"]
         walls: dict = {}

@@ -218,9 +218,8 @@ def cell(problem_path: str, radius: float, height: float, kg_tol: float = KG_TOL
 
 
 def expected_cost(problem, radius: float, height: float, kg_tol: float = KG_TOL, slew: float = 0.0) -> float:
-    """A cell's expected cost for scheduling (``bench.bench_sweeps``; the static part, ms): 0 unrated or out of
-    reach, else the bisection's steps log2(static rating / kg_tol) + 1, times ``SLEWED_COST`` for a slewed row
-    (problems/load_chart.toml: 7.6-7.9 steps at 4 m took 4.8-7.6 s of CPU, 6.2-6.5 at 7 m 4.2-4.7 s)."""
+    """A cell's cost for ``build_chart(largest_first=True)``: 0 unrated or out of reach, else log2(rating / kg_tol)
+    + 1 bisection steps, x ``SLEWED_COST`` slewed (7.6-7.9 at 4 m: 4.8-7.6 s CPU; 6.2-6.5 at 7 m: 4.2-4.7 s)."""
     p = problem.model.params
     x_h, y_h = (float(v) for v in kin.cutting_edge_for_lift_point(p, radius, height + p.yB, problem.chart["phi"]))
     try:
@@ -340,12 +339,13 @@ def _checked(problem):
     return problem
 
 
-def build_chart(problem_path, settings: sweep.SweepSettings | None = None, kg_tol: float = KG_TOL) -> dict:
+def build_chart(problem_path, settings: sweep.SweepSettings | None = None, kg_tol: float = KG_TOL,
+                largest_first: bool = False) -> dict:
     """Every cell of the problem's chart, on dask.distributed (or serially): {"rows", "problem", "wall_s"}.
 
-    Rows go radius by radius, heights increasing. Raises ``ProblemError`` for a problem
-    without a usable [chart], or when no cell of the grid is in reach.
-    """
+    Rows go radius by radius, heights increasing, and the cells run in that order (``largest_first``: by
+    ``expected_cost``, measured slower: docs/scaling.md). Raises ``ProblemError`` for a problem without a usable
+    [chart], or when no cell of the grid is in reach."""
     path = str(Path(problem_path))
     problem = _checked(load_problem(path))
     if not kg_tol > 0:
@@ -355,8 +355,8 @@ def build_chart(problem_path, settings: sweep.SweepSettings | None = None, kg_to
         raise ProblemError(f"{path}: [chart] slew_deg must include 0 (the over-front rows the others compare with)")
     tasks = [(path, r, h, kg_tol, s) for r in c["radii"] for h in c["heights"] for s in c.get("slews", (0.0,))]
     t0 = time.perf_counter()
-    # in task order: largest expected cost first measured slower, 3 of 3 runs (docs/scaling.md)
-    rows = sweep.run(cell, tasks, settings, label="load chart cells")
+    costs = [expected_cost(problem, r, h, kg_tol, s) for _, r, h, _, s in tasks] if largest_first else None
+    rows = sweep.run(cell, tasks, settings, label="load chart cells", costs=costs)
     if all(r.get("rated_static_kg") is None for r in rows):
         raise ProblemError(f"{path}: [chart] no cell of the grid can be rated; first cell: {rows[0]['note']}")
     return {"rows": rows, "problem": problem, "wall_s": time.perf_counter() - t0}
