@@ -81,8 +81,7 @@ def open_loop_rows(problem, run: ClosedLoopRun, robust_plan: bool = True) -> tup
     if not robust_plan:
         rows.append({"planner": "robust_plan", "status": "skipped", "note": note})
         return {k: v for k, v in runs.items() if v is not None}, rows
-    plan_settings = getattr(ctl, "plan_settings", None) or ctl.base.plan_settings  # (the generated one's base)
-    robust_settings = with_hydraulics(PlannerSettings(transcription=plan_settings.transcription,
+    robust_settings = with_hydraulics(PlannerSettings(transcription=ctl.plan_settings.transcription,
                                                       robust_sling=sling, robust_mass=mass), problem)
     robust = planner_for(problem.model, robust_settings).plan(ctl.request, model=problem.model)
     if robust.success:
@@ -120,9 +119,7 @@ def closed_loop_study(problem, out_dir, controller: Controller | None = None, se
     summary = run_summary(run)
     runs, rows = open_loop_rows(problem, run, robust_plan)
     ctl = run.controller
-    ceiling = getattr(ctl.mpc, "ceiling", None)  # the generated controller reports it per update
-    if ceiling is None:
-        ceiling = ctl.history[-1]["ceiling"] if ctl.history else float("nan")
+    ceiling = ctl.history[-1]["ceiling"] if ctl.history else float("nan")  # the last update's (either controller)
     warn = f"; the estimated ceiling {ceiling:.4f} is below u_min" if ceiling < ctl.reference.u_min else ""
     est = summary["estimates"]
     from .control.generated_controller import GeneratedController

@@ -46,6 +46,7 @@ class GeneratedController:
         self.base = base
         self.model, self.request, self.plan, self.reference = base.model, base.request, base.plan, base.reference
         self.settings, self.limits, self.delay = base.settings, base.limits, float(delay)
+        self.plan_settings = base.plan_settings  #: the planner settings of the nominal plan
         self.generated_settings = settings or GeneratedSettings(mpc=base.settings.mpc)
         fn, self.layout, self.memory0, self.table, self.info = build_update(base, delay, self.generated_settings)
         self.function = fn
