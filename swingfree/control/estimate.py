@@ -113,6 +113,13 @@ class EstimatorSettings:
         return np.array([self.sigma_mass, self.sigma_sling, self.sigma_stiffness, self.sigma_damping])
 
     @property
+    def learned(self) -> np.ndarray:
+        """(NS,) 1 for a filter state the updates correct, 0 for a considered parameter (``consider``)."""
+        learned = np.ones(NS)
+        learned[[NXP + PARAMETER_NAMES.index(name) for name in self.consider]] = 0.0
+        return learned
+
+    @property
     def error_max(self) -> np.ndarray:
         """Upper bounds (4,) of the relative errors e (m5, L6x, k, b)."""
         return np.array([2.0, 2.0, 2.0, min(2.0, self.damping_max - 1.0)])
@@ -162,6 +169,7 @@ class ParameterEstimator:
         self.state_only_updates = 0  #: updates that corrected the passive state only
         self._learning = True
         self._prior_sd = sd
+        self._learned = s.learned
 
     @property
     def theta(self) -> np.ndarray:
@@ -234,9 +242,7 @@ class ParameterEstimator:
     def _correct(self, gain, H, R, innov) -> None:
         """x += gain innov and the covariance by the Joseph form (right for any gain, e.g. a state-only one);
         gain (NS, m), H (m, NS), R (m, m), innov (m,)."""
-        gain = gain.copy()
-        for name in self.settings.consider:  # a considered parameter keeps its value; the covariance knows it
-            gain[NXP + PARAMETER_NAMES.index(name)] = 0.0
+        gain = gain * self._learned[:, None]  # a considered parameter keeps its value; the covariance knows it
         self.x = self.x + gain @ innov
         IKH = np.eye(NS) - gain @ H
         self.P = IKH @ self.P @ IKH.T + gain @ R @ gain.T

@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import SwingfreeError
-from .estimate import BIAS, MEASURED, NE, NS, NXP, PARAMETER_NAMES, SWING_RATE
+from .estimate import BIAS, MEASURED, NE, NS, NXP, SWING_RATE
 from .linear import tail_weight
 from .mpc import PSI_REF, TASK_REF, MPCSettings
 from .qp import BIG, IPMSettings, Layout
@@ -316,10 +316,7 @@ class _Filter:
         only = ca.logic_or(ca.logic_not(learn), innov[2] ** 2 > s.state_only**2 * S[2, 2])
         mask = ca.vertcat(ca.DM.ones(NXP), ca.DM.zeros(NS - NXP))
         gain = ca.if_else(only, gain * ca.repmat(mask, 1, 3), gain)
-        held = np.ones(NS)  # the considered parameters keep their value (``EstimatorSettings.consider``)
-        for name in s.consider:
-            held[NXP + PARAMETER_NAMES.index(name)] = 0.0
-        gain = gain * ca.repmat(ca.DM(held), 1, 3)
+        gain = gain * ca.repmat(ca.DM(s.learned), 1, 3)  # the considered parameters keep their value
         xn = x + ca.mtimes(gain, innov)
         IKH = ca.SX.eye(NS) - ca.mtimes(gain, H)
         Pn = ca.mtimes([IKH, P, IKH.T]) + ca.mtimes([gain, R, gain.T])
