@@ -32,8 +32,7 @@ COLUMNS = [("corner", "corner", "d"), ("mass_kg", "mass [kg]", ".0f"), ("sling_l
 
 def corners(problem) -> list[dict]:
     """The box's corners as ``montecarlo.draws`` gives its samples: the actual values per quantity."""
-    u, p = problem.uncertainty, problem.model.params
-    nominal = {"mass": p.m5, "sling_length": p.L6x, "stiffness": p.k, "damping": p.b}
+    u, nominal = problem.uncertainty, montecarlo.nominal_values(problem)
     out = []
     for signs in itertools.product((-1.0, 1.0), repeat=len(QUANTITIES)):
         values = {k: v * (1.0 + s * u[k]) for (k, v), s in zip(nominal.items(), signs)}

@@ -49,14 +49,20 @@ COLUMNS = ("sample", "planner", "mass", "sling_length", "stiffness", "damping", 
 PLAN_RATE = 200.0  #: samples per second of each planner's motion [Hz]
 
 
+def nominal_values(problem) -> dict:
+    """The told machine's values of the drawn quantities but the swing: mass [kg], sling length [m], stiffness
+    [N/m], damping [Ns/m] (the ``[uncertainty]`` keys, which give each one's relative half-width)."""
+    p = problem.model.params
+    return {"mass": p.m5, "sling_length": p.L6x, "stiffness": p.k, "damping": p.b}
+
+
 def draws(problem, samples: int) -> list[dict]:
     """The drawn machines: per sample its actual mass [kg], sling length [m], stiffness [N/m], damping
     [Ns/m] and initial swing [rad]."""
     u = problem.uncertainty
     if not u:
         raise ProblemError(f"{problem.source or problem.name}: a robustness study needs an [uncertainty] section")
-    p = problem.model.params
-    nominal = {"mass": p.m5, "sling_length": p.L6x, "stiffness": p.k, "damping": p.b}
+    nominal = nominal_values(problem)
     out = []
     for seed in sweep.task_seeds(u["seed"], samples):
         rng = np.random.default_rng(seed)
